@@ -1,0 +1,36 @@
+#!/usr/bin/env bash
+# One-time set-up, safe to re-run: libLLVM >= 16 for Dr.Jit, a virtual
+# environment in .venv, and the package with its test extras.
+# Used by both README commands (through the Makefile) and by .ci/run.
+set -euo pipefail
+cd "$(dirname "$0")/.."
+
+have_llvm16() {
+    ls /usr/lib/*/libLLVM-1[6-9]*.so* /usr/lib/*/libLLVM.so.1[6-9]* \
+       /usr/lib/*/libLLVM-2[0-9]*.so* /usr/lib/*/libLLVM.so.2[0-9]* \
+       /usr/lib/llvm-1[6-9]/lib/libLLVM*.so* /usr/lib/llvm-2[0-9]/lib/libLLVM*.so* \
+       >/dev/null 2>&1
+}
+
+if ! have_llvm16; then
+    if [ "$(id -u)" = 0 ] && command -v apt-get >/dev/null; then
+        echo "setup: installing libllvm19 (Dr.Jit 1.5 needs libLLVM >= 16)"
+        apt-get update -qq
+        DEBIAN_FRONTEND=noninteractive apt-get install -y -qq libllvm19 >/dev/null
+    else
+        echo "setup: Dr.Jit 1.5 needs libLLVM >= 16, and none is installed." >&2
+        echo "setup: run:  sudo apt-get install libllvm19" >&2
+        exit 1
+    fi
+fi
+
+PY=${PYTHON:-python3}
+if [ ! -x .venv/bin/python ]; then
+    "$PY" -m venv .venv
+fi
+stamp=.venv/.tracer-installed
+if [ ! -f "$stamp" ] || [ pyproject.toml -nt "$stamp" ]; then
+    .venv/bin/python -m pip install -q --upgrade pip
+    .venv/bin/python -m pip install -q -e ".[test]"
+    touch "$stamp"
+fi

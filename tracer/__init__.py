@@ -1,0 +1,24 @@
+"""tracer: a JIT-compiled, differentiable Whitted ray tracer on Dr.Jit.
+
+    import tracer
+    scene = tracer.load_scene("scenes/showcase.json")
+    image = tracer.render(scene)
+    image.save("out/showcase.png")
+"""
+import os as _os
+
+from .llvm import find_libllvm as _find_libllvm
+
+# Dr.Jit picks the newest libLLVM it finds; pin it explicitly to one >= 16
+# before drjit is imported so an old default LLVM can never be chosen.
+if "DRJIT_LIBLLVM_PATH" not in _os.environ:
+    _lib = _find_libllvm()
+    if _lib:
+        _os.environ["DRJIT_LIBLLVM_PATH"] = _lib
+
+from .errors import SceneError, TracerSetupError
+from .types import T, set_variant
+from .scene import Features, Scene, load_scene, scene_from_dict
+
+__all__ = ["SceneError", "TracerSetupError", "T", "set_variant", "Features", "Scene",
+           "load_scene", "scene_from_dict"]

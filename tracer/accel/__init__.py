@@ -1,0 +1,1 @@
+"""Acceleration: BVH build (numpy, host) and traversal (Dr.Jit loops)."""

@@ -1,0 +1,51 @@
+"""Brute-force intersector: the test oracle for the BVH.
+
+Tests every primitive of the scene against every ray in a symbolic loop over
+primitive index, with the same primitive tests as the traversal, so a
+disagreement can only come from the BVH build or traversal.
+"""
+import drjit as dr
+
+from ..geometry import INVALID_REF
+from ..geometry.triangle import RayShear
+from ..types import T
+from .traverse import PrelimHit, intersect_primitive
+
+
+@dr.syntax
+def _brute(scene, features, refs, n_refs, o, d, tmax):
+    t = T()
+    n = dr.width(o)
+    shear = RayShear(o, d) if features.triangles else None
+    ray = (o, d, shear)
+    i = dr.zeros(t.UInt32, n)
+    t_best = t.Float(tmax) + dr.zeros(t.Float, n)
+    ref_best = dr.full(t.UInt32, INVALID_REF, n)
+    b1 = dr.zeros(t.Float, n)
+    b2 = dr.zeros(t.Float, n)
+    while i < n_refs:
+        ref = dr.gather(t.UInt32, refs, i)
+        hit, th, hb1, hb2 = intersect_primitive(scene, features, ray, ref, t_best, i < n_refs)
+        if hit:
+            t_best = th
+            ref_best = ref
+            b1 = hb1
+            b2 = hb2
+        i += 1
+    return t_best, ref_best, b1, b2
+
+
+def brute_force_intersect(scene, o, d, tmax=None):
+    """Closest hit of each ray against every primitive. Returns a PrelimHit."""
+    t = T()
+    n = dr.width(o)
+    if tmax is None:
+        tmax = dr.full(t.Float, dr.inf, n)
+    if scene.n_prims == 0:
+        return PrelimHit(dr.full(t.Float, dr.inf, n), dr.full(t.UInt32, INVALID_REF, n),
+                         dr.zeros(t.Float, n), dr.zeros(t.Float, n))
+    with dr.suspend_grad():
+        th, ref, b1, b2 = _brute(scene, scene.features, scene.prim_refs,
+                                 dr.opaque(t.UInt32, scene.n_prims), dr.detach(o), dr.detach(d),
+                                 dr.detach(tmax))
+    return PrelimHit(dr.select(ref != INVALID_REF, th, dr.inf), ref, b1, b2)

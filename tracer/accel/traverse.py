@@ -1,0 +1,204 @@
+"""BVH traversal: closest hit and any hit, as one Dr.Jit symbolic loop each.
+
+Each loop iteration does one unit of work per lane, so the loop body stays
+small (DRJIT_NOTES section 9): either it tests one primitive of the current
+leaf, or it tests both child boxes of the current node (children's boxes are
+stored in the parent), descends into the nearer child and pushes the farther
+one, or it pops the stack. Traversal never carries gradients; it returns only
+the preliminary hit (t, prim_ref, b1, b2).
+"""
+import drjit as dr
+
+from .. import tolerances as tol
+from ..geometry import CYLINDER, INDEX_MASK, INVALID_REF, SPHERE, TRIANGLE, TYPE_SHIFT
+from ..geometry.cylinder import intersect_cylinder
+from ..geometry.sphere import intersect_sphere
+from ..geometry.triangle import RayShear, intersect_triangle
+from ..types import T
+from .bvh import MAX_DEPTH
+
+
+class PrelimHit:
+    """Preliminary hit: t (inf on a miss), prim_ref (INVALID_REF on a miss), b1, b2."""
+
+    def __init__(self, t, prim_ref, b1, b2):
+        self.t, self.prim_ref, self.b1, self.b2 = t, prim_ref, b1, b2
+
+    @property
+    def valid(self):
+        return self.prim_ref != INVALID_REF
+
+
+def gather_triangle(scene, idx, active=True):
+    t = T()
+    a = dr.gather(t.Array4f, scene.tri_f, idx * 3 + 0, active)
+    b = dr.gather(t.Array4f, scene.tri_f, idx * 3 + 1, active)
+    c = dr.gather(t.Array4f, scene.tri_f, idx * 3 + 2, active)
+    return (t.Array3f(a.x, a.y, a.z), t.Array3f(a.w, b.x, b.y), t.Array3f(b.z, b.w, c.x))
+
+
+def gather_sphere(scene, idx, active=True):
+    t = T()
+    a = dr.gather(t.Array4f, scene.sph_f, idx, active)
+    return t.Array3f(a.x, a.y, a.z), a.w
+
+
+def gather_cylinder(scene, idx, active=True):
+    t = T()
+    a = dr.gather(t.Array4f, scene.cyl_f, idx * 2 + 0, active)
+    b = dr.gather(t.Array4f, scene.cyl_f, idx * 2 + 1, active)
+    return t.Array3f(a.x, a.y, a.z), t.Array3f(b.x, b.y, b.z), a.w, b.w
+
+
+def intersect_primitive(scene, features, ray, ref, tmax, active):
+    """Test the primitive `ref` per lane. Returns (hit, t, b1, b2).
+
+    Only the primitive types in `features` are compiled; with several types,
+    each one's test runs in a symbolic `if` so a packet of lanes that all hold
+    triangles skips the sphere code.
+    """
+    t = T()
+    o, d, shear = ray
+    kind = ref >> TYPE_SHIFT
+    idx = ref & INDEX_MASK
+    tests = []
+    if features.triangles:
+        def tri(idx, tmax, active):
+            v0, v1, v2 = gather_triangle(scene, idx, active)
+            return intersect_triangle(shear, v0, v1, v2, tmax)
+        tests.append((TRIANGLE, tri))
+    if features.spheres:
+        def sph(idx, tmax, active):
+            c, r = gather_sphere(scene, idx, active)
+            hit, th = intersect_sphere(o, d, c, r, tmax)
+            return hit, th, dr.zeros(t.Float, dr.width(th)), dr.zeros(t.Float, dr.width(th))
+        tests.append((SPHERE, sph))
+    if features.cylinders:
+        def cyl(idx, tmax, active):
+            c, a, r, h = gather_cylinder(scene, idx, active)
+            hit, th, part = intersect_cylinder(o, d, c, a, r, h, tmax)
+            return hit, th, part, dr.zeros(t.Float, dr.width(th))
+        tests.append((CYLINDER, cyl))
+    if len(tests) == 1:
+        return tests[0][1](idx, tmax, active)
+
+    def miss(idx, tmax, active):
+        z = dr.zeros(t.Float, dr.width(tmax))
+        return dr.zeros(t.Bool, dr.width(tmax)), z, z, z
+
+    result = miss
+    for k, fn in reversed(tests):          # if kind == k0: ... elif kind == k1: ... else: miss
+        def branch(idx, tmax, active, _fn=fn, _k=k, _else=result):
+            return dr.if_stmt(args=(idx, tmax, active), cond=(ref >> TYPE_SHIFT) == _k,
+                              true_fn=_fn, false_fn=_else)
+        result = branch
+    return result(idx, tmax, active)
+
+
+def _box_test(lo, hi, o, inv_d, tmax):
+    """Slab test of one box per lane. NaN-safe: dr.fmin/fmax ignore the NaN of
+    0*inf (a ray in a slab's plane), and the far distance is widened by
+    BOX_WIDEN so rounding never culls a primitive. Returns (hit, t_near)."""
+    t0 = (lo - o) * inv_d
+    t1 = (hi - o) * inv_d
+    tn = dr.fmin(t0, t1)
+    tf = dr.fmax(t0, t1)
+    t_near = dr.fmax(dr.fmax(tn.x, tn.y), dr.fmax(tn.z, 0))
+    t_far = dr.fmin(dr.fmin(tf.x, tf.y), dr.fmin(tf.z, tmax)) * tol.BOX_WIDEN
+    return t_near <= t_far, t_near
+
+
+@dr.syntax
+def _traverse(scene, features, o, d, tmax, any_hit: bool, active):
+    t = T()
+    n = dr.width(o)
+    shear = RayShear(o, d) if features.triangles else None
+    ray = (o, d, shear)
+    inv_d = dr.rcp(d)
+
+    stack = dr.alloc_local(t.UInt32, MAX_DEPTH + 1)  # child slots still to visit
+    sp = dr.zeros(t.UInt32, n)                       # stack pointer: full width (DRJIT_NOTES bug 1)
+    node = dr.zeros(t.UInt32, n)                     # interior node to expand next
+    has_node = t.Bool(active) | dr.zeros(t.Bool, n)  # True: expand `node`; False: pop
+    pi = dr.zeros(t.UInt32, n)                       # cursor in the current leaf
+    pe = dr.zeros(t.UInt32, n)                       # end of the current leaf
+    t_best = t.Float(tmax) + dr.zeros(t.Float, n)    # closest hit so far (or tmax)
+    ref_best = dr.full(t.UInt32, INVALID_REF, n)     # its primitive
+    b1 = dr.zeros(t.Float, n)
+    b2 = dr.zeros(t.Float, n)
+    live = t.Bool(active) | dr.zeros(t.Bool, n)      # lanes still traversing
+
+    while dr.hint(live, label="tracer_traverse"):
+        if pi < pe:
+            # --- one primitive of the current leaf ---
+            ref = dr.gather(t.UInt32, scene.prim_refs, pi)
+            hit, th, hb1, hb2 = intersect_primitive(scene, features, ray, ref, t_best, live)
+            if hit:
+                t_best = th
+                ref_best = ref
+                b1 = hb1
+                b2 = hb2
+                if dr.hint(any_hit, mode="scalar"):
+                    live = t.Bool(False)
+            pi += 1
+        else:
+            go = t.Bool(False)
+            slot = t.UInt32(0)
+            if has_node:
+                # --- both children of `node`: visit the nearer, push the farther ---
+                base = node * 3
+                p0 = dr.gather(t.Array4f, scene.node_f, base)
+                p1 = dr.gather(t.Array4f, scene.node_f, base + 1)
+                p2 = dr.gather(t.Array4f, scene.node_f, base + 2)
+                h0, tn0 = _box_test(t.Array3f(p0.x, p0.y, p0.z), t.Array3f(p0.w, p1.x, p1.y),
+                                    o, inv_d, t_best)
+                h1, tn1 = _box_test(t.Array3f(p1.z, p1.w, p2.x), t.Array3f(p2.y, p2.z, p2.w),
+                                    o, inv_d, t_best)
+                first1 = (h1 & ~h0) | (h0 & h1 & (tn1 < tn0))
+                if h0 & h1:
+                    stack[sp] = node * 2 + dr.select(first1, t.UInt32(0), t.UInt32(1))
+                    sp += 1
+                go = h0 | h1
+                slot = node * 2 + dr.select(first1, t.UInt32(1), t.UInt32(0))
+            if ~go:
+                if sp > 0:
+                    sp -= 1
+                    slot = stack[sp]
+                    go = t.Bool(True)
+                else:
+                    live = t.Bool(False)
+            if go:
+                off = dr.gather(t.UInt32, scene.node_u, slot * 2)
+                cnt = dr.gather(t.UInt32, scene.node_u, slot * 2 + 1)
+                has_node = cnt == 0
+                node = off
+                pi = dr.select(has_node, pi, off)
+                pe = dr.select(has_node, pe, off + cnt)
+    return t_best, ref_best, b1, b2
+
+
+def closest_hit(scene, features, o, d, tmax=None, active=True):
+    """Nearest hit of rays (o, d) in (0, tmax). Returns a PrelimHit."""
+    t = T()
+    n = dr.width(o)
+    if tmax is None:
+        tmax = dr.full(t.Float, dr.inf, n)
+    if scene.n_prims == 0:
+        return PrelimHit(dr.full(t.Float, dr.inf, n), dr.full(t.UInt32, INVALID_REF, n),
+                         dr.zeros(t.Float, n), dr.zeros(t.Float, n))
+    with dr.suspend_grad():
+        th, ref, b1, b2 = _traverse(scene, features, dr.detach(o), dr.detach(d),
+                                    dr.detach(tmax), False, active)
+    th = dr.select(ref != INVALID_REF, th, dr.inf)
+    return PrelimHit(th, ref, b1, b2)
+
+
+def any_hit(scene, features, o, d, tmax, active=True):
+    """True where some primitive lies in (0, tmax) along (o, d) (shadow rays)."""
+    t = T()
+    if scene.n_prims == 0:
+        return dr.zeros(t.Bool, dr.width(o))
+    with dr.suspend_grad():
+        _, ref, _, _ = _traverse(scene, features, dr.detach(o), dr.detach(d),
+                                 dr.detach(tmax), True, active)
+    return ref != INVALID_REF

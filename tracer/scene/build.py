@@ -1,0 +1,127 @@
+"""SceneDesc -> host tables (numpy) + BVH. No Dr.Jit here.
+
+Every triangle of the scene (single triangles, both halves of each quad, mesh
+faces) goes into one triangle table; spheres and cylinders keep analytic
+tables. Each shape of the JSON list has one material; material id = shape id.
+"""
+from dataclasses import dataclass
+import math
+
+import numpy as np
+
+from ..accel.bvh import BVH, build_bvh
+from ..geometry import CYLINDER, SPHERE, TRIANGLE, TYPE_SHIFT
+from ..geometry.cylinder import cylinder_bounds_np
+from ..geometry.sphere import sphere_bounds_np
+from ..geometry.triangle import triangle_bounds_np
+from .desc import SceneDesc
+
+MATERIAL_SCALARS = ("ka", "kd", "ks", "specularexponent", "reflectivity", "refractiveindex")
+MATERIAL_COLORS = ("diffusecolor", "specularcolor")
+MATERIAL_FLAGS = ("isreflective", "isrefractive")
+
+
+@dataclass
+class HostScene:
+    desc: SceneDesc
+    tri_v: np.ndarray        # (nt, 3, 3) float64 vertices
+    tri_uv: np.ndarray       # (nt, 3, 2) float64
+    tri_shape: np.ndarray    # (nt,) int64: shape id
+    sph_c: np.ndarray        # (ns, 3)
+    sph_r: np.ndarray        # (ns,)
+    sph_shape: np.ndarray    # (ns,)
+    cyl_c: np.ndarray        # (nc, 3)
+    cyl_a: np.ndarray        # (nc, 3) unit axis
+    cyl_r: np.ndarray        # (nc,)
+    cyl_h: np.ndarray        # (nc,) half height
+    cyl_shape: np.ndarray    # (nc,)
+    materials: dict          # name -> (n_shapes,) or (n_shapes, 3) float64
+    light_p: np.ndarray      # (nl, 3)
+    light_i: np.ndarray      # (nl, 3)
+    bvh: BVH                 # None when the scene has no primitive
+    prim_refs: np.ndarray    # (n_prims,) uint32, leaf order: type << 30 | index
+    bvh_seconds: float = 0.0
+
+    @property
+    def n_prims(self):
+        return len(self.prim_refs)
+
+
+def _materials(desc):
+    m = {k: np.array([getattr(s.material, k) for s in desc.shapes], dtype=np.float64).reshape(-1)
+         for k in MATERIAL_SCALARS + MATERIAL_FLAGS}
+    for k in MATERIAL_COLORS:
+        m[k] = np.array([getattr(s.material, k) for s in desc.shapes], dtype=np.float64).reshape(-1, 3)
+    return m
+
+
+def build_host_scene(desc: SceneDesc) -> HostScene:
+    import time
+    tri_v, tri_uv, tri_shape = [], [], []
+    sph_c, sph_r, sph_shape = [], [], []
+    cyl_c, cyl_a, cyl_r, cyl_h, cyl_shape = [], [], [], [], []
+    for sid, s in enumerate(desc.shapes):
+        p = s.params
+        if s.type == "sphere":
+            sph_c.append(p["center"]); sph_r.append(p["radius"]); sph_shape.append(sid)
+        elif s.type == "cylinder":
+            cyl_c.append(p["center"]); cyl_a.append(p["axis"]); cyl_r.append(p["radius"])
+            cyl_h.append(p["height"]); cyl_shape.append(sid)
+        elif s.type == "triangle":
+            tri_v.append(np.array([p["v0"], p["v1"], p["v2"]]))
+            tri_uv.append(np.array([p["uv0"], p["uv1"], p["uv2"]]))
+            tri_shape.append(np.array([sid]))
+        elif s.type == "plane":
+            # Two triangles sharing the shape id; uv: v0->(0,0) v1->(1,0) v2->(1,1) v3->(0,1).
+            v = [p[k] for k in ("v0", "v1", "v2", "v3")]
+            tri_v.append(np.array([[v[0], v[1], v[2]], [v[0], v[2], v[3]]]))
+            tri_uv.append(np.array([[[0, 0], [1, 0], [1, 1]], [[0, 0], [1, 1], [0, 1]]], dtype=float))
+            tri_shape.append(np.array([sid, sid]))
+        elif s.type == "trianglemesh":
+            from .mesh import load_mesh
+            mv, muv = load_mesh(desc.file, s)
+            tri_v.append(mv); tri_uv.append(muv); tri_shape.append(np.full(len(mv), sid))
+    tv = np.concatenate([x.reshape(-1, 3, 3) for x in tri_v]) if tri_v else np.zeros((0, 3, 3))
+    tuv = np.concatenate([x.reshape(-1, 3, 2) for x in tri_uv]) if tri_uv else np.zeros((0, 3, 2))
+    ts = np.concatenate(tri_shape).astype(np.int64) if tri_shape else np.zeros(0, np.int64)
+    f3 = lambda a: np.asarray(a, dtype=np.float64).reshape(-1, 3)
+    f1 = lambda a: np.asarray(a, dtype=np.float64).reshape(-1)
+    i1 = lambda a: np.asarray(a, dtype=np.int64).reshape(-1)
+    hs = dict(tri_v=tv, tri_uv=tuv, tri_shape=ts,
+              sph_c=f3(sph_c), sph_r=f1(sph_r), sph_shape=i1(sph_shape),
+              cyl_c=f3(cyl_c), cyl_a=f3(cyl_a), cyl_r=f1(cyl_r), cyl_h=f1(cyl_h),
+              cyl_shape=i1(cyl_shape))
+
+    lo, hi, refs = [], [], []
+    if len(tv):
+        l, h = triangle_bounds_np(tv[:, 0], tv[:, 1], tv[:, 2]); lo.append(l); hi.append(h)
+        refs.append((TRIANGLE << TYPE_SHIFT) | np.arange(len(tv)))
+    if len(hs["sph_r"]):
+        l, h = sphere_bounds_np(hs["sph_c"], hs["sph_r"]); lo.append(l); hi.append(h)
+        refs.append((SPHERE << TYPE_SHIFT) | np.arange(len(hs["sph_r"])))
+    if len(hs["cyl_r"]):
+        l, h = cylinder_bounds_np(hs["cyl_c"], hs["cyl_a"], hs["cyl_r"], hs["cyl_h"])
+        lo.append(l); hi.append(h)
+        refs.append((CYLINDER << TYPE_SHIFT) | np.arange(len(hs["cyl_r"])))
+    bvh, prim_refs, secs = None, np.zeros(0, np.uint32), 0.0
+    if refs:
+        t0 = time.perf_counter()
+        bvh = build_bvh(np.concatenate(lo), np.concatenate(hi))
+        secs = time.perf_counter() - t0
+        prim_refs = np.concatenate(refs).astype(np.uint32)[bvh.prim_order]
+    lp = f3([l.position for l in desc.lights])
+    li = f3([l.intensity for l in desc.lights])
+    return HostScene(desc=desc, materials=_materials(desc), light_p=lp, light_i=li,
+                     bvh=bvh, prim_refs=prim_refs, bvh_seconds=secs, **hs)
+
+
+def camera_frame(position, look_at, up, fov):
+    """Camera basis of SCENE_FORMAT.md: forward f, right = normalize(f x up),
+    up' = right x f, and tan(fov/2). Returns numpy (f, right, up', tan_half)."""
+    p = np.asarray(position, dtype=np.float64)
+    f = np.asarray(look_at, dtype=np.float64) - p
+    f /= np.linalg.norm(f)
+    r = np.cross(f, np.asarray(up, dtype=np.float64))
+    r /= np.linalg.norm(r)
+    u = np.cross(r, f)
+    return f, r, u, math.tan(math.radians(fov) / 2)

@@ -1,0 +1,354 @@
+"""JSON scene file -> validated :class:`SceneDesc` (SCENE_FORMAT.md).
+
+Every problem raises :class:`tracer.SceneError` naming the file, the JSON path
+of the field and what would be valid. Unknown keys are errors too: a typo such
+as ``"diffusecolour"`` would otherwise silently render the default colour.
+"""
+import json
+import math
+import os
+
+import numpy as np
+
+from .. import tolerances as tol
+from ..errors import SceneError
+from .desc import (CameraDesc, LightDesc, MaterialDesc, SamplingDesc,
+                   SceneDesc, ShapeDesc)
+
+RENDER_MODES = ("binary", "phong", "physical")
+SHAPE_TYPES = ("sphere", "cylinder", "triangle", "plane", "trianglemesh")
+PATTERNS = ("center", "random", "stratified")
+PROJECT_ROOT = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
+
+
+class _NonFinite:
+    """Stands for NaN/Infinity, which Python's json accepts, until validation
+    reports them with their JSON path."""
+
+    def __init__(self, text):
+        self.text = text
+
+    def __repr__(self):
+        return self.text
+
+
+def _show(v):
+    if isinstance(v, _NonFinite):
+        return v.text
+    s = json.dumps(v, default=repr) if not isinstance(v, str) else json.dumps(v)
+    return s if len(s) <= 60 else s[:57] + "..."
+
+
+class _Reader:
+    """Typed accessors that raise SceneError with the JSON path."""
+
+    def __init__(self, file):
+        self.file = file
+
+    def fail(self, path, msg):
+        raise SceneError(self.file, path, msg)
+
+    def obj(self, v, path):
+        if not isinstance(v, dict):
+            self.fail(path, f"expected an object {{...}}, got {_show(v)}")
+        return v
+
+    def keys(self, d, path, allowed, required=()):
+        for k in required:
+            if k not in d:
+                self.fail(f"{path}.{k}" if path else k, "missing required key")
+        for k in d:
+            if k not in allowed:
+                self.fail(f"{path}.{k}" if path else k,
+                          f"unknown key; valid keys here: {', '.join(sorted(allowed))}")
+
+    def number(self, v, path, lo=None, hi=None, lo_open=False, hi_open=False, integer=False):
+        what = "an integer" if integer else "a number"
+        rng = ""
+        if lo is not None:
+            rng += f" {'>' if lo_open else '>='} {lo:g}"
+        if hi is not None:
+            rng += f"{' and' if lo is not None else ''} {'<' if hi_open else '<='} {hi:g}"
+        if isinstance(v, _NonFinite):
+            self.fail(path, f"expected {what}{rng}, got {v.text} (only finite numbers are valid)")
+        if isinstance(v, bool) or not isinstance(v, (int, float)):
+            self.fail(path, f"expected {what}{rng}, got {_show(v)}")
+        if integer and not (isinstance(v, int) or float(v).is_integer()):
+            self.fail(path, f"expected {what}{rng}, got {_show(v)}")
+        if not math.isfinite(v):
+            self.fail(path, f"expected a finite number{rng}, got {_show(v)}")
+        bad = ((lo is not None and (v <= lo if lo_open else v < lo)) or
+               (hi is not None and (v >= hi if hi_open else v > hi)))
+        if bad:
+            self.fail(path, f"expected {what}{rng}, got {_show(v)}")
+        return int(v) if integer else float(v)
+
+    def vec(self, v, path, n=3, lo=None):
+        if not isinstance(v, list) or len(v) != n:
+            self.fail(path, f"expected a list of {n} numbers, got {_show(v)}")
+        return tuple(self.number(x, f"{path}[{i}]", lo=lo) for i, x in enumerate(v))
+
+    def direction(self, v, path):
+        d = self.vec(v, path)
+        if math.sqrt(sum(x * x for x in d)) < tol.MIN_DIRECTION_NORM:
+            self.fail(path, f"expected a non-zero vector, got {_show(v)}")
+        return d
+
+    def boolean(self, v, path):
+        # The coursework writes true/false; 0/1 are accepted as the same.
+        if isinstance(v, bool):
+            return v
+        if isinstance(v, int) and v in (0, 1):
+            return bool(v)
+        self.fail(path, f"expected true or false, got {_show(v)}")
+
+    def choice(self, v, path, choices):
+        if not isinstance(v, str) or v not in choices:
+            self.fail(path, f"expected one of {', '.join(map(repr, choices))}, got {_show(v)}")
+        return v
+
+    def string(self, v, path):
+        if not isinstance(v, str) or not v:
+            self.fail(path, f"expected a non-empty string, got {_show(v)}")
+        return v
+
+
+def _sub(a, b):
+    return tuple(x - y for x, y in zip(a, b))
+
+
+def _cross(a, b):
+    return (a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0])
+
+
+def _norm(a):
+    return math.sqrt(sum(x * x for x in a))
+
+
+def triangle_is_degenerate(v0, v1, v2):
+    """True if the triangle has (numerically) no area: collinear or repeated vertices."""
+    e1, e2 = _sub(v1, v0), _sub(v2, v0)
+    l1, l2 = _norm(e1), _norm(e2)
+    if l1 == 0 or l2 == 0:
+        return True
+    return _norm(_cross(e1, e2)) / (l1 * l2) < tol.MIN_TRIANGLE_AREA_REL
+
+
+def resolve_path(rel, scene_dir, root=PROJECT_ROOT):
+    """A path from a scene file: absolute as is; relative against the scene
+    file's folder first, then the project root. Returns the candidates tried
+    when none exists (first = the one reported)."""
+    if os.path.isabs(rel):
+        return rel, [rel]
+    tried = [os.path.normpath(os.path.join(scene_dir, rel)), os.path.normpath(os.path.join(root, rel))]
+    for p in tried:
+        if os.path.exists(p):
+            return p, tried
+    return None, tried
+
+
+def _material(r, m, path, scene_dir):
+    r.obj(m, path)
+    allowed = ("ka", "kd", "ks", "specularexponent", "diffusecolor", "specularcolor",
+               "isreflective", "reflectivity", "isrefractive", "refractiveindex", "texture")
+    r.keys(m, path, allowed)
+    d = MaterialDesc()
+    kw = {}
+    for k in ("ka", "kd", "ks"):
+        if k in m:
+            kw[k] = r.number(m[k], f"{path}.{k}", lo=0)
+    if "specularexponent" in m:
+        kw["specularexponent"] = r.number(m["specularexponent"], f"{path}.specularexponent", lo=0, hi=1e6)
+    for k in ("diffusecolor", "specularcolor"):
+        if k in m:
+            kw[k] = r.vec(m[k], f"{path}.{k}", lo=0)
+    for k in ("isreflective", "isrefractive"):
+        if k in m:
+            kw[k] = r.boolean(m[k], f"{path}.{k}")
+    if "reflectivity" in m:
+        kw["reflectivity"] = r.number(m["reflectivity"], f"{path}.reflectivity", lo=0, hi=1)
+    if "refractiveindex" in m:
+        kw["refractiveindex"] = r.number(m["refractiveindex"], f"{path}.refractiveindex",
+                                         lo=0, lo_open=True, hi=100)
+    if "texture" in m:
+        rel = r.string(m["texture"], f"{path}.texture")
+        found, tried = resolve_path(rel, scene_dir)
+        if found is None:
+            r.fail(f"{path}.texture", f"texture file not found: tried {', '.join(tried)}")
+        kw["texture"] = found
+    return MaterialDesc(**{**d.__dict__, **kw})
+
+
+def _shape(r, s, path, scene_dir):
+    r.obj(s, path)
+    if "type" not in s:
+        r.fail(f"{path}.type", f"missing required key; expected one of {', '.join(SHAPE_TYPES)}")
+    typ = r.choice(s["type"], f"{path}.type", SHAPE_TYPES)
+    geo = {"sphere": ("center", "radius"),
+           "cylinder": ("center", "axis", "radius", "height"),
+           "triangle": ("v0", "v1", "v2"),
+           "plane": ("v0", "v1", "v2", "v3"),
+           "trianglemesh": ("file",)}[typ]
+    optional = {"triangle": ("uv0", "uv1", "uv2"), "trianglemesh": ("transform",)}.get(typ, ())
+    r.keys(s, path, ("type", "material") + geo + optional, required=geo + ("material",))
+    p = {}
+    if typ == "sphere":
+        p["center"] = r.vec(s["center"], f"{path}.center")
+        p["radius"] = r.number(s["radius"], f"{path}.radius", lo=0, lo_open=True)
+    elif typ == "cylinder":
+        p["center"] = r.vec(s["center"], f"{path}.center")
+        a = r.direction(s["axis"], f"{path}.axis")
+        n = _norm(a)
+        p["axis"] = tuple(x / n for x in a)
+        p["radius"] = r.number(s["radius"], f"{path}.radius", lo=0, lo_open=True)
+        p["height"] = r.number(s["height"], f"{path}.height", lo=0, lo_open=True)
+    elif typ in ("triangle", "plane"):
+        for k in geo:
+            p[k] = r.vec(s[k], f"{path}.{k}")
+        tris = [("v0", "v1", "v2")] if typ == "triangle" else [("v0", "v1", "v2"), ("v0", "v2", "v3")]
+        for t in tris:
+            if triangle_is_degenerate(*(p[k] for k in t)):
+                r.fail(path, f"degenerate {typ}: vertices {', '.join(t)} are collinear or repeated")
+        if typ == "plane":
+            nrm = _cross(_sub(p["v1"], p["v0"]), _sub(p["v2"], p["v0"]))
+            size = max(_norm(_sub(p[k], p["v0"])) for k in ("v1", "v2", "v3"))
+            dist = abs(sum(a * b for a, b in zip(nrm, _sub(p["v3"], p["v0"])))) / _norm(nrm)
+            if dist > 1e-6 * size:
+                r.fail(f"{path}.v3", f"plane vertices are not coplanar (v3 is {dist:.3g} off "
+                                     f"the plane of v0, v1, v2)")
+            n2 = _cross(_sub(p["v2"], p["v0"]), _sub(p["v3"], p["v0"]))
+            if sum(a * b for a, b in zip(nrm, n2)) <= 0:
+                r.fail(path, "plane vertices must go around the quad (v0, v1, v2, v3 "
+                             "counter-clockwise seen from the front); this quad folds over")
+        for k, dflt in (("uv0", (0.0, 0.0)), ("uv1", (1.0, 0.0)), ("uv2", (0.0, 1.0))):
+            if typ == "triangle":
+                p[k] = r.vec(s[k], f"{path}.{k}", n=2) if k in s else dflt
+    elif typ == "trianglemesh":
+        rel = r.string(s["file"], f"{path}.file")
+        found, tried = resolve_path(rel, scene_dir)
+        if found is None:
+            r.fail(f"{path}.file", f"mesh file not found: tried {', '.join(tried)}")
+        p["file"] = found
+        p["transform"] = _transform(r, s.get("transform", {}), f"{path}.transform")
+    mat = _material(r, s["material"], f"{path}.material", scene_dir)
+    return ShapeDesc(type=typ, params=p, material=mat, path=path)
+
+
+def _transform(r, t, path):
+    r.obj(t, path)
+    r.keys(t, path, ("scale", "rotate", "translate"))
+    out = {"scale": (1.0, 1.0, 1.0), "rotate": (0.0, 0.0, 0.0), "translate": (0.0, 0.0, 0.0)}
+    if "scale" in t:
+        s = t["scale"]
+        if isinstance(s, list):
+            out["scale"] = r.vec(s, f"{path}.scale")
+        else:
+            v = r.number(s, f"{path}.scale")
+            out["scale"] = (v, v, v)
+        if any(abs(x) < tol.MIN_DIRECTION_NORM for x in out["scale"]):
+            r.fail(f"{path}.scale", f"scale must be non-zero, got {_show(t['scale'])}")
+    if "rotate" in t:
+        out["rotate"] = r.vec(t["rotate"], f"{path}.rotate")
+    if "translate" in t:
+        out["translate"] = r.vec(t["translate"], f"{path}.translate")
+    return out
+
+
+def _camera(r, c):
+    path = "camera"
+    r.obj(c, path)
+    req = ("width", "height", "position", "lookAt", "upVector", "fov")
+    r.keys(c, path, ("type", "exposure", "aperture", "focusdistance") + req, required=req)
+    typ = r.choice(c.get("type", "pinhole"), "camera.type", ("pinhole", "thinlens"))
+    w = r.number(c["width"], "camera.width", lo=1, hi=tol.MAX_RESOLUTION, integer=True)
+    h = r.number(c["height"], "camera.height", lo=1, hi=tol.MAX_RESOLUTION, integer=True)
+    if w * h > tol.MAX_PIXELS:
+        r.fail("camera.width", f"{w}x{h} pixels is more than the {tol.MAX_PIXELS} tracer accepts")
+    pos = r.vec(c["position"], "camera.position")
+    look = r.vec(c["lookAt"], "camera.lookAt")
+    fwd = _sub(look, pos)
+    if _norm(fwd) < tol.MIN_DIRECTION_NORM * max(1.0, _norm(pos)):
+        r.fail("camera.lookAt", "lookAt is a point to look at and must differ from camera.position")
+    up = r.direction(c["upVector"], "camera.upVector")
+    sine = _norm(_cross(fwd, up)) / (_norm(fwd) * _norm(up))
+    if sine < tol.MIN_PARALLEL_SINE:
+        r.fail("camera.upVector", "upVector is parallel to the view direction (lookAt - position)")
+    fov = r.number(c["fov"], "camera.fov", lo=0, hi=180, lo_open=True, hi_open=True)
+    kw = dict(type=typ, width=w, height=h, position=pos, look_at=look, up=up, fov=fov)
+    if "exposure" in c:
+        kw["exposure"] = r.number(c["exposure"], "camera.exposure", lo=0, lo_open=True)
+    if typ == "thinlens":
+        kw["aperture"] = r.number(c.get("aperture", 0.0), "camera.aperture", lo=0)
+        kw["focus_distance"] = r.number(c.get("focusdistance", _norm(fwd)), "camera.focusdistance",
+                                        lo=0, lo_open=True)
+    else:
+        for k in ("aperture", "focusdistance"):
+            if k in c:
+                r.fail(f"camera.{k}", 'only valid with "type": "thinlens"')
+    return CameraDesc(**kw)
+
+
+def _sampling(r, s):
+    r.obj(s, "sampling")
+    r.keys(s, "sampling", ("spp", "pattern", "seed"))
+    spp = r.number(s.get("spp", 1), "sampling.spp", lo=1, hi=65536, integer=True)
+    pattern = r.choice(s.get("pattern", "center" if spp == 1 else "stratified"),
+                       "sampling.pattern", PATTERNS)
+    if pattern == "center" and spp != 1:
+        r.fail("sampling.spp", 'pattern "center" takes exactly one sample per pixel')
+    seed = r.number(s.get("seed", 0), "sampling.seed", lo=0, hi=2**32 - 1, integer=True)
+    return SamplingDesc(spp=spp, pattern=pattern, seed=seed)
+
+
+def parse_scene_dict(data, file="<dict>", scene_dir=None):
+    """Validate an already-decoded scene (a dict as json.load returns it)."""
+    r = _Reader(file)
+    scene_dir = scene_dir or os.getcwd()
+    r.obj(data, "")
+    r.keys(data, "", ("nbounces", "rendermode", "camera", "scene", "sampling"),
+           required=("camera", "scene"))
+    nb = r.number(data.get("nbounces", 8), "nbounces", lo=0, hi=tol.MAX_NBOUNCES, integer=True)
+    mode = r.choice(data.get("rendermode", "phong"), "rendermode", RENDER_MODES)
+    cam = _camera(r, data["camera"])
+    samp = _sampling(r, data.get("sampling", {}))
+    sc = r.obj(data["scene"], "scene")
+    r.keys(sc, "scene", ("backgroundcolor", "lightsources", "shapes"))
+    bg = r.vec(sc.get("backgroundcolor", [0.0, 0.0, 0.0]), "scene.backgroundcolor", lo=0)
+    lights_js = sc.get("lightsources", [])
+    if not isinstance(lights_js, list):
+        r.fail("scene.lightsources", f"expected a list, got {_show(lights_js)}")
+    lights = []
+    for i, l in enumerate(lights_js):
+        p = f"scene.lightsources[{i}]"
+        r.obj(l, p)
+        r.keys(l, p, ("type", "position", "intensity"), required=("position", "intensity"))
+        r.choice(l.get("type", "pointlight"), f"{p}.type", ("pointlight",))
+        lights.append(LightDesc(position=r.vec(l["position"], f"{p}.position"),
+                                intensity=r.vec(l["intensity"], f"{p}.intensity", lo=0)))
+    shapes_js = sc.get("shapes", [])
+    if not isinstance(shapes_js, list):
+        r.fail("scene.shapes", f"expected a list, got {_show(shapes_js)}")
+    shapes = tuple(_shape(r, s, f"scene.shapes[{i}]", scene_dir) for i, s in enumerate(shapes_js))
+    return SceneDesc(file=str(file), nbounces=nb, rendermode=mode, camera=cam, sampling=samp,
+                     background=bg, lights=tuple(lights), shapes=shapes)
+
+
+def parse_scene_file(path):
+    """Read and validate a scene file. Raises SceneError on any problem."""
+    path = os.fspath(path)
+    try:
+        with open(path, "rb") as f:
+            raw = f.read()
+    except OSError as e:
+        raise SceneError(path, "", f"cannot read scene file: {e.strerror}") from None
+    try:
+        text = raw.decode("utf-8")
+    except UnicodeDecodeError as e:
+        raise SceneError(path, "", f"not UTF-8 text (byte {e.start})") from None
+    try:
+        data = json.loads(text, parse_constant=_NonFinite)
+    except json.JSONDecodeError as e:
+        raise SceneError(path, "", f"invalid JSON at line {e.lineno}, column {e.colno}: {e.msg}") from None
+    except RecursionError:
+        raise SceneError(path, "", "invalid JSON: nested too deeply") from None
+    return parse_scene_dict(data, file=path, scene_dir=os.path.dirname(os.path.abspath(path)))

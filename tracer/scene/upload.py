@@ -1,0 +1,110 @@
+"""Host tables -> Scene: Dr.Jit arrays (structure of arrays), all opaque.
+
+Every value the kernel reads (vertices, radii, materials, lights, camera)
+lives in an evaluated Dr.Jit array, never in a literal, so changing a value
+re-uses the compiled kernel. Empty tables are padded with one unused entry so
+that a kernel compiled with a feature forced on still finds its arrays.
+"""
+import numpy as np
+import drjit as dr
+
+from ..types import T
+from .build import MATERIAL_COLORS, MATERIAL_FLAGS, MATERIAL_SCALARS, HostScene, camera_frame
+from .features import Features
+
+
+def _pad(a, width):
+    a = np.asarray(a, dtype=np.float64).reshape(-1, width)
+    if len(a) == 0:
+        a = np.zeros((1, width))
+    return a
+
+
+def _float(a):
+    t = T()
+    x = t.Float(np.ascontiguousarray(np.asarray(a).reshape(-1), dtype=np.float64 if t.double else np.float32))
+    dr.make_opaque(x)
+    return x
+
+
+def _uint(a):
+    a = np.asarray(a).reshape(-1).astype(np.uint32)
+    if len(a) == 0:
+        a = np.zeros(1, np.uint32)
+    x = T().UInt32(a)
+    dr.make_opaque(x)
+    return x
+
+
+def _vec3(a):
+    a = _pad(a, 3)
+    x = T().Array3f(*(_float(a[:, i]) for i in range(3)))
+    dr.make_opaque(x)
+    return x
+
+
+class Camera:
+    """Camera parameters on the device (each a width-1 opaque array)."""
+
+    def __init__(self, desc):
+        self.desc = desc
+        self.width, self.height = desc.width, desc.height
+        self.set(desc.position, desc.look_at, desc.up, desc.fov, desc.exposure)
+
+    def set(self, position, look_at, up, fov, exposure):
+        self.position_h, self.look_at_h, self.up_h, self.fov_h, self.exposure_h = \
+            tuple(position), tuple(look_at), tuple(up), float(fov), float(exposure)
+        f, r, u, tan_half = camera_frame(position, look_at, up, fov)
+        self.origin = _vec3([position])
+        self.forward, self.right, self.up = _vec3([f]), _vec3([r]), _vec3([u])
+        self.tan_half = _float([tan_half])
+        self.exposure = _float([exposure])
+
+
+class Scene:
+    """A loaded scene: its description, features and device arrays.
+
+    Attributes are Dr.Jit arrays indexed by primitive, shape or light id.
+    ``tri_f`` packs each triangle as 12 floats (v0, v1, v2, 3 unused) so the
+    kernel reads it with three 4-wide gathers; ``sph_f`` is (center, radius),
+    ``cyl_f`` is (center, radius, axis, half height).
+    """
+
+    def __init__(self, host: HostScene):
+        t = T()
+        d = host.desc
+        self.desc, self.host = d, host
+        self.types = t
+        self.features = Features.of(d)
+        tv = host.tri_v.reshape(-1, 9)
+        self.tri_f = _float(np.concatenate([_pad(tv, 9), np.zeros((max(len(tv), 1), 3))], axis=1))
+        self.tri_uv = _float(_pad(host.tri_uv.reshape(-1, 6), 6))
+        self.tri_shape = _uint(host.tri_shape)
+        self.sph_f = _float(_pad(np.concatenate([host.sph_c, host.sph_r[:, None]], axis=1), 4))
+        self.sph_shape = _uint(host.sph_shape)
+        self.cyl_f = _float(_pad(np.concatenate([host.cyl_c, host.cyl_r[:, None], host.cyl_a,
+                                                 host.cyl_h[:, None]], axis=1), 8))
+        self.cyl_shape = _uint(host.cyl_shape)
+        self.n_prims = host.n_prims
+        if host.bvh is not None:
+            self.node_f = _float(host.bvh.node_f)
+            self.node_u = _uint(host.bvh.node_u)
+            self.prim_refs = _uint(host.prim_refs)
+        else:
+            self.node_f, self.node_u, self.prim_refs = _float(np.zeros(12)), _uint([]), _uint([])
+        self.n_shapes = len(d.shapes)
+        self.mat = {}
+        for k in MATERIAL_SCALARS + MATERIAL_FLAGS:
+            self.mat[k] = _float(_pad(host.materials[k], 1))
+        for k in MATERIAL_COLORS:
+            self.mat[k] = _vec3(host.materials[k])
+        self.n_lights = len(d.lights)
+        self.light_p = _vec3(host.light_p)
+        self.light_i = _vec3(host.light_i)
+        self.background = _vec3([d.background])
+        self.camera = Camera(d.camera)
+
+    def __repr__(self):
+        return (f"Scene({self.desc.file!r}: {self.n_shapes} shapes, {self.n_prims} primitives, "
+                f"{self.n_lights} lights, {self.desc.camera.width}x{self.desc.camera.height}, "
+                f"mode {self.desc.rendermode})")
