@@ -22,3 +22,8 @@ from .scene import Features, Scene, load_scene, scene_from_dict
 
 __all__ = ["SceneError", "TracerSetupError", "T", "set_variant", "Features", "Scene",
            "load_scene", "scene_from_dict"]
+
+from .image import Image
+from .render import render, render_aov
+
+__all__ += ["Image", "render", "render_aov"]

@@ -14,7 +14,10 @@ and visit the nearer one first without fetching them:
 
 A child with ``count == 0`` is the interior node ``offset``; one with
 ``count > 0`` is a leaf of the primitives ``prim_order[offset:offset+count]``.
-An unused child slot (a tree of a single leaf) has an empty (inverted) box.
+The root is always interior (the traversal starts by expanding node 0): a
+root with few primitives is still split in two, and a single primitive is
+referenced by both child slots. (An "empty" slot cannot be expressed by a
+box: the slab test accepts an inverted box as if it were ordered.)
 """
 from dataclasses import dataclass
 
@@ -69,7 +72,7 @@ def build_bvh(lo, hi, max_leaf=MAX_LEAF, n_bins=N_BINS):
     prims = np.arange(n)
     seg_node = np.array([0])
     seg_count = np.array([n])
-    if n <= max_leaf:
+    if n == 1:
         leaf[0] = (0, n)
         out_order.append(prims)
         seg_count = seg_count[:0]
@@ -166,10 +169,12 @@ def build_bvh(lo, hi, max_leaf=MAX_LEAF, n_bins=N_BINS):
 
 def _flatten(child, leaf, box_lo, box_hi, prim_order, levels):
     """BFS tree -> depth-first interior-node arrays with child boxes in parents."""
-    if 0 in leaf:   # the whole tree is one leaf: wrap it in a root with an empty second slot
-        node_f = np.concatenate([box_lo[0], box_hi[0], [np.inf] * 3, [-np.inf] * 3]).astype(np.float32)
+    if 0 in leaf:   # a single primitive: a root whose two slots hold the same leaf
+        box = np.concatenate([np.nextafter(box_lo[0].astype(np.float32), -np.inf),
+                              np.nextafter(box_hi[0].astype(np.float32), np.inf)])
+        node_f = np.concatenate([box, box]).astype(np.float32)
         s, c = leaf[0]
-        node_u = np.array([s, c, 0, 0], dtype=np.uint32)
+        node_u = np.array([s, c, s, c], dtype=np.uint32)
         return BVH(node_f, node_u, prim_order, depth=1, n_leaves=1)
 
     interior = []                     # BFS ids in depth-first preorder

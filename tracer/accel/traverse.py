@@ -82,17 +82,15 @@ def intersect_primitive(scene, features, ray, ref, tmax, active):
     if len(tests) == 1:
         return tests[0][1](idx, tmax, active)
 
-    def miss(idx, tmax, active):
-        z = dr.zeros(t.Float, dr.width(tmax))
-        return dr.zeros(t.Bool, dr.width(tmax)), z, z, z
-
-    result = miss
-    for k, fn in reversed(tests):          # if kind == k0: ... elif kind == k1: ... else: miss
-        def branch(idx, tmax, active, _fn=fn, _k=k, _else=result):
-            return dr.if_stmt(args=(idx, tmax, active), cond=(ref >> TYPE_SHIFT) == _k,
-                              true_fn=_fn, false_fn=_else)
-        result = branch
-    return result(idx, tmax, active)
+    # One symbolic `if` per type, in sequence (nesting them inside each
+    # other's false branch made LLVM reject the module inside nested loops).
+    z = dr.zeros(t.Float, dr.width(tmax))
+    res = (dr.zeros(t.Bool, dr.width(tmax)), z, z, z)
+    for k, fn in tests:
+        res = dr.if_stmt(args=(idx, tmax, active) + res, cond=kind == k,
+                         true_fn=lambda i, tm, a, *_r, _fn=fn: _fn(i, tm, a),
+                         false_fn=lambda i, tm, a, *r: r)
+    return res
 
 
 def _box_test(lo, hi, o, inv_d, tmax):

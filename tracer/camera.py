@@ -1,0 +1,22 @@
+"""Camera rays (SCENE_FORMAT.md conventions).
+
+Pixel (col i, row j), row 0 at the top, with sample offset (u, v) in the
+pixel, looks along ``f + x right + y up`` where
+``x = (2(i+u)/W - 1) tan(fov/2) W/H`` and ``y = (1 - 2(j+v)/H) tan(fov/2)``.
+"""
+import drjit as dr
+
+from .types import T
+
+
+def pinhole_rays(camera, i, j, u, v):
+    """Rays through pixels (i, j) (UInt32) at offsets (u, v) in [0, 1)^2 (Float).
+
+    Returns (o : Array3f, d : Array3f unit)."""
+    t = T()
+    W, H = camera.width, camera.height
+    x = (2.0 * (t.Float(i) + u) / W - 1.0) * camera.tan_half * (W / H)
+    y = (1.0 - 2.0 * (t.Float(j) + v) / H) * camera.tan_half
+    d = dr.normalize(camera.forward + x * camera.right + y * camera.up)
+    o = camera.origin + dr.zeros(t.Array3f, dr.width(d))
+    return o, d

@@ -1,0 +1,1 @@
+"""Integrators: Whitted ray tree (radiance) and primary-hit AOVs."""

@@ -1,0 +1,141 @@
+"""Per-hit work shared by every integrator: local shading at a hit and the
+reflected and refracted children's directions and weights (SCENE_FORMAT.md,
+"Shading"). Keeping it in one function means the ray-tree loop and any other
+loop over the same tree can never disagree."""
+import math
+
+import drjit as dr
+
+from .. import tolerances as tol
+from ..accel.traverse import any_hit
+from ..geometry.offset import offset_ray_origin
+from ..types import T
+
+
+class Material:
+    """Material values of each lane's hit, gathered by material id (= shape id)."""
+
+    def __init__(self, scene, features, mat_id, active):
+        t = T()
+        g = lambda k: dr.gather(t.Float, scene.mat[k], mat_id, active)
+        self.ka, self.kd, self.ks = g("ka"), g("kd"), g("ks")
+        self.exponent = g("specularexponent")
+        self.diffuse = dr.gather(t.Array3f, scene.mat["diffusecolor"], mat_id, active)
+        self.specular = dr.gather(t.Array3f, scene.mat["specularcolor"], mat_id, active)
+        self.reflectivity = g("reflectivity")
+        self.eta = g("refractiveindex")
+        n = dr.width(mat_id)
+        self.refractive = (g("isrefractive") > 0.5) if features.refraction else dr.zeros(t.Bool, n)
+        self.reflective = ((g("isreflective") > 0.5) & ~self.refractive) if features.reflection \
+            else dr.zeros(t.Bool, n)
+
+
+def fresnel_dielectric(cos_i, eta):
+    """Unpolarised Fresnel reflectance of a smooth dielectric interface.
+
+    cos_i : cosine of the incident angle (>= 0); eta : eta_t / eta_i.
+    Returns (F, cos_t): F = 1 under total internal reflection (cos_t = 0 there).
+    """
+    sin2_t = (1.0 - cos_i * cos_i) / (eta * eta)
+    tir = sin2_t >= 1.0
+    cos_t = dr.sqrt(dr.maximum(0.0, 1.0 - sin2_t))
+    rs = (cos_i - eta * cos_t) / (cos_i + eta * cos_t)
+    rp = (eta * cos_i - cos_t) / (eta * cos_i + cos_t)
+    F = 0.5 * (rs * rs + rp * rp)
+    return dr.select(tir, 1.0, F), dr.select(tir, 0.0, cos_t)
+
+
+def reflect(d, n):
+    """Mirror direction of d about n."""
+    return d - 2.0 * dr.dot(d, n) * n
+
+
+def refract(d, n, eta, cos_i, cos_t):
+    """Refracted direction of unit d through the interface with normal n facing
+    against d, eta = eta_t / eta_i (cos_t from fresnel_dielectric)."""
+    return dr.normalize(d / eta + (cos_i / eta - cos_t) * n)
+
+
+@dr.syntax
+def _light_sum(scene, features, p, p_out, nf, v, kd_cd, ks_cs, exponent, active):
+    """Sum over point lights of the diffuse and specular terms, with shadow rays."""
+    t = T()
+    n = dr.width(p)
+    D = dr.zeros(t.Array3f, n)               # diffuse sum
+    S = dr.zeros(t.Array3f, n)               # specular (Blinn-Phong) sum
+    li = dr.zeros(t.UInt32, n)               # light index
+    physical = features.mode == "physical"
+    specular = features.specular and not physical
+    while dr.hint(li < scene.n_lights, label="tracer_lights"):
+        lp = dr.gather(t.Array3f, scene.light_p, li)
+        I = dr.gather(t.Array3f, scene.light_i, li)
+        to_l = lp - p
+        dist = dr.norm(to_l)
+        l = to_l / dist
+        ndl = dr.dot(nf, l)
+        lit = active & (ndl > 0)
+        lit &= ~any_hit(scene, features, p_out, l, dist * tol.SHADOW_T_SCALE, lit)
+        if lit:
+            if dr.hint(physical, mode="scalar"):
+                D += I * kd_cd * (ndl / (dist * dist * math.pi))
+            else:
+                D += I * kd_cd * ndl
+            if dr.hint(specular, mode="scalar"):
+                h = dr.normalize(l + v)
+                S += I * ks_cs * dr.power(dr.maximum(dr.dot(nf, h), 0.0), exponent)
+        li += 1
+    return D, S
+
+
+class HitShading:
+    """Result of shade_hit. contrib : radiance added at this hit (before the
+    ray's weight); kr/kt : weights of the reflected/refracted child (0 where
+    none); o_r, d_r, o_t, d_t : their origins and directions."""
+
+
+def shade_hit(scene, features, si, d, active):
+    """Local shading and children of the hits `si` of rays with direction `d`."""
+    t = T()
+    n = dr.width(d)
+    mat = Material(scene, features, dr.maximum(si.shape, 0), active)
+    front = dr.dot(d, si.n) < 0
+    nf = dr.select(front, si.n, -si.n)       # normal facing the incoming ray
+    v = -d
+    p_out = offset_ray_origin(si.p, nf)      # origin on the viewer's side
+    cd = mat.diffuse
+    res = HitShading()
+    if features.mode == "physical":
+        ambient = dr.zeros(t.Array3f, n)
+    else:
+        ambient = mat.ka * cd
+    if features.shadows:
+        D, S = _light_sum(scene, features, si.p, p_out, nf, v, mat.kd * cd, mat.ks * mat.specular,
+                          mat.exponent, active)
+    else:
+        D = S = dr.zeros(t.Array3f, n)
+    local = ambient + D + S
+    zero = dr.zeros(t.Float, n)
+    res.kr = zero
+    res.kt = zero
+    res.o_r = res.o_t = p_out
+    res.d_r = res.d_t = d
+    contrib = local
+    if features.reflection or features.refraction:
+        res.d_r = reflect(d, nf)
+    if features.reflection:
+        r = dr.select(mat.reflective, mat.reflectivity, 0.0)
+        contrib = dr.select(mat.reflective, (1.0 - r) * local, contrib)
+        res.kr = r
+    if features.refraction:
+        # Geometric orientation: entering when the ray meets the outward normal.
+        eta = dr.select(front, mat.eta, dr.rcp(mat.eta))      # eta_t / eta_i
+        cos_i = dr.dot(v, nf)
+        F, cos_t = fresnel_dielectric(cos_i, eta)
+        refr = mat.refractive
+        contrib = dr.select(refr, S if features.mode != "physical" else zero, contrib)
+        res.kr = dr.select(refr, F, res.kr)
+        res.kt = dr.select(refr, 1.0 - F, 0.0)
+        res.o_t = offset_ray_origin(si.p, -nf)
+        res.d_t = refract(d, nf, eta, cos_i, cos_t)
+    res.contrib = contrib
+    return res
