@@ -27,3 +27,7 @@ from .image import Image
 from .render import render, render_aov
 
 __all__ += ["Image", "render", "render_aov"]
+
+from .params import SceneParameters, traverse
+
+__all__ += ["SceneParameters", "traverse"]

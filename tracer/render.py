@@ -42,12 +42,15 @@ class KernelStats:
                              for k in h if not k["cache_hit"]) / 1000.0
         self.execute_s = sum(k.get("execution_time", 0) for k in h) / 1000.0
         self.op_count = max((k.get("operation_count", 0) for k in h), default=0)
+        self.hashes = [k["hash"] for k in h]
+        self.history = h
         return False
 
     def as_dict(self):
         return {"kernels_compiled": self.compiled, "kernel_cache_hits": self.cache_hits,
                 "compile_seconds": self.compile_s, "execute_seconds": self.execute_s,
-                "wall_seconds": self.wall, "max_kernel_ops": self.op_count}
+                "wall_seconds": self.wall, "max_kernel_ops": self.op_count,
+                "kernel_hashes": self.hashes}
 
 
 def _pixel_grid(camera, first, count):
@@ -126,7 +129,9 @@ def render(scene, spp=None, seed=None, pattern=None, features=None, progress=Fal
         dr.eval(tensor)
     stats = {"features": feats.names(), "mode": feats.mode, "spp": spp, "pattern": pattern,
              "seed": seed, "width": cam.width, "height": cam.height, **ks.as_dict()}
-    return Image(tensor, feats.mode, cam.exposure_h, stats)
+    img = Image(tensor, feats.mode, cam.exposure_h, stats)
+    img.kernel_history = ks.history     # Dr.Jit's records (with IR) of this render's kernels
+    return img
 
 
 def _passes(spp, progress):

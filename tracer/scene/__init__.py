@@ -6,11 +6,15 @@ from .build import build_host_scene
 from .upload import Scene
 
 
-def load_scene(path):
-    """Load, validate and upload a scene file. Raises tracer.SceneError on bad input."""
+def load_scene(path, **overrides):
+    """Load, validate and upload a scene file. Raises tracer.SceneError on bad input.
+
+    overrides : width, height (camera), rendermode, nbounces, validated like
+    the file's own values (e.g. ``load_scene(p, width=64, height=48)``).
+    """
     from ..llvm import check_llvm
     check_llvm()
-    return Scene(build_host_scene(parse_scene_file(path)))
+    return Scene(build_host_scene(parse_scene_file(path, overrides)))
 
 
 def scene_from_dict(data, file="<dict>", scene_dir=None):

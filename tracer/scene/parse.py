@@ -75,7 +75,11 @@ class _Reader:
             self.fail(path, f"expected {what}{rng}, got {_show(v)}")
         if integer and not (isinstance(v, int) or float(v).is_integer()):
             self.fail(path, f"expected {what}{rng}, got {_show(v)}")
-        if not math.isfinite(v):
+        try:
+            finite = math.isfinite(v)
+        except OverflowError:          # an int too large for a float
+            finite = False
+        if not finite:
             self.fail(path, f"expected a finite number{rng}, got {_show(v)}")
         bad = ((lo is not None and (v <= lo if lo_open else v < lo)) or
                (hi is not None and (v >= hi if hi_open else v > hi)))
@@ -333,7 +337,22 @@ def parse_scene_dict(data, file="<dict>", scene_dir=None):
                      background=bg, lights=tuple(lights), shapes=shapes)
 
 
-def parse_scene_file(path):
+def apply_overrides(data, overrides, file):
+    """Put width/height/rendermode/nbounces overrides into a decoded scene dict."""
+    allowed = {"width": ("camera", "width"), "height": ("camera", "height"),
+               "rendermode": (None, "rendermode"), "nbounces": (None, "nbounces")}
+    for k, v in overrides.items():
+        if k not in allowed:
+            raise TypeError(f"unknown scene override {k!r}; valid: {', '.join(allowed)}")
+        sect, key = allowed[k]
+        if sect is None:
+            data[key] = v
+        elif isinstance(data.get(sect), dict):
+            data[sect][key] = v
+    return data
+
+
+def parse_scene_file(path, overrides=None):
     """Read and validate a scene file. Raises SceneError on any problem."""
     path = os.fspath(path)
     try:
@@ -351,4 +370,6 @@ def parse_scene_file(path):
         raise SceneError(path, "", f"invalid JSON at line {e.lineno}, column {e.colno}: {e.msg}") from None
     except RecursionError:
         raise SceneError(path, "", "invalid JSON: nested too deeply") from None
+    if overrides and isinstance(data, dict):
+        apply_overrides(data, overrides, path)
     return parse_scene_dict(data, file=path, scene_dir=os.path.dirname(os.path.abspath(path)))

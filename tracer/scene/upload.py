@@ -22,7 +22,13 @@ def _pad(a, width):
 
 def _float(a):
     t = T()
-    x = t.Float(np.ascontiguousarray(np.asarray(a).reshape(-1), dtype=np.float64 if t.double else np.float32))
+    a = np.asarray(a, dtype=np.float64).reshape(-1)
+    if len(a) == 1:
+        # Width-1 arrays made from numpy buffers were loaded with a varying
+        # alignment annotation (align 1 vs 4), which changed the kernel hash
+        # and recompiled on a value change; dr.opaque allocates them itself.
+        return dr.opaque(t.Float, float(a[0]))
+    x = t.Float(np.ascontiguousarray(a, dtype=np.float64 if t.double else np.float32))
     dr.make_opaque(x)
     return x
 

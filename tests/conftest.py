@@ -1,0 +1,42 @@
+import os
+
+import numpy as np
+import pytest
+
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+SCENES = os.path.join(ROOT, "scenes")
+REAL = os.path.normpath(os.path.join(ROOT, "..", "shared", "real-assets"))
+COURSEWORK = os.path.join(REAL, "coursework-scenes")
+
+
+def real_asset(*parts):
+    """Path of a file in ../shared/real-assets, skipping the test when absent."""
+    p = os.path.join(REAL, *parts)
+    if not os.path.exists(p):
+        pytest.skip(f"real asset not present: {p}")
+    return p
+
+
+@pytest.fixture
+def rng():
+    return np.random.default_rng(12345)
+
+
+def mat(color=(0.8, 0.5, 0.5), **kw):
+    m = {"ks": 0.1, "kd": 0.9, "specularexponent": 20, "diffusecolor": list(color),
+         "specularcolor": [1.0, 1.0, 1.0], "isreflective": False, "reflectivity": 1.0,
+         "isrefractive": False, "refractiveindex": 1.0}
+    m.update(kw)
+    return m
+
+
+def scene_dict(shapes, lights=None, mode="phong", width=31, height=31, position=(0, 0, -3),
+               look_at=(0, 0, 0), fov=40.0, nbounces=8, background=(0.0, 0.0, 0.0)):
+    return {"nbounces": nbounces, "rendermode": mode,
+            "camera": {"type": "pinhole", "width": width, "height": height,
+                       "position": list(position), "lookAt": list(look_at),
+                       "upVector": [0, 1, 0], "fov": fov, "exposure": 1.0},
+            "scene": {"backgroundcolor": list(background),
+                      "lightsources": lights if lights is not None else
+                      [{"type": "pointlight", "position": [1, 2, -2], "intensity": [1, 1, 1]}],
+                      "shapes": shapes}}

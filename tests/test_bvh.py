@@ -1,0 +1,112 @@
+"""BVH build and traversal against the brute-force oracle."""
+import numpy as np
+import pytest
+
+import tracer
+from tracer.accel.brute import brute_force_intersect
+from tracer.accel.bvh import build_bvh
+from tracer.accel.traverse import any_hit, closest_hit
+from tracer.geometry import INDEX_MASK, TYPE_SHIFT
+
+from conftest import mat, scene_dict
+
+
+def random_scene(rng, n_sph=25, n_cyl=15, n_tri=150, n_quad=10):
+    shapes = []
+    for _ in range(n_sph):
+        shapes.append({"type": "sphere", "center": rng.uniform(-2, 2, 3).tolist(),
+                       "radius": float(rng.uniform(0.05, 0.4)), "material": mat()})
+    for _ in range(n_cyl):
+        shapes.append({"type": "cylinder", "center": rng.uniform(-2, 2, 3).tolist(),
+                       "axis": rng.normal(size=3).tolist(), "radius": float(rng.uniform(0.05, 0.3)),
+                       "height": float(rng.uniform(0.05, 0.5)), "material": mat()})
+    for _ in range(n_tri):
+        c = rng.uniform(-2, 2, 3)
+        v = c + rng.normal(scale=0.3, size=(3, 3))
+        shapes.append({"type": "triangle", "v0": v[0].tolist(), "v1": v[1].tolist(),
+                       "v2": v[2].tolist(), "material": mat()})
+    for _ in range(n_quad):
+        c = rng.uniform(-2, 2, 3)
+        a, b = rng.normal(scale=0.4, size=3), rng.normal(scale=0.4, size=3)
+        shapes.append({"type": "plane", "v0": (c - a - b).tolist(), "v1": (c + a - b).tolist(),
+                       "v2": (c + a + b).tolist(), "v3": (c - a + b).tolist(), "material": mat()})
+    order = rng.permutation(len(shapes))
+    return tracer.scene_from_dict(scene_dict([shapes[i] for i in order]))
+
+
+def random_rays(rng, n):
+    t = tracer.T()
+    o = rng.uniform(-2.5, 2.5, (n, 3)).astype(np.float32)
+    d = rng.normal(size=(n, 3))
+    d = (d / np.linalg.norm(d, axis=1)[:, None]).astype(np.float32)
+    return (t.Array3f(*(t.Float(o[:, k]) for k in range(3))),
+            t.Array3f(*(t.Float(d[:, k]) for k in range(3))))
+
+
+def shape_of(scene, ref):
+    h = scene.host
+    ref = ref.astype(np.int64)
+    kind, idx = ref >> TYPE_SHIFT, ref & INDEX_MASK
+    out = np.full(len(ref), -1)
+    for k, table in ((0, h.tri_shape), (1, h.sph_shape), (2, h.cyl_shape)):
+        m = (kind == k) & (ref != 0xFFFFFFFF)
+        out[m] = table[idx[m]]
+    return out
+
+
+@pytest.mark.parametrize("seed", [1, 2])
+def test01_bvh_equals_brute_force_on_random_rays(seed):
+    rng = np.random.default_rng(seed)
+    scene = random_scene(rng)
+    o, d = random_rays(rng, 60_000)                      # 2 seeds: 120k rays in all
+    a = closest_hit(scene, scene.features, o, d)
+    b = brute_force_intersect(scene, o, d)
+    ta, tb = a.t.numpy(), b.t.numpy()
+    sa, sb = shape_of(scene, a.prim_ref.numpy()), shape_of(scene, b.prim_ref.numpy())
+    assert np.isfinite(ta).sum() > 10_000                 # the rays do hit things
+    np.testing.assert_array_equal(np.isfinite(ta), np.isfinite(tb))
+    np.testing.assert_array_equal(sa, sb)
+    hit = np.isfinite(tb)
+    assert np.max(np.abs(ta[hit] - tb[hit]) / tb[hit]) <= 1e-6
+
+
+def test02_any_hit_agrees_with_closest_hit_distance(rng):
+    scene = random_scene(rng, n_tri=60)
+    o, d = random_rays(rng, 20_000)
+    t = tracer.T()
+    tb = brute_force_intersect(scene, o, d).t.numpy()
+    for tmax in (0.3, 1.0, 3.0):
+        occluded = any_hit(scene, scene.features, o, d, t.Float(np.full(len(tb), tmax, np.float32)))
+        np.testing.assert_array_equal(occluded.numpy(), tb < tmax)
+
+
+def test03_build_covers_every_primitive_once_and_boxes_contain_children(rng):
+    lo = rng.uniform(-1, 1, (5000, 3))
+    hi = lo + rng.uniform(0, 0.1, (5000, 3))
+    b = build_bvh(lo, hi)
+    assert sorted(b.prim_order.tolist()) == list(range(5000))
+    nf = b.node_f.reshape(-1, 12)
+    nu = b.node_u.reshape(-1, 4)
+
+    def prims_under(off, cnt):
+        if cnt:
+            return b.prim_order[off:off + cnt]
+        return np.concatenate([prims_under(nu[off, 0], nu[off, 1]), prims_under(nu[off, 2], nu[off, 3])])
+
+    for node in rng.choice(b.n_nodes, 50, replace=False):
+        for k in range(2):
+            p = prims_under(nu[node, 2 * k], nu[node, 2 * k + 1])
+            assert np.all(lo[p] >= nf[node, 6 * k:6 * k + 3] - 1e-7)
+            assert np.all(hi[p] <= nf[node, 6 * k + 3:6 * k + 6] + 1e-7)
+    leaf_sizes = [c for i in range(b.n_nodes) for c in (nu[i, 1], nu[i, 3]) if c]
+    assert max(leaf_sizes) <= 4
+
+
+def test04_single_primitive_and_identical_centroids():
+    b = build_bvh(np.zeros((1, 3)), np.ones((1, 3)))
+    assert b.n_nodes == 1 and list(b.prim_order) == [0]
+    # 100 identical boxes: no SAH plane exists; the build must still terminate with small leaves.
+    b = build_bvh(np.zeros((100, 3)), np.ones((100, 3)))
+    assert sorted(b.prim_order.tolist()) == list(range(100))
+    nu = b.node_u.reshape(-1, 4)
+    assert max(c for i in range(b.n_nodes) for c in (nu[i, 1], nu[i, 3])) <= 4

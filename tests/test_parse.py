@@ -1,0 +1,171 @@
+"""Scene loading: every coursework scene loads; every malformed input raises a
+SceneError naming the file and the JSON path of the field."""
+import copy
+import json
+import os
+
+import pytest
+
+import tracer
+from tracer import SceneError
+
+from conftest import COURSEWORK, mat, real_asset, scene_dict
+
+
+@pytest.mark.parametrize("name", ["simple_phong.json", "mirror_image.json", "scene.json"])
+def test01_coursework_scenes_load_unchanged(name):
+    s = tracer.load_scene(real_asset("coursework-scenes", name))
+    raw = json.load(open(os.path.join(COURSEWORK, name)))
+    assert s.n_shapes == len(raw["scene"]["shapes"])
+    assert s.desc.rendermode == raw["rendermode"]
+    assert (s.desc.camera.width, s.desc.camera.height) == (1200, 800)
+    assert s.n_lights == len(raw["scene"]["lightsources"])
+
+
+def base():
+    return scene_dict([
+        {"type": "sphere", "center": [0, 0, 0], "radius": 0.5, "material": mat()},
+        {"type": "cylinder", "center": [1, 0, 0], "axis": [0, 1, 0], "radius": 0.2, "height": 0.3,
+         "material": mat()},
+        {"type": "triangle", "v0": [0, 0, 1], "v1": [1, 0, 1], "v2": [0, 1, 1], "material": mat()},
+        {"type": "plane", "v0": [-1, -1, 2], "v1": [1, -1, 2], "v2": [1, 1, 2], "v3": [-1, 1, 2],
+         "material": mat()},
+    ])
+
+
+def edit(fn):
+    d = copy.deepcopy(base())
+    fn(d)
+    return d
+
+
+def setp(path, value):
+    def f(d):
+        keys = path.split("/")
+        for k in keys[:-1]:
+            d = d[int(k)] if k.isdigit() else d[k]
+        last = keys[-1]
+        if value is DELETE:
+            del d[last]
+        else:
+            d[int(last) if last.isdigit() else last] = value
+    return f
+
+
+DELETE = object()
+
+# (name, edit, expected JSON path in the message, a word of the explanation)
+CASES = [
+    ("missing camera", setp("camera", DELETE), "camera", "missing"),
+    ("missing width", setp("camera/width", DELETE), "camera.width", "missing"),
+    ("width wrong type", setp("camera/width", "800"), "camera.width", "integer"),
+    ("zero resolution", setp("camera/height", 0), "camera.height", ">= 1"),
+    ("huge resolution", setp("camera/width", 10 ** 6), "camera.width", "<= 16384"),
+    ("fractional width", setp("camera/width", 10.5), "camera.width", "integer"),
+    ("fov zero", setp("camera/fov", 0), "camera.fov", "> 0"),
+    ("fov 180", setp("camera/fov", 180), "camera.fov", "< 180"),
+    ("zero up vector", setp("camera/upVector", [0, 0, 0]), "camera.upVector", "non-zero"),
+    ("up parallel to view", setp("camera/upVector", [0, 0, 1]), "camera.upVector", "parallel"),
+    ("lookAt equals position", setp("camera/lookAt", [0, 0, -3]), "camera.lookAt", "differ"),
+    ("vector of 2", setp("camera/position", [0, 0]), "camera.position", "list of 3"),
+    ("unknown camera type", setp("camera/type", "fisheye"), "camera.type", "pinhole"),
+    ("negative radius", setp("scene/shapes/0/radius", -1), "scene.shapes[0].radius", "> 0"),
+    ("zero radius", setp("scene/shapes/0/radius", 0), "scene.shapes[0].radius", "> 0"),
+    ("zero-length axis", setp("scene/shapes/1/axis", [0, 0, 0]), "scene.shapes[1].axis", "non-zero"),
+    ("zero height", setp("scene/shapes/1/height", 0.0), "scene.shapes[1].height", "> 0"),
+    ("unknown shape type", setp("scene/shapes/0/type", "torus"), "scene.shapes[0].type", "sphere"),
+    ("missing shape type", setp("scene/shapes/0/type", DELETE), "scene.shapes[0].type", "missing"),
+    ("degenerate triangle", setp("scene/shapes/2/v2", [2, 0, 1]), "scene.shapes[2]", "degenerate"),
+    ("repeated vertex", setp("scene/shapes/2/v1", [0, 0, 1]), "scene.shapes[2]", "degenerate"),
+    ("non-planar quad", setp("scene/shapes/3/v3", [-1, 1, 2.5]), "scene.shapes[3].v3", "coplanar"),
+    ("bow-tie quad", setp("scene/shapes/3/v3", [1, 1, 2]), "scene.shapes[3]", "degenerate"),
+    ("negative kd", setp("scene/shapes/0/material/kd", -0.1), "scene.shapes[0].material.kd", ">= 0"),
+    ("string kd", setp("scene/shapes/0/material/kd", "abc"), "scene.shapes[0].material.kd", '"abc"'),
+    ("reflectivity > 1", setp("scene/shapes/0/material/reflectivity", 2),
+     "scene.shapes[0].material.reflectivity", "<= 1"),
+    ("zero refractive index", setp("scene/shapes/0/material/refractiveindex", 0),
+     "scene.shapes[0].material.refractiveindex", "> 0"),
+    ("bool as string", setp("scene/shapes/0/material/isreflective", "yes"),
+     "scene.shapes[0].material.isreflective", "true or false"),
+    ("typo in material key", setp("scene/shapes/0/material/diffusecolour", [1, 0, 0]),
+     "scene.shapes[0].material.diffusecolour", "unknown key"),
+    ("missing material", setp("scene/shapes/0/material", DELETE), "scene.shapes[0].material", "missing"),
+    ("negative colour", setp("scene/shapes/0/material/diffusecolor", [1, -1, 0]),
+     "scene.shapes[0].material.diffusecolor[1]", ">= 0"),
+    ("negative intensity", setp("scene/lightsources/0/intensity", [1, 1, -1]),
+     "scene.lightsources[0].intensity[2]", ">= 0"),
+    ("unknown light type", setp("scene/lightsources/0/type", "spotlight"),
+     "scene.lightsources[0].type", "pointlight"),
+    ("shapes not a list", setp("scene/shapes", {}), "scene.shapes", "list"),
+    ("negative nbounces", setp("nbounces", -1), "nbounces", ">= 0"),
+    ("unknown rendermode", setp("rendermode", "toon"), "rendermode", "phong"),
+    ("boolean number", setp("camera/fov", True), "camera.fov", "number"),
+    ("missing texture file", setp("scene/shapes/0/material/texture", "nope.png"),
+     "scene.shapes[0].material.texture", "not found"),
+    ("bad sampling pattern", setp("sampling", {"pattern": "sobol"}), "sampling.pattern", "stratified"),
+    ("aperture on pinhole", setp("camera/aperture", 0.1), "camera.aperture", "thinlens"),
+]
+
+
+@pytest.mark.parametrize("name,fn,path,word", CASES, ids=[c[0] for c in CASES])
+def test02_malformed_field_names_file_and_path(tmp_path, name, fn, path, word):
+    f = tmp_path / "bad.json"
+    f.write_text(json.dumps(edit(fn)))
+    with pytest.raises(SceneError) as e:
+        tracer.load_scene(f)
+    msg = str(e.value)
+    assert msg.startswith(str(f) + ": "), msg
+    assert f": {path}: " in msg, msg
+    assert word in msg, msg
+    assert e.value.path == path
+
+
+@pytest.mark.parametrize("text,word", [
+    ('{"camera": ', "invalid JSON at line 1"),
+    ('{"nbounces": 8,}', "invalid JSON"),
+    ("", "invalid JSON"),
+    ("\xff\xfe", "not UTF-8"),
+])
+def test03_unparsable_file(tmp_path, text, word):
+    f = tmp_path / "bad.json"
+    f.write_bytes(text.encode("latin-1"))
+    with pytest.raises(SceneError, match=word):
+        tracer.load_scene(f)
+
+
+@pytest.mark.parametrize("literal", ["NaN", "Infinity", "-Infinity", "1e400"])
+def test04_non_finite_numbers_are_rejected_with_their_path(tmp_path, literal):
+    text = json.dumps(base()).replace('"radius": 0.5', f'"radius": {literal}')
+    f = tmp_path / "nan.json"
+    f.write_text(text)
+    with pytest.raises(SceneError) as e:
+        tracer.load_scene(f)
+    assert e.value.path == "scene.shapes[0].radius"
+    assert "finite" in str(e.value) or "> 0" in str(e.value)
+
+
+def test05_missing_file_and_top_level_not_object(tmp_path):
+    with pytest.raises(SceneError, match="cannot read scene file"):
+        tracer.load_scene(tmp_path / "absent.json")
+    f = tmp_path / "list.json"
+    f.write_text("[1, 2]")
+    with pytest.raises(SceneError, match="expected an object"):
+        tracer.load_scene(f)
+
+
+def test06_huge_integer_does_not_crash(tmp_path):
+    f = tmp_path / "big.json"
+    f.write_text(json.dumps(base()).replace('"radius": 0.5', '"radius": 1' + "0" * 400))
+    with pytest.raises(SceneError) as e:
+        tracer.load_scene(f)
+    assert e.value.path == "scene.shapes[0].radius"
+
+
+def test07_defaults_and_overrides():
+    d = base()
+    del d["nbounces"]
+    del d["rendermode"]
+    s = tracer.scene_from_dict(d)
+    assert s.desc.nbounces == 8 and s.desc.rendermode == "phong"
+    assert s.desc.shapes[0].material.ka == 0.1   # SCENE_FORMAT.md default
+    assert s.host.cyl_a.shape == (1, 3)

@@ -1,0 +1,53 @@
+"""Command line: ``tracer render SCENE -o OUT [--spp N] [--width W --height H] [--mode M]``."""
+import argparse
+import sys
+import time
+
+
+def _render(args):
+    import tracer
+    from tracer.scene import load_scene
+    overrides = {k: v for k, v in (("width", args.width), ("height", args.height),
+                                   ("rendermode", args.mode), ("nbounces", args.nbounces))
+                 if v is not None}
+    t0 = time.perf_counter()
+    scene = load_scene(args.scene, **overrides)
+    t_load = time.perf_counter() - t0
+    print(f"loaded {scene} in {t_load:.3f} s (BVH build {scene.host.bvh_seconds:.3f} s)")
+    img = tracer.render(scene, spp=args.spp, seed=args.seed, progress=not args.quiet)
+    out = img.save(args.output)
+    s = img.stats
+    print(f"rendered {s['width']}x{s['height']} at {s['spp']} spp ({s['pattern']}), "
+          f"mode {s['mode']}, features: {', '.join(s['features']) or 'none'}")
+    print(f"kernels: {s['kernels_compiled']} compiled, {s['kernel_cache_hits']} cache hits; "
+          f"compile {s['compile_seconds']:.3f} s, execute {s['execute_seconds']:.3f} s, "
+          f"render wall {s['wall_seconds']:.3f} s")
+    print(f"wrote {out}")
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser(prog="tracer", description="JIT-compiled Whitted ray tracer")
+    sub = ap.add_subparsers(dest="cmd", required=True)
+    r = sub.add_parser("render", help="render a scene file to an image")
+    r.add_argument("scene", help="scene file (.json)")
+    r.add_argument("-o", "--output", required=True, help="output image (.png, .exr or .ppm)")
+    r.add_argument("--spp", type=int, help="samples per pixel (overrides the scene's sampling)")
+    r.add_argument("--seed", type=int, help="random seed of the samples")
+    r.add_argument("--width", type=int, help="image width (overrides camera.width)")
+    r.add_argument("--height", type=int, help="image height (overrides camera.height)")
+    r.add_argument("--mode", choices=("binary", "phong", "physical"), help="render mode")
+    r.add_argument("--nbounces", type=int, help="max depth of the ray tree")
+    r.add_argument("-q", "--quiet", action="store_true", help="no progress bar")
+    r.set_defaults(fn=_render)
+    args = ap.parse_args(argv)
+    from tracer.errors import SceneError, TracerSetupError
+    try:
+        args.fn(args)
+    except (SceneError, TracerSetupError, ValueError) as e:
+        print(f"tracer: error: {e}", file=sys.stderr)
+        return 2
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,196 @@
+"""Scene parameters for sweeps and derivatives, in the spirit of mi.traverse.
+
+    params = tracer.traverse(scene)
+    params["scene.lightsources[0].intensity"] = [1.0, 0.9, 0.8]
+    params["scene.shapes[0].material.diffusecolor"] = tracer.T().Array3f(0.2, 0.4, 0.8)
+    params.update()          # values reach the device; the next render re-uses the kernel
+
+Keys are the JSON paths of the scene file. Plain numbers and lists are
+validated like the scene file; Dr.Jit arrays (e.g. with gradients enabled)
+are scattered into the device tables so derivatives flow into the render.
+Camera values are plain numbers only (no derivatives through the camera).
+A change that needs code the kernel lacks (say, making a material
+refractive in a scene without glass) updates ``scene.features`` and so
+compiles a new kernel on the next render.
+"""
+import dataclasses
+import re
+
+import drjit as dr
+import numpy as np
+
+from .errors import SceneError
+from .scene.build import MATERIAL_COLORS, MATERIAL_FLAGS, MATERIAL_SCALARS
+from .scene.features import Features
+from .scene.parse import _Reader
+from .scene.upload import _float, _vec3
+from .types import T
+
+_MAT_RANGES = {"ka": (0, None), "kd": (0, None), "ks": (0, None), "specularexponent": (0, 1e6),
+               "reflectivity": (0, 1), "refractiveindex": (1e-6, 100)}
+
+
+class SceneParameters:
+    def __init__(self, scene):
+        self.scene = scene
+        self._pending = {}
+        d = scene.desc
+        keys = ["camera.position", "camera.lookAt", "camera.upVector", "camera.fov",
+                "camera.exposure", "scene.backgroundcolor"]
+        for i in range(len(d.lights)):
+            keys += [f"scene.lightsources[{i}].position", f"scene.lightsources[{i}].intensity"]
+        for i in range(len(d.shapes)):
+            keys += [f"scene.shapes[{i}].material.{k}"
+                     for k in MATERIAL_SCALARS + MATERIAL_COLORS + MATERIAL_FLAGS]
+        self._keys = keys
+        self._dr = {}            # key -> Dr.Jit value last set (kept for AD)
+
+    def keys(self):
+        return list(self._keys)
+
+    def __contains__(self, key):
+        return key in self._keys
+
+    def __iter__(self):
+        return iter(self._keys)
+
+    def _check_key(self, key):
+        if key not in self._keys:
+            near = [k for k in self._keys if k.split(".")[-1] == key.split(".")[-1]][:3]
+            raise KeyError(f"unknown scene parameter {key!r}" +
+                           (f"; similar: {', '.join(near)}" if near else ""))
+
+    def __getitem__(self, key):
+        self._check_key(key)
+        if key in self._pending:
+            return self._pending[key]
+        if key in self._dr:
+            return self._dr[key]
+        h = self.scene.host
+        d = self.scene.desc
+        c = self.scene.camera
+        cam = {"camera.position": c.position_h, "camera.lookAt": c.look_at_h,
+               "camera.upVector": c.up_h, "camera.fov": c.fov_h, "camera.exposure": c.exposure_h}
+        if key in cam:
+            return cam[key]
+        if key == "scene.backgroundcolor":
+            return tuple(d.background)
+        m = re.fullmatch(r"scene\.lightsources\[(\d+)\]\.(\w+)", key)
+        if m:
+            arr = h.light_p if m.group(2) == "position" else h.light_i
+            return tuple(arr[int(m.group(1))])
+        m = re.fullmatch(r"scene\.shapes\[(\d+)\]\.material\.(\w+)", key)
+        v = h.materials[m.group(2)][int(m.group(1))]
+        return tuple(v) if np.ndim(v) else (bool(v) if m.group(2) in MATERIAL_FLAGS else float(v))
+
+    def __setitem__(self, key, value):
+        self._check_key(key)
+        self._pending[key] = value
+
+    def _validate(self, key, value):
+        """Plain values -> Python floats/tuples, checked; Dr.Jit values pass through."""
+        if dr.is_array_v(value):
+            if "camera." in key:
+                raise TypeError(f"{key}: camera parameters take plain numbers, not Dr.Jit arrays")
+            return value
+        r = _Reader("<parameters>")
+        leaf = key.split(".")[-1]
+        if leaf in ("position", "lookAt"):
+            return r.vec(_list(value), key)
+        if leaf == "upVector":
+            return r.direction(_list(value), key)
+        if leaf == "fov":
+            return r.number(value, key, lo=0, hi=180, lo_open=True, hi_open=True)
+        if leaf == "exposure":
+            return r.number(value, key, lo=0, lo_open=True)
+        if leaf in ("intensity", "backgroundcolor") or leaf in MATERIAL_COLORS:
+            return r.vec(_list(value), key, lo=0)
+        if leaf in MATERIAL_FLAGS:
+            return r.boolean(value, key)
+        lo, hi = _MAT_RANGES[leaf]
+        return r.number(value, key, lo=lo, hi=hi)
+
+    def update(self):
+        """Apply the values set since the last update. Raises SceneError on bad values
+        (nothing is applied then)."""
+        sc = self.scene
+        vals = {k: self._validate(k, v) for k, v in self._pending.items()}
+        self._pending = {}
+        h, d = sc.host, sc.desc
+        cam_keys = [k for k in vals if k.startswith("camera.")]
+        if cam_keys:
+            c = sc.camera
+            get = lambda k, dflt: vals.get(k, dflt)
+            pos, look, up = get("camera.position", c.position_h), get("camera.lookAt", c.look_at_h), \
+                get("camera.upVector", c.up_h)
+            f = np.subtract(look, pos)
+            if np.linalg.norm(np.cross(f, up)) <= 1e-6 * np.linalg.norm(f) * np.linalg.norm(up):
+                raise SceneError("<parameters>", "camera.upVector",
+                                 "upVector is parallel to the view direction (or lookAt == position)")
+            c.set(pos, look, up, get("camera.fov", c.fov_h), get("camera.exposure", c.exposure_h))
+        shapes = list(d.shapes)
+        dirty = set()
+        for k, v in vals.items():
+            if k == "scene.backgroundcolor":
+                if dr.is_array_v(v):
+                    sc.background = T().Array3f(v)
+                else:
+                    d = dataclasses.replace(d, background=v)
+                    sc.background = _vec3([v])
+                continue
+            m = re.fullmatch(r"scene\.lightsources\[(\d+)\]\.(\w+)", k)
+            if m:
+                i, f = int(m.group(1)), m.group(2)
+                dirty.add("light_p" if f == "position" else "light_i")
+                self._store(k, v, h.light_p if f == "position" else h.light_i, i)
+                continue
+            m = re.fullmatch(r"scene\.shapes\[(\d+)\]\.material\.(\w+)", k)
+            if m:
+                i, f = int(m.group(1)), m.group(2)
+                dirty.add(f)
+                self._store(k, v, h.materials[f], i)
+                if not dr.is_array_v(v):
+                    shapes[i] = dataclasses.replace(
+                        shapes[i], material=dataclasses.replace(shapes[i].material, **{f: v}))
+        sc.desc = dataclasses.replace(d, shapes=tuple(shapes))
+        for f in dirty:
+            self._upload(f)
+        sc.features = Features.of(sc.desc)
+
+    def _store(self, key, v, host_arr, i):
+        if dr.is_array_v(v):
+            self._dr[key] = v
+        else:
+            self._dr.pop(key, None)
+            host_arr[i] = v
+
+    def _upload(self, field):
+        """Re-create one device table from the host copy, then scatter the
+        Dr.Jit values of its entries into it (keeping their gradients)."""
+        sc, h, t = self.scene, self.scene.host, T()
+        if field in ("light_p", "light_i"):
+            arr = _vec3(getattr(h, field))
+            name = "position" if field == "light_p" else "intensity"
+            pat = re.compile(r"scene\.lightsources\[(\d+)\]\." + name + "$")
+        else:
+            vec = field in MATERIAL_COLORS
+            arr = _vec3(h.materials[field]) if vec else _float(h.materials[field])
+            pat = re.compile(r"scene\.shapes\[(\d+)\]\.material\." + field + "$")
+        for k, v in self._dr.items():
+            m = pat.match(k)
+            if m:
+                typ = type(arr)
+                dr.scatter(arr, typ(v), t.UInt32(int(m.group(1))))
+        if field in ("light_p", "light_i"):
+            setattr(sc, field, arr)
+        else:
+            sc.mat[field] = arr
+
+
+def _list(v):
+    return list(v) if isinstance(v, (tuple, np.ndarray)) else v
+
+
+def traverse(scene):
+    """The parameters of `scene` (a SceneParameters)."""
+    return SceneParameters(scene)
