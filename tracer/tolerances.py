@@ -16,6 +16,11 @@ OFFSET_ORIGIN = 1.0 / 32          # |p| below this uses the absolute offset
 # culls a primitive that the exact box test would keep (cracks between nodes).
 BOX_WIDEN = 1.0 + 2.0 * (3 * 2.0**-24) / (1 - 3 * 2.0**-24)
 
+# Direction components that are exactly 0 are replaced by this (with their
+# sign) in the box test, so 1/d stays finite and (lo - o)/d is never 0*inf = NaN
+# when a ray lies in the plane of a box face.
+TINY_DIRECTION = 1e-30
+
 # Children of the Whitted tree whose RGB weight falls below this are not traced:
 # their contribution is invisible in an 8-bit image (< 1/2500 of full scale),
 # and skipping them keeps deep glass/mirror stacks from tracing noise.

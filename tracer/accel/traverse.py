@@ -94,9 +94,9 @@ def intersect_primitive(scene, features, ray, ref, tmax, active):
 
 
 def _box_test(lo, hi, o, inv_d, tmax):
-    """Slab test of one box per lane. NaN-safe: dr.fmin/fmax ignore the NaN of
-    0*inf (a ray in a slab's plane), and the far distance is widened by
-    BOX_WIDEN so rounding never culls a primitive. Returns (hit, t_near)."""
+    """Slab test of one box per lane (inv_d has no infinities, see _traverse).
+    The far distance is widened by BOX_WIDEN so rounding never culls a
+    primitive. Returns (hit, t_near)."""
     t0 = (lo - o) * inv_d
     t1 = (hi - o) * inv_d
     tn = dr.fmin(t0, t1)
@@ -112,7 +112,10 @@ def _traverse(scene, features, o, d, tmax, any_hit: bool, active):
     n = dr.width(o)
     shear = RayShear(o, d) if features.triangles else None
     ray = (o, d, shear)
-    inv_d = dr.rcp(d)
+    # Zero direction components become a tiny value of the same sign: 1/0 = inf
+    # would give 0*inf = NaN for a ray in a slab's plane (found by the
+    # watertightness test: rays from the origin along the axes missed boxes).
+    inv_d = dr.rcp(dr.select(d == 0, dr.copysign(tol.TINY_DIRECTION, d), d))
 
     stack = dr.alloc_local(t.UInt32, MAX_DEPTH + 1)  # child slots still to visit
     sp = dr.zeros(t.UInt32, n)                       # stack pointer: full width (DRJIT_NOTES bug 1)

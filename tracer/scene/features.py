@@ -67,9 +67,10 @@ class Features:
             cylinders="cylinder" in types,
             shadows=shading and bool(desc.lights),
             specular=desc.rendermode == "phong" and bool(desc.lights) and any(m.ks > 0 for m in mats),
-            reflection=shading and desc.nbounces > 0 and
-                       any(m.isreflective and not m.isrefractive for m in mats),
-            refraction=shading and desc.nbounces > 0 and any(m.isrefractive for m in mats),
+            # Even at nbounces = 0 a mirror shows only (1 - r) of its local
+            # shading and glass only its specular term, so these stay on.
+            reflection=shading and any(m.isreflective and not m.isrefractive for m in mats),
+            refraction=shading and any(m.isrefractive for m in mats),
             textures=shading and any(m.texture for m in mats),
             lens=desc.camera.type == "thinlens" and desc.camera.aperture > 0,
             jitter=pattern != "center",

@@ -1,0 +1,128 @@
+"""Image tier without a reference: the scenes of scenes/ and the coursework
+render without NaN/Inf; specialisation, kernel reuse and derivatives."""
+import glob
+import os
+
+import drjit as dr
+import numpy as np
+import pytest
+
+import tracer
+
+from conftest import SCENES, real_asset
+
+SCENE_FILES = sorted(glob.glob(os.path.join(SCENES, "*.json")))
+
+
+def small(path, w=48, h=32, **kw):
+    return tracer.load_scene(path, width=w, height=h, **kw)
+
+
+@pytest.mark.parametrize("path", SCENE_FILES, ids=[os.path.basename(p) for p in SCENE_FILES])
+def test01_every_scene_renders_finite(path):
+    img = tracer.render(small(path)).numpy()
+    assert img.shape == (32, 48, 3)
+    assert np.all(np.isfinite(img))
+    if "camera_light" in path:
+        assert np.all(img == 0)                 # nothing to see: black
+    else:
+        assert img.std() > 0.01                 # something is in view
+
+
+@pytest.mark.parametrize("name", ["simple_phong.json", "mirror_image.json", "scene.json"])
+def test02_coursework_scenes_render(name):
+    img = tracer.render(small(real_asset("coursework-scenes", name), 60, 40)).numpy()
+    assert np.all(np.isfinite(img)) and img.std() > 0.01
+
+
+def test03_mirror_scene_shows_reflections():
+    """mirror_image.json: the mirror wall reflects the scene; with the mirror
+    made non-reflective the image changes only where the mirror is seen."""
+    path = real_asset("coursework-scenes", "mirror_image.json")
+    s = small(path, 120, 80)
+    shape = tracer.render_aov(s, "shape")[..., 0]
+    mirror = (shape == 5) | (shape == 6)
+    a = tracer.render(s).numpy()
+    p = tracer.traverse(s)
+    for i in (5, 6):
+        p[f"scene.shapes[{i}].material.isreflective"] = False
+    p.update()
+    b = tracer.render(s).numpy()
+    diff = np.abs(a - b).max(axis=2) > 1e-6
+    assert mirror.sum() > 500
+    assert diff[mirror].mean() > 0.9 and not diff[~mirror].any()
+
+
+@pytest.fixture(scope="module")
+def phong_scene():
+    return small(os.path.join(SCENES, "06_reflection.json"), 64, 48)
+
+
+def test04_features_forced_on_give_the_same_image_and_a_larger_kernel(phong_scene):
+    s = phong_scene
+    assert not s.features.refraction and s.features.reflection    # no glass here
+    a = tracer.render(s)
+    b = tracer.render(s, features=s.features.all_on())
+    np.testing.assert_allclose(a.numpy(), b.numpy(), rtol=0, atol=1e-6)
+    assert "refraction" in b.stats["features"] and "refraction" not in a.stats["features"]
+    assert b.stats["max_kernel_ops"] > a.stats["max_kernel_ops"] * 1.1
+
+
+def test05_value_changes_compile_no_new_kernel(phong_scene):
+    s = phong_scene
+    first = tracer.render(s)
+    p = tracer.traverse(s)
+    p["scene.lightsources[0].intensity"] = [0.3, 0.5, 0.9]
+    p["scene.shapes[0].material.diffusecolor"] = [0.1, 0.8, 0.2]
+    p["camera.fov"] = 50.0
+    p.update()
+    second = tracer.render(s)
+    assert np.abs(first.numpy() - second.numpy()).max() > 0.05          # the image did change
+    assert second.stats["kernel_hashes"] == first.stats["kernel_hashes"]
+    assert second.stats["kernels_compiled"] == 0
+
+
+def test06_forward_derivative_matches_central_difference():
+    s = small(real_asset("coursework-scenes", "simple_phong.json"), 60, 40)
+    shape = tracer.render_aov(s, "shape")[..., 0]
+    ys, xs = np.nonzero(shape == 0)                         # pixels on the sphere
+    py, px = ys[len(ys) // 2], xs[len(xs) // 2]
+    t = tracer.T()
+    key = "scene.shapes[0].material.diffusecolor"
+    p = tracer.traverse(s)
+    c0 = np.array(p[key])
+    c = t.Array3f(*(float(x) for x in c0))
+    dr.enable_grad(c)
+    p[key] = c
+    p.update()
+    img = tracer.render(s)
+    dr.set_grad(c, t.Array3f(1.0, 0.0, 0.0))
+    g = dr.forward_to(img.tensor).numpy()[py, px]
+    h = 1e-2
+    vals = []
+    for sgn in (1, -1):
+        p[key] = (c0 + sgn * np.array([h, 0, 0])).tolist()
+        p.update()
+        vals.append(tracer.render(s).numpy()[py, px])
+    fd = (vals[0] - vals[1]) / (2 * h)
+    assert abs(fd[0]) > 0.05                               # the pixel does depend on it
+    np.testing.assert_allclose(g, fd, rtol=1e-3, atol=1e-4)
+
+
+def test07_aovs_of_one_sphere():
+    from conftest import mat, scene_dict
+    s = tracer.scene_from_dict(scene_dict(
+        [{"type": "sphere", "center": [0, 0, 0], "radius": 1.0, "material": mat()}],
+        width=31, height=31, position=(0, 0, -3)))
+    depth = tracer.render_aov(s, "depth")[..., 0]
+    shape = tracer.render_aov(s, "shape")[..., 0]
+    normal = tracer.render_aov(s, "normal")
+    pos = tracer.render_aov(s, "position")
+    assert depth[15, 15] == pytest.approx(2.0, rel=1e-6)
+    np.testing.assert_allclose(normal[15, 15], [0, 0, -1], atol=1e-6)
+    np.testing.assert_allclose(pos[15, 15], [0, 0, -1], atol=1e-6)
+    assert shape[0, 0] == -1 and np.isinf(depth[0, 0]) and shape[15, 15] == 0
+    hit = shape == 0
+    np.testing.assert_allclose(np.linalg.norm(pos[hit], axis=1), 1.0, atol=1e-6)   # on the sphere
+    with pytest.raises(ValueError, match="unknown AOV"):
+        tracer.render_aov(s, "albedo")
