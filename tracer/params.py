@@ -21,7 +21,6 @@ import numpy as np
 
 from .errors import SceneError
 from .scene.build import MATERIAL_COLORS, MATERIAL_FLAGS, MATERIAL_SCALARS
-from .scene.features import Features
 from .scene.parse import _Reader
 from .scene.upload import _float, _vec3
 from .types import T
@@ -155,7 +154,7 @@ class SceneParameters:
         sc.desc = dataclasses.replace(d, shapes=tuple(shapes))
         for f in dirty:
             self._upload(f)
-        sc.features = Features.of(sc.desc)
+        sc.features = sc.derive_features()
 
     def _store(self, key, v, host_arr, i):
         if dr.is_array_v(v):

@@ -29,11 +29,14 @@ class PrelimHit:
         return self.prim_ref != INVALID_REF
 
 
-def gather_triangle(scene, idx, active=True):
+def gather_triangle(scene, idx, active=True, table=None):
+    """Three Array3f of triangle `idx` from a 12-floats-per-triangle table
+    (default: vertices; scene.tri_nf: vertex normals)."""
     t = T()
-    a = dr.gather(t.Array4f, scene.tri_f, idx * 3 + 0, active)
-    b = dr.gather(t.Array4f, scene.tri_f, idx * 3 + 1, active)
-    c = dr.gather(t.Array4f, scene.tri_f, idx * 3 + 2, active)
+    table = scene.tri_f if table is None else table
+    a = dr.gather(t.Array4f, table, idx * 3 + 0, active)
+    b = dr.gather(t.Array4f, table, idx * 3 + 1, active)
+    c = dr.gather(t.Array4f, table, idx * 3 + 2, active)
     return (t.Array3f(a.x, a.y, a.z), t.Array3f(a.w, b.x, b.y), t.Array3f(b.z, b.w, c.x))
 
 

@@ -21,11 +21,12 @@ from ..types import T
 
 
 class SurfaceInteraction:
-    """p : hit point, n : outward geometric normal (unit), uv, t, shape id,
-    valid : Bool. Lanes with valid == False hold unspecified values."""
+    """p : hit point, n : outward geometric normal (unit), ns : shading normal
+    (interpolated vertex normals of meshes that have them, else n), uv, t,
+    shape id, valid : Bool. Lanes with valid == False hold unspecified values."""
 
-    def __init__(self, p, n, uv, t, shape, valid):
-        self.p, self.n, self.uv, self.t, self.shape, self.valid = p, n, uv, t, shape, valid
+    def __init__(self, p, n, ns, uv, t, shape, valid):
+        self.p, self.n, self.ns, self.uv, self.t, self.shape, self.valid = p, n, ns, uv, t, shape, valid
 
 
 def _frame_u(axis):
@@ -50,6 +51,7 @@ def surface_interaction(scene, features, o, d, hit):
     uv = dr.zeros(t.Array2f, n_l)
     shape = dr.full(t.Int32, -1, n_l)
     tt = t.Float(hit.t)
+    shading = None                             # (mask, normal) of triangles with vertex normals
     if features.triangles:
         m = valid & (kind == TRIANGLE)
         v0, v1, v2 = gather_triangle(scene, idx, m)
@@ -62,6 +64,11 @@ def surface_interaction(scene, features, o, d, hit):
         nrm = dr.select(m, nt, nrm)
         uv = dr.select(m, b0 * uvs[0] + b1 * uvs[1] + b2 * uvs[2], uv)
         shape = dr.select(m, t.Int32(dr.gather(t.UInt32, scene.tri_shape, idx, m)), shape)
+        if features.shading_normals:
+            n0, n1, n2 = gather_triangle(scene, idx, m, table=scene.tri_nf)
+            ni = b0 * n0 + b1 * n1 + b2 * n2
+            has = dr.squared_norm(ni) > 0          # 0: this triangle has no vertex normals
+            shading = (m & has, dr.normalize(ni))     # applied once every normal is known
     if features.spheres:
         m = valid & (kind == SPHERE)
         c, r = gather_sphere(scene, idx, m)
@@ -97,4 +104,5 @@ def surface_interaction(scene, features, o, d, hit):
         nrm = dr.select(m, dr.select(body, nr, nc), nrm)
         uv = dr.select(m, dr.select(body, uv_body, uv_cap), uv)
         shape = dr.select(m, t.Int32(dr.gather(t.UInt32, scene.cyl_shape, idx, m)), shape)
-    return SurfaceInteraction(p, nrm, uv, tt, shape, valid)
+    ns = nrm if shading is None else dr.select(shading[0], shading[1], nrm)
+    return SurfaceInteraction(p, nrm, ns, uv, tt, shape, valid)

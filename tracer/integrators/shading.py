@@ -21,6 +21,7 @@ class Material:
         self.ka, self.kd, self.ks = g("ka"), g("kd"), g("ks")
         self.exponent = g("specularexponent")
         self.diffuse = dr.gather(t.Array3f, scene.mat["diffusecolor"], mat_id, active)
+        self.texture = t.Int32(g("texture")) if features.textures else None
         self.specular = dr.gather(t.Array3f, scene.mat["specularcolor"], mat_id, active)
         self.reflectivity = g("reflectivity")
         self.eta = g("refractiveindex")
@@ -28,6 +29,19 @@ class Material:
         self.refractive = (g("isrefractive") > 0.5) if features.refraction else dr.zeros(t.Bool, n)
         self.reflective = ((g("isreflective") > 0.5) & ~self.refractive) if features.reflection \
             else dr.zeros(t.Bool, n)
+
+
+def texture_color(scene, tex_id, uv, base, active):
+    """Diffuse colour where a texture is bound: each lane reads its own texture
+    at (u, v); v = 0 is the bottom row of the image (OBJ/PLY convention)."""
+    t = T()
+    pos = t.Array2f(uv.x, 1.0 - uv.y)
+    out = base
+    for k, tex in enumerate(scene.textures):
+        m = active & (tex_id == k)
+        c = tex.eval(pos, active=m)
+        out = dr.select(m, t.Array3f(c[0], c[1], c[2]), out)
+    return out
 
 
 def fresnel_dielectric(cos_i, eta):
@@ -99,17 +113,23 @@ def shade_hit(scene, features, si, d, active):
     n = dr.width(d)
     mat = Material(scene, features, dr.maximum(si.shape, 0), active)
     front = dr.dot(d, si.n) < 0
-    nf = dr.select(front, si.n, -si.n)       # normal facing the incoming ray
+    nf = dr.select(front, si.n, -si.n)       # geometric normal facing the incoming ray
+    if features.shading_normals:             # shading normal on the same side
+        ns = dr.select(dr.dot(si.ns, nf) < 0, -si.ns, si.ns)
+    else:
+        ns = nf
     v = -d
     p_out = offset_ray_origin(si.p, nf)      # origin on the viewer's side
     cd = mat.diffuse
+    if features.textures:
+        cd = texture_color(scene, mat.texture, si.uv, cd, active)
     res = HitShading()
     if features.mode == "physical":
         ambient = dr.zeros(t.Array3f, n)
     else:
         ambient = mat.ka * cd
     if features.shadows:
-        D, S = _light_sum(scene, features, si.p, p_out, nf, v, mat.kd * cd, mat.ks * mat.specular,
+        D, S = _light_sum(scene, features, si.p, p_out, ns, v, mat.kd * cd, mat.ks * mat.specular,
                           mat.exponent, active)
     else:
         D = S = dr.zeros(t.Array3f, n)
@@ -121,7 +141,7 @@ def shade_hit(scene, features, si, d, active):
     res.d_r = res.d_t = d
     contrib = local
     if features.reflection or features.refraction:
-        res.d_r = reflect(d, nf)
+        res.d_r = reflect(d, ns)
     if features.reflection:
         r = dr.select(mat.reflective, mat.reflectivity, 0.0)
         contrib = dr.select(mat.reflective, (1.0 - r) * local, contrib)
@@ -129,13 +149,13 @@ def shade_hit(scene, features, si, d, active):
     if features.refraction:
         # Geometric orientation: entering when the ray meets the outward normal.
         eta = dr.select(front, mat.eta, dr.rcp(mat.eta))      # eta_t / eta_i
-        cos_i = dr.dot(v, nf)
+        cos_i = dr.maximum(dr.dot(v, ns), 0.0)
         F, cos_t = fresnel_dielectric(cos_i, eta)
         refr = mat.refractive
         contrib = dr.select(refr, S if features.mode != "physical" else zero, contrib)
         res.kr = dr.select(refr, F, res.kr)
         res.kt = dr.select(refr, 1.0 - F, 0.0)
         res.o_t = offset_ray_origin(si.p, -nf)
-        res.d_t = refract(d, nf, eta, cos_i, cos_t)
+        res.d_t = refract(d, ns, eta, cos_i, cos_t)
     res.contrib = contrib
     return res

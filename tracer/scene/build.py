@@ -19,6 +19,7 @@ from .desc import SceneDesc
 MATERIAL_SCALARS = ("ka", "kd", "ks", "specularexponent", "reflectivity", "refractiveindex")
 MATERIAL_COLORS = ("diffusecolor", "specularcolor")
 MATERIAL_FLAGS = ("isreflective", "isrefractive")
+# materials["texture"]: index into HostScene.textures, -1 for none (not a parameter)
 
 
 @dataclass
@@ -27,6 +28,7 @@ class HostScene:
     tri_v: np.ndarray        # (nt, 3, 3) float64 vertices
     tri_uv: np.ndarray       # (nt, 3, 2) float64
     tri_shape: np.ndarray    # (nt,) int64: shape id
+    tri_n: np.ndarray        # (nt, 3, 3) per-vertex shading normals, 0 where the file has none
     sph_c: np.ndarray        # (ns, 3)
     sph_r: np.ndarray        # (ns,)
     sph_shape: np.ndarray    # (ns,)
@@ -36,6 +38,8 @@ class HostScene:
     cyl_h: np.ndarray        # (nc,) half height
     cyl_shape: np.ndarray    # (nc,)
     materials: dict          # name -> (n_shapes,) or (n_shapes, 3) float64
+    textures: list           # texture file paths; materials["texture"] indexes it (-1: none)
+    texture_images: list     # (h, w, 3) float32 per texture, values as stored in [0, 1]; bool: 8-bit
     light_p: np.ndarray      # (nl, 3)
     light_i: np.ndarray      # (nl, 3)
     bvh: BVH                 # None when the scene has no primitive
@@ -52,12 +56,42 @@ def _materials(desc):
          for k in MATERIAL_SCALARS + MATERIAL_FLAGS}
     for k in MATERIAL_COLORS:
         m[k] = np.array([getattr(s.material, k) for s in desc.shapes], dtype=np.float64).reshape(-1, 3)
-    return m
+    textures = sorted({s.material.texture for s in desc.shapes if s.material.texture},
+                      key=[s.material.texture for s in desc.shapes].index)
+    m["texture"] = np.array([textures.index(s.material.texture) if s.material.texture else -1
+                             for s in desc.shapes], dtype=np.float64)
+    return m, textures
+
+
+def load_texture_image(desc, path):
+    """Read a texture with Pillow. Returns (pixels (h, w, 3) float32 in [0, 1]
+    with row 0 at the top, is_8bit). Raises SceneError naming the shape and path."""
+    from PIL import Image, UnidentifiedImageError
+    from ..errors import SceneError
+    where = next(f"{s.path}.material.texture" for s in desc.shapes if s.material.texture == path)
+    try:
+        with Image.open(path) as im:
+            im.load()
+            eight = im.mode in ("RGB", "RGBA", "L", "LA", "P", "1")
+            if im.mode in ("I;16", "I;16B", "I"):
+                a = np.asarray(im, dtype=np.float32) / 65535.0
+                a = np.repeat(a[..., None], 3, axis=2)
+            elif im.mode == "F":
+                a = np.repeat(np.asarray(im, dtype=np.float32)[..., None], 3, axis=2)
+            else:
+                a = np.asarray(im.convert("RGB"), dtype=np.float32) / 255.0
+    except (OSError, UnidentifiedImageError, ValueError) as e:
+        raise SceneError(desc.file, where, f"cannot read texture {path}: {e}") from None
+    if a.ndim != 3 or a.shape[0] == 0 or a.shape[1] == 0:
+        raise SceneError(desc.file, where, f"texture {path} is empty")
+    if not np.all(np.isfinite(a)):
+        raise SceneError(desc.file, where, f"texture {path} has non-finite texels")
+    return np.ascontiguousarray(a), eight
 
 
 def build_host_scene(desc: SceneDesc) -> HostScene:
     import time
-    tri_v, tri_uv, tri_shape = [], [], []
+    tri_v, tri_uv, tri_shape, tri_n = [], [], [], []
     sph_c, sph_r, sph_shape = [], [], []
     cyl_c, cyl_a, cyl_r, cyl_h, cyl_shape = [], [], [], [], []
     for sid, s in enumerate(desc.shapes):
@@ -69,25 +103,29 @@ def build_host_scene(desc: SceneDesc) -> HostScene:
             cyl_h.append(p["height"]); cyl_shape.append(sid)
         elif s.type == "triangle":
             tri_v.append(np.array([p["v0"], p["v1"], p["v2"]]))
+            tri_n.append(np.zeros((1, 3, 3)))
             tri_uv.append(np.array([p["uv0"], p["uv1"], p["uv2"]]))
             tri_shape.append(np.array([sid]))
         elif s.type == "plane":
             # Two triangles sharing the shape id; uv: v0->(0,0) v1->(1,0) v2->(1,1) v3->(0,1).
             v = [p[k] for k in ("v0", "v1", "v2", "v3")]
             tri_v.append(np.array([[v[0], v[1], v[2]], [v[0], v[2], v[3]]]))
+            tri_n.append(np.zeros((2, 3, 3)))
             tri_uv.append(np.array([[[0, 0], [1, 0], [1, 1]], [[0, 0], [1, 1], [0, 1]]], dtype=float))
             tri_shape.append(np.array([sid, sid]))
         elif s.type == "trianglemesh":
             from .mesh import load_mesh
-            mv, muv = load_mesh(desc.file, s)
+            mv, muv, mn = load_mesh(desc.file, s)
             tri_v.append(mv); tri_uv.append(muv); tri_shape.append(np.full(len(mv), sid))
+            tri_n.append(mn if mn is not None else np.zeros_like(mv))
     tv = np.concatenate([x.reshape(-1, 3, 3) for x in tri_v]) if tri_v else np.zeros((0, 3, 3))
     tuv = np.concatenate([x.reshape(-1, 3, 2) for x in tri_uv]) if tri_uv else np.zeros((0, 3, 2))
     ts = np.concatenate(tri_shape).astype(np.int64) if tri_shape else np.zeros(0, np.int64)
+    tn = np.concatenate([x.reshape(-1, 3, 3) for x in tri_n]) if tri_n else np.zeros((0, 3, 3))
     f3 = lambda a: np.asarray(a, dtype=np.float64).reshape(-1, 3)
     f1 = lambda a: np.asarray(a, dtype=np.float64).reshape(-1)
     i1 = lambda a: np.asarray(a, dtype=np.int64).reshape(-1)
-    hs = dict(tri_v=tv, tri_uv=tuv, tri_shape=ts,
+    hs = dict(tri_v=tv, tri_uv=tuv, tri_shape=ts, tri_n=tn,
               sph_c=f3(sph_c), sph_r=f1(sph_r), sph_shape=i1(sph_shape),
               cyl_c=f3(cyl_c), cyl_a=f3(cyl_a), cyl_r=f1(cyl_r), cyl_h=f1(cyl_h),
               cyl_shape=i1(cyl_shape))
@@ -111,7 +149,10 @@ def build_host_scene(desc: SceneDesc) -> HostScene:
         prim_refs = np.concatenate(refs).astype(np.uint32)[bvh.prim_order]
     lp = f3([l.position for l in desc.lights])
     li = f3([l.intensity for l in desc.lights])
-    return HostScene(desc=desc, materials=_materials(desc), light_p=lp, light_i=li,
+    mats, textures = _materials(desc)
+    images = [load_texture_image(desc, p) for p in textures]
+    return HostScene(desc=desc, materials=mats, textures=textures, texture_images=images,
+                     light_p=lp, light_i=li,
                      bvh=bvh, prim_refs=prim_refs, bvh_seconds=secs, **hs)
 
 

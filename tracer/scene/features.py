@@ -21,11 +21,12 @@ class Features:
         "reflection": False,   # some isreflective material
         "refraction": False,   # some isrefractive material
         "textures": False,
+        "shading_normals": False,  # interpolated per-vertex normals (meshes that have them)
         "lens": False,         # thin lens with aperture > 0
         "jitter": False,       # samples not at the pixel centre
     }
     EFFECTS = ("triangles", "spheres", "cylinders", "shadows", "specular",
-               "reflection", "refraction")
+               "reflection", "refraction", "textures", "shading_normals")
 
     def __init__(self, **kw):
         unknown = set(kw) - set(self.FIELDS)
@@ -53,8 +54,8 @@ class Features:
         return Features(**{**{k: getattr(self, k) for k in self.FIELDS}, **kw})
 
     @classmethod
-    def of(cls, desc, spp=None, pattern=None):
-        """The features a scene calls for."""
+    def of(cls, desc, spp=None, pattern=None, has_normals=False):
+        """The features a scene calls for (has_normals: some mesh has vertex normals)."""
         types = {s.type for s in desc.shapes}
         shading = desc.rendermode != "binary"
         mats = [s.material for s in desc.shapes]
@@ -72,6 +73,7 @@ class Features:
             reflection=shading and any(m.isreflective and not m.isrefractive for m in mats),
             refraction=shading and any(m.isrefractive for m in mats),
             textures=shading and any(m.texture for m in mats),
+            shading_normals=shading and has_normals,
             lens=desc.camera.type == "thinlens" and desc.camera.aperture > 0,
             jitter=pattern != "center",
         )

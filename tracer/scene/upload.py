@@ -81,11 +81,14 @@ class Scene:
         d = host.desc
         self.desc, self.host = d, host
         self.types = t
-        self.features = Features.of(d)
+        self.features = self.derive_features()
         tv = host.tri_v.reshape(-1, 9)
         self.tri_f = _float(np.concatenate([_pad(tv, 9), np.zeros((max(len(tv), 1), 3))], axis=1))
         self.tri_uv = _float(_pad(host.tri_uv.reshape(-1, 6), 6))
         self.tri_shape = _uint(host.tri_shape)
+        tn = host.tri_n.reshape(-1, 9)
+        self.tri_nf = _float(np.concatenate([_pad(tn, 9), np.zeros((max(len(tn), 1), 3))], axis=1))
+        self.textures = [self._texture(img, eight) for img, eight in host.texture_images]
         self.sph_f = _float(_pad(np.concatenate([host.sph_c, host.sph_r[:, None]], axis=1), 4))
         self.sph_shape = _uint(host.sph_shape)
         self.cyl_f = _float(_pad(np.concatenate([host.cyl_c, host.cyl_r[:, None], host.cyl_a,
@@ -100,7 +103,7 @@ class Scene:
             self.node_f, self.node_u, self.prim_refs = _float(np.zeros(12)), _uint([]), _uint([])
         self.n_shapes = len(d.shapes)
         self.mat = {}
-        for k in MATERIAL_SCALARS + MATERIAL_FLAGS:
+        for k in MATERIAL_SCALARS + MATERIAL_FLAGS + ("texture",):
             self.mat[k] = _float(_pad(host.materials[k], 1))
         for k in MATERIAL_COLORS:
             self.mat[k] = _vec3(host.materials[k])
@@ -109,6 +112,19 @@ class Scene:
         self.light_i = _vec3(host.light_i)
         self.background = _vec3([d.background])
         self.camera = Camera(d.camera)
+
+    def _texture(self, img, eight_bit):
+        """Texture2f of one image: bilinear, repeat wrap. In physical mode
+        8-bit textures are sRGB-decoded to linear; in phong mode texels are
+        used as stored (like diffusecolor)."""
+        t = T()
+        if self.desc.rendermode == "physical" and eight_bit:
+            img = np.where(img <= 0.04045, img / 12.92, ((img + 0.055) / 1.055) ** 2.4).astype(np.float32)
+        return t.Texture2f(t.TensorXf(img.astype(np.float64 if t.double else np.float32)),
+                           filter_mode=dr.FilterMode.Linear, wrap_mode=dr.WrapMode.Repeat)
+
+    def derive_features(self):
+        return Features.of(self.desc, has_normals=bool(np.any(self.host.tri_n)))
 
     def __repr__(self):
         return (f"Scene({self.desc.file!r}: {self.n_shapes} shapes, {self.n_prims} primitives, "
