@@ -38,6 +38,24 @@ def _has_file_normals(mesh):
     return "vertex_normals" in mesh._cache.cache
 
 
+UV_NAMES = (("u", "v"), ("s", "t"), ("texture_u", "texture_v"), ("texture_s", "texture_t"))
+
+
+def _ply_uv(mesh, n):
+    """UVs from the raw PLY vertex properties when trimesh did not map them
+    (it knows u/v, s/t and texture_u/texture_v, not texture_s/texture_t)."""
+    raw = mesh.metadata.get("_ply_raw", {}).get("vertex", {}).get("data")
+    if raw is None:
+        return None
+    names = raw.dtype.names if hasattr(raw, "dtype") and raw.dtype.names else list(raw)
+    for a, b in UV_NAMES:
+        if a in names and b in names:
+            uv = np.stack([np.asarray(raw[a], dtype=np.float64).reshape(-1),
+                           np.asarray(raw[b], dtype=np.float64).reshape(-1)], axis=1)
+            return uv if len(uv) == n else None
+    return None
+
+
 def load_mesh(scene_file, shape):
     """Load shape.params["file"]. Returns (v (n,3,3), uv (n,3,2), normals (n,3,3) or None),
     degenerate triangles dropped (with a warning giving their count)."""
@@ -49,7 +67,11 @@ def load_mesh(scene_file, shape):
     try:
         with warnings.catch_warnings():
             warnings.simplefilter("ignore")
-            m = trimesh.load(path, process=False, force="mesh")
+            # not force="mesh": that rebuilds the mesh and drops the file's normals
+            m = trimesh.load(path, process=False)
+            if isinstance(m, trimesh.Scene):     # several objects (OBJ groups): one mesh
+                geoms = [g for g in m.geometry.values() if isinstance(g, trimesh.Trimesh)]
+                m = trimesh.util.concatenate(geoms) if geoms else None
     except Exception as e:     # trimesh raises many types on corrupt input
         raise SceneError(scene_file, where, f"cannot read mesh {path}: {type(e).__name__}: {e}") from None
     if not isinstance(m, trimesh.Trimesh) or len(m.faces) == 0 or len(m.vertices) == 0:
@@ -61,7 +83,7 @@ def load_mesh(scene_file, shape):
     if F.min() < 0 or F.max() >= len(V):
         raise SceneError(scene_file, where, f"mesh {path} has face indices outside its {len(V)} vertices")
     uv = getattr(m.visual, "uv", None)
-    UV = np.asarray(uv, dtype=np.float64) if uv is not None and len(uv) == len(V) else None
+    UV = np.asarray(uv, dtype=np.float64) if uv is not None and len(uv) == len(V) else _ply_uv(m, len(V))
     N = np.asarray(m.vertex_normals, dtype=np.float64) if _has_file_normals(m) else None
     if UV is not None and not np.all(np.isfinite(UV)):
         raise SceneError(scene_file, where, f"mesh {path} has non-finite texture coordinates")

@@ -1,0 +1,112 @@
+"""Textures: texel-centre and v-direction conventions, several textures per
+scene, sphere seam and poles, sRGB decoding in physical mode."""
+import numpy as np
+import pytest
+from PIL import Image as PILImage
+
+import tracer
+
+from conftest import mat, scene_dict
+
+TEX = np.array([[[255, 0, 0], [0, 255, 0], [0, 0, 255], [255, 255, 0]],
+                [[0, 255, 255], [255, 0, 255], [128, 64, 32], [16, 200, 90]]], dtype=np.uint8)
+
+
+def flat(tex_path, **kw):
+    """Material showing the texture unlit: ka = 1, kd = ks = 0."""
+    return mat((1, 1, 1), ka=1.0, kd=0.0, ks=0.0, texture=str(tex_path), **kw)
+
+
+def camera_quad_scene(tex_path, mode="phong"):
+    # A 4x2 quad filling a 4x2 image exactly: pixel centres map to texel centres.
+    # Image right is world -x (camera looks down +z), so u runs along -x.
+    quad = {"type": "plane", "v0": [2, -1, 0], "v1": [-2, -1, 0], "v2": [-2, 1, 0], "v3": [2, 1, 0],
+            "material": flat(tex_path)}
+    d = 5.0
+    fov = 2 * np.degrees(np.arctan(1 / d))
+    return tracer.scene_from_dict(scene_dict([quad], lights=[], mode=mode, width=4, height=2,
+                                             position=(0, 0, -d), look_at=(0, 0, 0), fov=fov))
+
+
+def test01_pixel_centres_land_on_known_texels(tmp_path):
+    p = tmp_path / "t.png"
+    PILImage.fromarray(TEX).save(p)
+    img = tracer.render(camera_quad_scene(p)).numpy()
+    # Row 0 of the image shows row 0 of the texture: v = 1 is the top row (v = 0 bottom).
+    np.testing.assert_allclose(img, TEX / 255.0, atol=1e-5)
+
+
+def test02_physical_mode_decodes_srgb(tmp_path):
+    p = tmp_path / "t.png"
+    PILImage.fromarray(TEX).save(p)
+    img = tracer.render(camera_quad_scene(p, mode="physical")).numpy()
+    c = TEX / 255.0
+    lin = np.where(c <= 0.04045, c / 12.92, ((c + 0.055) / 1.055) ** 2.4)
+    # physical mode has no ambient term: the quad is unlit, so check the texture
+    # table itself, which the kernel reads.
+    s = camera_quad_scene(p, mode="physical")
+    np.testing.assert_allclose(np.asarray(s.textures[0].tensor().numpy()), lin, atol=1e-6)
+    assert np.all(img == 0)
+
+
+def test03_two_textures_each_lane_reads_its_own(tmp_path):
+    a, b = tmp_path / "a.png", tmp_path / "b.png"
+    PILImage.fromarray(np.full((2, 2, 3), [200, 10, 10], np.uint8)).save(a)
+    PILImage.fromarray(np.full((2, 2, 3), [10, 10, 200], np.uint8)).save(b)
+    shapes = [{"type": "sphere", "center": [-1, 0, 0], "radius": 0.8, "material": flat(a)},
+              {"type": "sphere", "center": [1, 0, 0], "radius": 0.8, "material": flat(b)}]
+    s = tracer.scene_from_dict(scene_dict(shapes, lights=[], width=41, height=21, fov=40,
+                                          position=(0, 0, -5)))
+    img = tracer.render(s).numpy()
+    shape = tracer.render_aov(s, "shape")[..., 0]
+    np.testing.assert_allclose(img[shape == 0], np.tile([200 / 255, 10 / 255, 10 / 255], ((shape == 0).sum(), 1)), atol=1e-5)
+    np.testing.assert_allclose(img[shape == 1], np.tile([10 / 255, 10 / 255, 200 / 255], ((shape == 1).sum(), 1)), atol=1e-5)
+
+
+def test04_sphere_seam_and_poles_have_no_nan_and_are_continuous(tmp_path):
+    # A texture that varies smoothly and periodically in u: any jump at the
+    # seam u = 0/1 (which faces -z) would show as a step between pixels.
+    u = (np.arange(64) + 0.5) / 64
+    row = (0.5 + 0.4 * np.cos(2 * np.pi * u))[:, None] * np.ones(3)
+    tex = np.repeat((row * 255).astype(np.uint8)[None], 8, axis=0)
+    p = tmp_path / "wave.png"
+    PILImage.fromarray(tex).save(p)
+    sph = [{"type": "sphere", "center": [0, 0, 0], "radius": 1.0, "material": flat(p)}]
+    for pos in ((0, 0, -3), (0, 3, 0.001), (0, -3, 0.001)):           # seam, north and south pole
+        s = tracer.scene_from_dict(scene_dict(sph, lights=[], width=63, height=63, fov=45, position=pos))
+        img = tracer.render(s).numpy()
+        uv = tracer.render_aov(s, "uv")
+        assert np.all(np.isfinite(img)) and np.all(np.isfinite(uv))
+    s = tracer.scene_from_dict(scene_dict(sph, lights=[], width=63, height=63, fov=45, position=(0, 0, -3)))
+    img = tracer.render(s).numpy()[..., 0]
+    uv = tracer.render_aov(s, "uv")
+    hit = tracer.render_aov(s, "shape")[..., 0] == 0
+    assert uv[31][hit[31]][:, 0].min() < 0.05 and uv[31][hit[31]][:, 0].max() > 0.95   # the seam is in view
+    cols = np.nonzero(hit[31])[0]
+    centre = cols[len(cols) // 2 - 10: len(cols) // 2 + 10]          # around the seam, away from the limb
+    wrap = np.abs(np.diff(uv[31, centre, 0])) > 0.5
+    assert wrap.sum() == 1                                           # u wraps once, here
+    steps = np.abs(np.diff(img[31, centre]))
+    assert steps[wrap][0] < 0.015 and steps.max() < 0.015
+
+
+def test05_uv_conventions_of_triangle_and_quad():
+    tri = {"type": "triangle", "v0": [1, -1, 0], "v1": [-1, -1, 0], "v2": [1, 1, 0], "material": mat()}
+    s = tracer.scene_from_dict(scene_dict([tri], lights=[], width=21, height=21, fov=60))
+    uv = tracer.render_aov(s, "uv")
+    hit = tracer.render_aov(s, "shape")[..., 0] == 0
+    # default uv (0,0), (1,0), (0,1): u grows towards v1 (image right), v towards v2 (image top)
+    r = 15
+    cols = np.nonzero(hit[r])[0]
+    assert np.all(np.diff(uv[r, cols, 0]) > 0)
+    rows = np.nonzero(hit[:, 3])[0]
+    assert np.all(np.diff(uv[rows, 3, 1]) < 0)          # image rows go down, v goes up
+
+
+def test06_corrupt_texture_names_the_field(tmp_path):
+    p = tmp_path / "bad.png"
+    p.write_bytes(b"not a png at all")
+    d = scene_dict([{"type": "sphere", "center": [0, 0, 0], "radius": 1, "material": flat(p)}])
+    with pytest.raises(tracer.SceneError) as e:
+        tracer.scene_from_dict(d)
+    assert e.value.path == "scene.shapes[0].material.texture" and "bad.png" in str(e.value)
