@@ -26,7 +26,8 @@ import numpy as np
 N_BINS = 16          # SAH candidate planes per axis: 15
 MAX_LEAF = 4         # leaves of 2-4 primitives traverse fastest (DRJIT_NOTES section 9)
 MAX_DEPTH = 64       # the traversal's stack size; the builder asserts the tree fits
-TRAVERSAL_COST = 1.0 # SAH cost of one node visit relative to one primitive test
+SAH_SAMPLES = 4096   # primitives binned per node at most (a strided sample of larger nodes)
+SAH_MIN = 16         # nodes of at most this many primitives split in Morton order (no binning)
 
 
 @dataclass
@@ -47,10 +48,25 @@ def _area(lo, hi):
     return 2.0 * (e[..., 0] * e[..., 1] + e[..., 1] * e[..., 2] + e[..., 2] * e[..., 0])
 
 
-def build_bvh(lo, hi, max_leaf=MAX_LEAF, n_bins=N_BINS):
+def _morton(c):
+    """30-bit Morton codes of points c (n, 3), quantised to their bounding box."""
+    lo, hi = c.min(0), c.max(0)
+    q = ((c - lo) / np.where(hi > lo, hi - lo, 1.0) * 1023.0).astype(np.uint64)
+    code = np.zeros(len(c), dtype=np.uint64)
+    for bit in range(10):
+        for a in range(3):
+            code |= ((q[:, a] >> np.uint64(bit)) & np.uint64(1)) << np.uint64(3 * bit + (2 - a))
+    return code
+
+
+def build_bvh(lo, hi, max_leaf=MAX_LEAF, n_bins=N_BINS, sah_min=SAH_MIN):
     """Build a BVH over primitive boxes.
 
     lo, hi : (n, 3) float  primitive bounds (n >= 1)
+    Nodes with more than `sah_min` primitives are split by binned SAH; smaller
+    ones at the middle of their primitives in Morton order (the primitives are
+    Morton-sorted once and every partition is stable, so each node's list
+    stays in Morton order): an LBVH-style split that costs no binning.
     Returns a :class:`BVH`.
     """
     lo = np.asarray(lo, dtype=np.float64)
@@ -58,150 +74,205 @@ def build_bvh(lo, hi, max_leaf=MAX_LEAF, n_bins=N_BINS):
     n = len(lo)
     assert n >= 1 and lo.shape == (n, 3) and hi.shape == (n, 3)
     cen = 0.5 * (lo + hi)
-
-    # Tree under construction (BFS order): per node its box and, for interior
-    # nodes, two child ids; for leaves, a range of the output primitive order.
-    box_lo = [lo.min(0)]
-    box_hi = [hi.max(0)]
-    child = {}                      # interior node id -> (left id, right id)
-    leaf = {}                       # leaf node id -> (start, count) in out_order
-    out_order = []
+    cap = 2 * n + 1                         # nodes of a binary tree with n leaves, at most
+    box_lo = np.empty((cap, 3), dtype=np.float32)
+    box_hi = np.empty((cap, 3), dtype=np.float32)
+    left = np.full(cap, -1, dtype=np.int64)    # interior node -> first child id (second = +1)
+    leaf_start = np.full(cap, -1, dtype=np.int64)
+    leaf_count = np.zeros(cap, dtype=np.int64)
+    box_lo[0], box_hi[0] = lo.min(0), hi.max(0)
+    out_order = np.empty(n, dtype=np.int64)
     out_len = 0
 
-    # Working set: primitives of the nodes still to split, contiguous per node.
-    prims = np.arange(n)
+    # Working set, kept in the current order (contiguous per node) and permuted
+    # along with the primitives, so no level gathers through an index array.
+    # float32: half the memory traffic; _flatten rounds node boxes outwards.
+    prims = np.argsort(_morton(cen), kind="stable")
+    w_c = cen[prims].astype(np.float32)
+    w_lo = lo[prims].astype(np.float32)
+    w_hi = hi[prims].astype(np.float32)
     seg_node = np.array([0])
     seg_count = np.array([n])
     if n == 1:
-        leaf[0] = (0, n)
-        out_order.append(prims)
+        leaf_start[0], leaf_count[0] = 0, 1
+        out_order[:] = 0
         seg_count = seg_count[:0]
-        prims = prims[:0]
     levels = 0
     next_id = 1
     while len(seg_count):
         levels += 1
+        if levels > MAX_DEPTH:
+            raise RuntimeError(f"BVH deeper than {MAX_DEPTH} levels; the traversal stack cannot hold it")
         k = len(seg_count)
         starts = np.concatenate(([0], np.cumsum(seg_count)[:-1]))
-        seg = np.repeat(np.arange(k), seg_count)
-        c = cen[prims]
-        plo, phi = lo[prims], hi[prims]
-        cmin = np.minimum.reduceat(c, starts, axis=0)
-        cmax = np.maximum.reduceat(c, starts, axis=0)
-        ext = cmax - cmin
-        scale = np.where(ext > 0, n_bins / np.where(ext > 0, ext, 1.0), 0.0)
-        b = ((c - cmin[seg]) * scale[seg]).astype(np.int64)
-        np.clip(b, 0, n_bins - 1, out=b)
-
-        best_cost = np.full(k, np.inf)
-        best_axis = np.zeros(k, dtype=np.int64)
-        best_split = np.zeros(k, dtype=np.int64)
-        for a in range(3):
-            key = seg * n_bins + b[:, a]
-            cnt = np.bincount(key, minlength=k * n_bins).reshape(k, n_bins)
-            blo = np.full((k * n_bins, 3), np.inf)
-            bhi = np.full((k * n_bins, 3), -np.inf)
-            np.minimum.at(blo, key, plo)
-            np.maximum.at(bhi, key, phi)
-            blo = blo.reshape(k, n_bins, 3)
-            bhi = bhi.reshape(k, n_bins, 3)
-            # Sweep: left side = bins [0, s], right side = bins [s+1, n_bins).
-            lcnt = np.cumsum(cnt, axis=1)[:, :-1]
-            rcnt = np.cumsum(cnt[:, ::-1], axis=1)[:, ::-1][:, 1:]
-            llo = np.minimum.accumulate(blo, axis=1)[:, :-1]
-            lhi = np.maximum.accumulate(bhi, axis=1)[:, :-1]
-            rlo = np.minimum.accumulate(blo[:, ::-1], axis=1)[:, ::-1][:, 1:]
-            rhi = np.maximum.accumulate(bhi[:, ::-1], axis=1)[:, ::-1][:, 1:]
-            with np.errstate(invalid="ignore"):
-                cost = lcnt * np.where(lcnt > 0, _area(llo, lhi), 0) + \
-                       rcnt * np.where(rcnt > 0, _area(rlo, rhi), 0)
-            cost = np.where((lcnt > 0) & (rcnt > 0), cost, np.inf)
-            s = np.argmin(cost, axis=1)
-            cbest = cost[np.arange(k), s]
-            better = cbest < best_cost
-            best_cost = np.where(better, cbest, best_cost)
-            best_axis = np.where(better, a, best_axis)
-            best_split = np.where(better, s, best_split)
-
-        # Partition. Nodes without a valid plane (all centroids in one bin)
-        # split at the middle of their primitive list, which bounds leaf size.
-        median = ~np.isfinite(best_cost)
-        go_right = b[np.arange(len(prims)), best_axis[seg]] > best_split[seg]
-        local = np.arange(len(prims)) - starts[seg]
-        go_right = np.where(median[seg], local >= seg_count[seg] // 2, go_right)
-        order = np.argsort(seg * 2 + go_right, kind="stable")
-        prims = prims[order]
-        side = go_right[order]
-        seg = seg[order]
-        n_right = np.bincount(seg, weights=side, minlength=k).astype(np.int64)
-        n_left = seg_count - n_right
+        seg = np.repeat(np.arange(k, dtype=np.int32), seg_count)
+        local = np.arange(len(prims)) - np.repeat(starts, seg_count)
+        go_right = local >= np.repeat(seg_count // 2, seg_count)     # median split
+        big = seg_count > sah_min
+        if big.all():
+            go_right = _sah_partition(w_c, w_lo, w_hi, seg_count, n_bins, go_right)
+        elif big.any():
+            sel = np.flatnonzero(np.repeat(big, seg_count))
+            go_right[sel] = _sah_partition(w_c.take(sel, 0), w_lo.take(sel, 0), w_hi.take(sel, 0),
+                                           seg_count[big], n_bins, go_right[sel])
+        dest, n_left = _stable_partition(go_right, seg, starts, seg_count, k)
+        order = np.empty_like(dest)
+        order[dest] = np.arange(len(dest))        # gather indices: take() beats scatter
+        prims, w_c, w_lo, w_hi = (a.take(order, 0) for a in (prims, w_c, w_lo, w_hi))
+        n_right = seg_count - n_left
 
         # Children: segments (node, left) then (node, right), both non-empty.
         ch_count = np.stack([n_left, n_right], axis=1).reshape(-1)
         ch_start = np.concatenate(([0], np.cumsum(ch_count)[:-1]))
-        clo = np.minimum.reduceat(lo[prims], ch_start, axis=0)
-        chi = np.maximum.reduceat(hi[prims], ch_start, axis=0)
         ids = next_id + np.arange(2 * k)
         next_id += 2 * k
-        box_lo.extend(clo)
-        box_hi.extend(chi)
-        for j, nid in enumerate(seg_node):
-            child[int(nid)] = (int(ids[2 * j]), int(ids[2 * j + 1]))
+        box_lo[ids] = np.minimum.reduceat(w_lo, ch_start, axis=0)
+        box_hi[ids] = np.maximum.reduceat(w_hi, ch_start, axis=0)
+        left[seg_node] = ids[0::2]
         is_leaf = ch_count <= max_leaf
-        keep = np.zeros(len(prims), dtype=bool)
-        for j in np.nonzero(is_leaf)[0]:
-            s0, c0 = ch_start[j], ch_count[j]
-            leaf[int(ids[j])] = (out_len, int(c0))
-            out_order.append(prims[s0:s0 + c0])
-            out_len += int(c0)
-        keep = np.repeat(~is_leaf, ch_count)
-        prims = prims[keep]
+        in_leaf = np.repeat(is_leaf, ch_count)
+        lc = ch_count[is_leaf]
+        leaf_start[ids[is_leaf]] = out_len + np.concatenate(([0], np.cumsum(lc)[:-1]))
+        leaf_count[ids[is_leaf]] = lc
+        out_order[out_len:out_len + lc.sum()] = prims[in_leaf]
+        out_len += int(lc.sum())
+        if in_leaf.any():
+            sel = np.flatnonzero(~in_leaf)
+            prims, w_c, w_lo, w_hi = (a.take(sel, 0) for a in (prims, w_c, w_lo, w_hi))
         seg_node = ids[~is_leaf]
         seg_count = ch_count[~is_leaf]
-        if levels > MAX_DEPTH:
-            raise RuntimeError(f"BVH deeper than {MAX_DEPTH} levels; the traversal stack cannot hold it")
 
-    box_lo = np.asarray(box_lo)
-    box_hi = np.asarray(box_hi)
-    prim_order = np.concatenate(out_order) if out_order else np.zeros(0, np.int64)
-    return _flatten(child, leaf, box_lo, box_hi, prim_order, levels)
+    m = next_id
+    return _flatten(left[:m], leaf_start[:m], leaf_count[:m], box_lo[:m], box_hi[:m],
+                    out_order, levels)
 
 
-def _flatten(child, leaf, box_lo, box_hi, prim_order, levels):
-    """BFS tree -> depth-first interior-node arrays with child boxes in parents."""
-    if 0 in leaf:   # a single primitive: a root whose two slots hold the same leaf
-        box = np.concatenate([np.nextafter(box_lo[0].astype(np.float32), -np.inf),
-                              np.nextafter(box_hi[0].astype(np.float32), np.inf)])
-        node_f = np.concatenate([box, box]).astype(np.float32)
-        s, c = leaf[0]
-        node_u = np.array([s, c, s, c], dtype=np.uint32)
-        return BVH(node_f, node_u, prim_order, depth=1, n_leaves=1)
+def _stable_partition(go_right, seg, starts, seg_count, k):
+    """Destinations that put, within each segment, the primitives going left
+    first, then those going right, each in their previous order (O(n), no sort).
+    Returns (dest, n_left per segment)."""
+    gl = ~go_right
+    n_left = np.bincount(seg, weights=gl, minlength=k).astype(np.int64)
+    cl = np.cumsum(gl) - gl                       # exclusive prefix count of lefts
+    rank_l = cl - np.repeat(cl[starts], seg_count)
+    cr = np.arange(len(gl)) - cl                  # exclusive prefix count of rights
+    rank_r = cr - np.repeat(cr[starts], seg_count)
+    dest = np.where(gl, np.repeat(starts, seg_count) + rank_l,
+                    np.repeat(starts + n_left, seg_count) + rank_r)
+    return dest, n_left
 
-    interior = []                     # BFS ids in depth-first preorder
-    stack = [0]
-    while stack:
-        nid = stack.pop()
-        interior.append(nid)
-        l, r = child[nid]
-        if r in child:
-            stack.append(r)
-        if l in child:
-            stack.append(l)           # popped next: the first child follows its parent
-    new_index = {nid: i for i, nid in enumerate(interior)}
-    m = len(interior)
-    node_f = np.empty((m, 12), dtype=np.float32)
-    node_u = np.empty((m, 4), dtype=np.uint32)
-    ids = np.array(interior)
-    kids = np.array([child[i] for i in interior])          # (m, 2)
+
+def _sah_partition(c, lo, hi, seg_count, n_bins, fallback):
+    """Binned-SAH partition of primitives with centroids c and boxes lo, hi
+    ((m, 3) float32, contiguous per node; node sizes `seg_count`). Returns
+    go_right (bool per primitive); nodes where no plane separates anything
+    (all centroids in one bin) keep `fallback`."""
+    k = len(seg_count)
+    starts = np.concatenate(([0], np.cumsum(seg_count)[:-1]))
+    seg = np.repeat(np.arange(k, dtype=np.int32), seg_count)
+    cmin = np.minimum.reduceat(c, starts, axis=0)
+    cmax = np.maximum.reduceat(c, starts, axis=0)
+    ext = cmax - cmin
+    scale = np.where(ext > 0, n_bins / np.where(ext > 0, ext, 1.0), 0.0).astype(np.float32)
+    # Large nodes bin an evenly strided sample of at most SAH_SAMPLES primitives:
+    # the cost estimate hardly changes, and the top levels stop dominating the build.
+    stride = np.maximum(1, seg_count // SAH_SAMPLES)
+    if np.any(stride > 1):
+        local = np.arange(len(c)) - np.repeat(starts, seg_count)
+        sub = np.flatnonzero(local % np.repeat(stride, seg_count) == 0)
+        cs, los, his, segs = c.take(sub, 0), lo.take(sub, 0), hi.take(sub, 0), seg.take(sub)
+    else:
+        cs, los, his, segs = c, lo, hi, seg
+    n_s = np.bincount(segs, minlength=k)
+    b = ((cs - np.repeat(cmin, n_s, axis=0)) * np.repeat(scale, n_s, axis=0)).astype(np.int32)
+    np.clip(b, 0, n_bins - 1, out=b)
+    b = np.ascontiguousarray(b.T)                 # (3, m): one contiguous row per axis
+    segb = segs * np.int32(n_bins)
+    plo = [np.ascontiguousarray(los[:, j]) for j in range(3)]
+    phi = [np.ascontiguousarray(his[:, j]) for j in range(3)]
+    best_cost = np.full(k, np.inf)
+    best_axis = np.zeros(k, dtype=np.int64)
+    best_split = np.zeros(k, dtype=np.int64)
+    for a in range(3):
+        key = segb + b[a]
+        cnt = np.bincount(key, minlength=k * n_bins).reshape(k, n_bins)
+        blo = np.full((3, k * n_bins), np.inf, dtype=np.float32)
+        bhi = np.full((3, k * n_bins), -np.inf, dtype=np.float32)
+        for j in range(3):                  # 1-D ufunc.at takes numpy's fast path
+            np.minimum.at(blo[j], key, plo[j])
+            np.maximum.at(bhi[j], key, phi[j])
+        blo = blo.reshape(3, k, n_bins).transpose(1, 2, 0)
+        bhi = bhi.reshape(3, k, n_bins).transpose(1, 2, 0)
+        # Sweep: left side = bins [0, s], right side = bins [s+1, n_bins).
+        lcnt = np.cumsum(cnt, axis=1)[:, :-1]
+        rcnt = np.cumsum(cnt[:, ::-1], axis=1)[:, ::-1][:, 1:]
+        llo = np.minimum.accumulate(blo, axis=1)[:, :-1]
+        lhi = np.maximum.accumulate(bhi, axis=1)[:, :-1]
+        rlo = np.minimum.accumulate(blo[:, ::-1], axis=1)[:, ::-1][:, 1:]
+        rhi = np.maximum.accumulate(bhi[:, ::-1], axis=1)[:, ::-1][:, 1:]
+        with np.errstate(invalid="ignore"):
+            cost = lcnt * np.where(lcnt > 0, _area(llo, lhi), 0) + \
+                   rcnt * np.where(rcnt > 0, _area(rlo, rhi), 0)
+        cost = np.where((lcnt > 0) & (rcnt > 0), cost, np.inf)
+        s = np.argmin(cost, axis=1)
+        cbest = cost[np.arange(k), s]
+        better = cbest < best_cost
+        best_cost = np.where(better, cbest, best_cost)
+        best_axis = np.where(better, a, best_axis)
+        best_split = np.where(better, s, best_split)
+    # Partition every primitive by the chosen plane (bin index along the best axis).
+    ok = np.repeat(np.isfinite(best_cost), seg_count)
+    ax = np.repeat(best_axis, seg_count)
+    cax = np.take_along_axis(c, ax[:, None], axis=1)[:, 0]
+    bin_ax = ((cax - np.repeat(cmin[np.arange(k), best_axis], seg_count)) *
+              np.repeat(scale[np.arange(k), best_axis], seg_count)).astype(np.int32)
+    right = np.clip(bin_ax, 0, n_bins - 1) > np.repeat(best_split, seg_count)
+    return np.where(ok, right, fallback)
+
+
+def _flatten(left, leaf_start, leaf_count, box_lo, box_hi, prim_order, levels):
+    """BFS tree -> depth-first interior-node arrays with child boxes in parents.
+
+    Depth-first (preorder) indices are computed without a Python loop over
+    nodes: subtree sizes bottom-up, then index(left child) = index(parent) + 1
+    and index(right child) = index(parent) + 1 + interior nodes under the left.
+    """
+    f32 = lambda a, d: np.nextafter(a.astype(np.float32), d)   # round outwards: conservative
+    if leaf_count[0] > 0:   # a single primitive: a root whose two slots hold the same leaf
+        box = np.concatenate([f32(box_lo[0], -np.inf), f32(box_hi[0], np.inf)])
+        s, c = leaf_start[0], leaf_count[0]
+        return BVH(np.concatenate([box, box]).astype(np.float32),
+                   np.array([s, c, s, c], dtype=np.uint32), prim_order, depth=1, n_leaves=1)
+    m = len(left)
+    interior = left >= 0
+    size = interior.astype(np.int64)              # interior nodes in each subtree
+    ids = np.nonzero(interior)[0]
+    # Interior nodes level by level from the root (one numpy step per level).
+    frontier = np.array([0])
+    level_nodes = []
+    while len(frontier):
+        level_nodes.append(frontier)
+        kids = np.concatenate([left[frontier], left[frontier] + 1])
+        frontier = kids[interior[kids]]
+    for lv in reversed(level_nodes):
+        l, r = left[lv], left[lv] + 1
+        size[lv] = 1 + size[l] * interior[l] + size[r] * interior[r]
+    pre = np.zeros(m, dtype=np.int64)
+    for lv in level_nodes:
+        l, r = left[lv], left[lv] + 1
+        pre[l] = pre[lv] + 1
+        pre[r] = pre[lv] + 1 + size[l] * interior[l]
+    n_int = int(interior.sum())
+    node_f = np.empty((n_int, 12), dtype=np.float32)
+    node_u = np.empty((n_int, 4), dtype=np.uint32)
+    src = ids
+    dst = pre[ids]
     for k in range(2):
-        cid = kids[:, k]
-        # Round boxes outwards when narrowing to float32 so they stay conservative.
-        node_f[:, 6 * k:6 * k + 3] = np.nextafter(box_lo[cid].astype(np.float32), -np.inf)
-        node_f[:, 6 * k + 3:6 * k + 6] = np.nextafter(box_hi[cid].astype(np.float32), np.inf)
-        off = np.array([leaf[c][0] if c in leaf else new_index[c] for c in cid])
-        cnt = np.array([leaf[c][1] if c in leaf else 0 for c in cid])
-        node_u[:, 2 * k] = off
-        node_u[:, 2 * k + 1] = cnt
-    del ids
-    return BVH(node_f.reshape(-1), node_u.reshape(-1), prim_order, depth=levels,
-               n_leaves=len(leaf))
+        cid = left[src] + k
+        node_f[dst, 6 * k:6 * k + 3] = f32(box_lo[cid], -np.inf)
+        node_f[dst, 6 * k + 3:6 * k + 6] = f32(box_hi[cid], np.inf)
+        is_leaf = leaf_count[cid] > 0
+        node_u[dst, 2 * k] = np.where(is_leaf, leaf_start[cid], pre[cid])
+        node_u[dst, 2 * k + 1] = np.where(is_leaf, leaf_count[cid], 0)
+    return BVH(node_f.reshape(-1), node_u.reshape(-1), prim_order, depth=len(level_nodes),
+               n_leaves=int((leaf_count > 0).sum()))

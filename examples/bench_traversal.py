@@ -1,0 +1,152 @@
+"""Closest-hit traversal speed: tracer's BVH against Mitsuba 3's Embree, on the
+same rays, plus BVH build times.
+
+    .venv/bin/python examples/bench_traversal.py [--runs 5] [--quick]
+
+Meshes of ~10k, ~100k and ~1M triangles (the 1M one is ten translated copies
+of the dragon) from ../shared/real-assets (skipped when absent). Rays:
+coherent camera rays (1024x768 pinhole, looking at the mesh) and incoherent
+rays (random origins around the mesh, random directions through its box).
+Each timing is the median of --runs; ours and Embree's are measured
+alternately in one process, and the ratio is ours/Embree in rays/s.
+"""
+import argparse
+import os
+import statistics
+import sys
+import tempfile
+import time
+
+import numpy as np
+
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+REAL = os.path.join(ROOT, "..", "shared", "real-assets")
+sys.path.insert(0, ROOT)
+
+
+def meshes(quick):
+    import trimesh
+    out = []
+    for label, rel in (("10k", "ply-uv-samples/ico_10k.ply"), ("100k", "dragon/dragon_100k.ply")):
+        p = os.path.join(REAL, rel)
+        if os.path.exists(p):
+            m = trimesh.load(p, process=False)
+            out.append((label, np.asarray(m.vertices), np.asarray(m.faces)))
+    if not quick and any(l == "100k" for l, _, _ in out):
+        _, V, F = next(x for x in out if x[0] == "100k")
+        ext = V.max(0) - V.min(0)
+        Vs, Fs = [], []
+        for k in range(10):
+            off = np.array([(k % 5) * ext[0] * 1.05, (k // 5) * ext[1] * 1.05, 0])
+            Vs.append(V + off)
+            Fs.append(F + k * len(V))
+        out.append(("1M", np.concatenate(Vs), np.concatenate(Fs)))
+    return out
+
+
+def rays(V, coherent, n_side=(1024, 768), seed=0):
+    lo, hi = V.min(0), V.max(0)
+    c, r = 0.5 * (lo + hi), 0.5 * np.linalg.norm(hi - lo)
+    rng = np.random.default_rng(seed)
+    if coherent:
+        W, H = n_side
+        eye = c + np.array([0.0, 0.2 * r, -2.2 * r])
+        f = (c - eye) / np.linalg.norm(c - eye)
+        right = np.cross(f, [0, 1, 0]); right /= np.linalg.norm(right)
+        up = np.cross(right, f)
+        th = np.tan(np.radians(40) / 2)
+        i, j = np.meshgrid(np.arange(W), np.arange(H))
+        x = (2 * (i + 0.5) / W - 1) * th * W / H
+        y = (1 - 2 * (j + 0.5) / H) * th
+        d = f + x[..., None] * right + y[..., None] * up
+        d = d.reshape(-1, 3)
+        o = np.broadcast_to(eye, d.shape)
+    else:
+        n = n_side[0] * n_side[1]
+        u = rng.normal(size=(n, 3)); u /= np.linalg.norm(u, axis=1)[:, None]
+        o = c + 1.5 * r * u
+        tgt = lo + rng.random((n, 3)) * (hi - lo)
+        d = tgt - o
+    d = d / np.linalg.norm(d, axis=1)[:, None]
+    return np.ascontiguousarray(o, np.float32), np.ascontiguousarray(d, np.float32)
+
+
+def time_it(fn, runs):
+    ts = []
+    for _ in range(runs):
+        t0 = time.perf_counter()
+        fn()
+        ts.append(time.perf_counter() - t0)
+    return statistics.median(ts)
+
+
+def main():
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--runs", type=int, default=5)
+    ap.add_argument("--quick", action="store_true", help="skip the 1M mesh, 256x192 rays")
+    ap.add_argument("--sizes", default="10k,100k,1M", help="meshes to measure (comma list)")
+    args = ap.parse_args()
+    import drjit as dr
+    import mitsuba as mi
+    import trimesh
+    import tracer
+    from tracer.accel.traverse import closest_hit
+    mi.set_variant("llvm_ad_rgb")
+    side = (256, 192) if args.quick else (1024, 768)
+    ms = [m for m in meshes(args.quick) if m[0] in args.sizes.split(",")]
+    if not ms:
+        print("no meshes found under ../shared/real-assets; nothing to measure")
+        return
+    print(f"{'mesh':>5} {'tris':>8} {'rays':>11} {'ours Mray/s':>12} {'Embree Mray/s':>14} "
+          f"{'ratio':>6} {'our build s':>11} {'Embree build s':>14}")
+    tmp = tempfile.mkdtemp()
+    t = tracer.T()
+    for label, V, F in ms:
+        path = os.path.join(tmp, f"{label}.ply")
+        trimesh.Trimesh(V, F, process=False).export(path)
+        t0 = time.perf_counter()
+        scene = tracer.scene_from_dict({
+            "camera": {"width": 8, "height": 8, "position": [0, 0, -5], "lookAt": [0, 0, 0],
+                       "upVector": [0, 1, 0], "fov": 40},
+            "scene": {"shapes": [{"type": "trianglemesh", "file": path, "material": {}}]}})
+        our_build = scene.host.bvh_seconds
+        mesh = mi.Mesh("m", vertex_count=len(V), face_count=len(F))
+        p = mi.traverse(mesh)
+        p["vertex_positions"] = dr.ravel(mi.Point3f(*(V[:, k].astype(np.float32) for k in range(3))))
+        p["faces"] = dr.ravel(mi.Vector3u(*(F[:, k].astype(np.uint32) for k in range(3))))
+        p.update()
+        t0 = time.perf_counter()
+        ms_scene = mi.load_dict({"type": "scene", "m": mesh})
+        emb_build = time.perf_counter() - t0
+        for coherent in (True, False):
+            o, d = rays(V, coherent, side)
+            O = t.Array3f(*(t.Float(o[:, k]) for k in range(3)))
+            D = t.Array3f(*(t.Float(d[:, k]) for k in range(3)))
+            mray = mi.Ray3f(o=mi.Point3f(*(o[:, k] for k in range(3))),
+                            d=mi.Vector3f(*(d[:, k] for k in range(3))))
+            dr.eval(O, D, mray)
+
+            def ours():
+                h = closest_hit(scene, scene.features, O, D)
+                dr.eval(h.t, h.prim_ref, h.b1, h.b2)
+                dr.sync_thread()
+
+            def embree():
+                pi = ms_scene.ray_intersect_preliminary(mray)
+                dr.eval(pi.t, pi.prim_index, pi.prim_uv)
+                dr.sync_thread()
+
+            ours(); embree()                     # compile / warm up
+            to, te = [], []
+            for _ in range(args.runs):           # alternate: both see the same machine load
+                to.append(time_it(ours, 1))
+                te.append(time_it(embree, 1))
+            n = len(o)
+            ro, re = n / statistics.median(to) / 1e6, n / statistics.median(te) / 1e6
+            kind = "coherent" if coherent else "incoherent"
+            print(f"{label:>5} {len(F):>8} {kind:>11} {ro:>12.2f} {re:>14.2f} {ro / re:>6.2f} "
+                  f"{our_build:>11.3f} {emb_build:>14.3f}")
+
+
+if __name__ == "__main__":
+    main()
