@@ -54,7 +54,7 @@ def _make(backend, double):
         UInt32=m.UInt32, Int32=m.Int32, UInt64=m.UInt64, Int64=m.Int64,
         Bool=m.Bool,
         Array2f=getattr(m, f"Array2f{f}"), Array3f=getattr(m, f"Array3f{f}"),
-        Array4f=getattr(m, f"Array4f{f}"), Array4u=m.Array4u,
+        Array4f=getattr(m, f"Array4f{f}"), Array4u=m.Array4u, Array2u=m.Array2u,
         TensorXf=getattr(m, f"TensorXf{f}"),
         Texture2f=getattr(m, f"Texture2f{f}"),
         PCG32=m.PCG32,

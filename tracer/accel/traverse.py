@@ -119,6 +119,8 @@ def _traverse(scene, features, o, d, tmax, any_hit: bool, active):
     # would give 0*inf = NaN for a ray in a slab's plane (found by the
     # watertightness test: rays from the origin along the axes missed boxes).
     inv_d = dr.rcp(dr.select(d == 0, dr.copysign(tol.TINY_DIRECTION, d), d))
+    # Scenes of triangles only store them in leaf order: no prim_refs indirection.
+    direct = scene.tri_leaf_order and not (features.spheres or features.cylinders)
 
     stack = dr.alloc_local(t.UInt32, MAX_DEPTH + 1)  # child slots still to visit
     sp = dr.zeros(t.UInt32, n)                       # stack pointer: full width (DRJIT_NOTES bug 1)
@@ -135,7 +137,10 @@ def _traverse(scene, features, o, d, tmax, any_hit: bool, active):
     while dr.hint(live, label="tracer_traverse"):
         if pi < pe:
             # --- one primitive of the current leaf ---
-            ref = dr.gather(t.UInt32, scene.prim_refs, pi)
+            if dr.hint(direct, mode="scalar"):
+                ref = pi                         # triangle table is in leaf order
+            else:
+                ref = dr.gather(t.UInt32, scene.prim_refs, pi)
             hit, th, hb1, hb2 = intersect_primitive(scene, features, ray, ref, t_best, live)
             if hit:
                 t_best = th
@@ -172,8 +177,9 @@ def _traverse(scene, features, o, d, tmax, any_hit: bool, active):
                 else:
                     live = t.Bool(False)
             if go:
-                off = dr.gather(t.UInt32, scene.node_u, slot * 2)
-                cnt = dr.gather(t.UInt32, scene.node_u, slot * 2 + 1)
+                oc = dr.gather(t.Array2u, scene.node_u, slot)    # (offset, count): one packet
+                off = oc.x
+                cnt = oc.y
                 has_node = cnt == 0
                 node = off
                 pi = dr.select(has_node, pi, off)

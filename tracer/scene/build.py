@@ -45,6 +45,7 @@ class HostScene:
     bvh: BVH                 # None when the scene has no primitive
     prim_refs: np.ndarray    # (n_prims,) uint32, leaf order: type << 30 | index
     bvh_seconds: float = 0.0
+    tri_leaf_order: bool = False   # triangles only, stored in BVH leaf order
 
     @property
     def n_prims(self):
@@ -141,19 +142,28 @@ def build_host_scene(desc: SceneDesc) -> HostScene:
         l, h = cylinder_bounds_np(hs["cyl_c"], hs["cyl_a"], hs["cyl_r"], hs["cyl_h"])
         lo.append(l); hi.append(h)
         refs.append((CYLINDER << TYPE_SHIFT) | np.arange(len(hs["cyl_r"])))
-    bvh, prim_refs, secs = None, np.zeros(0, np.uint32), 0.0
+    bvh, prim_refs, secs, tri_leaf_order = None, np.zeros(0, np.uint32), 0.0, False
     if refs:
         t0 = time.perf_counter()
         bvh = build_bvh(np.concatenate(lo), np.concatenate(hi))
         secs = time.perf_counter() - t0
         prim_refs = np.concatenate(refs).astype(np.uint32)[bvh.prim_order]
+        if len(refs) == 1 and len(tv):
+            # Triangles only: store the triangle table in leaf order, so the
+            # traversal reads triangle `slot` directly (prim_refs = identity).
+            perm = bvh.prim_order
+            for k in ("tri_v", "tri_uv", "tri_shape", "tri_n"):
+                hs[k] = hs[k][perm]
+            prim_refs = np.arange(len(perm), dtype=np.uint32)
+            tri_leaf_order = True
     lp = f3([l.position for l in desc.lights])
     li = f3([l.intensity for l in desc.lights])
     mats, textures = _materials(desc)
     images = [load_texture_image(desc, p) for p in textures]
     return HostScene(desc=desc, materials=mats, textures=textures, texture_images=images,
                      light_p=lp, light_i=li,
-                     bvh=bvh, prim_refs=prim_refs, bvh_seconds=secs, **hs)
+                     bvh=bvh, prim_refs=prim_refs, bvh_seconds=secs,
+                     tri_leaf_order=tri_leaf_order, **hs)
 
 
 def camera_frame(position, look_at, up, fov):

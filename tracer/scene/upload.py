@@ -95,6 +95,7 @@ class Scene:
                                                  host.cyl_h[:, None]], axis=1), 8))
         self.cyl_shape = _uint(host.cyl_shape)
         self.n_prims = host.n_prims
+        self.tri_leaf_order = host.tri_leaf_order
         if host.bvh is not None:
             self.node_f = _float(host.bvh.node_f)
             self.node_u = _uint(host.bvh.node_u)
