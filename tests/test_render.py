@@ -9,12 +9,15 @@ import pytest
 
 import tracer
 
-from conftest import SCENES, real_asset
+from conftest import REAL, SCENES, real_asset
 
 SCENE_FILES = sorted(glob.glob(os.path.join(SCENES, "*.json")))
 
 
 def small(path, w=48, h=32, **kw):
+    """The scene at a small size; skipped when it uses ../shared/real-assets and they are absent."""
+    if "shared/real-assets" in open(path).read() and not os.path.isdir(REAL):
+        pytest.skip(f"{os.path.basename(path)} needs ../shared/real-assets")
     return tracer.load_scene(path, width=w, height=h, **kw)
 
 

@@ -33,6 +33,7 @@ class KernelStats:
         return self
 
     def __exit__(self, *exc):
+        dr.sync_thread()                     # kernels run asynchronously: wait for them
         self.wall = time.perf_counter() - self.t0
         h = [k for k in dr.kernel_history() if k["type"] == dr.KernelType.JIT]
         self._flag.__exit__(*exc)
