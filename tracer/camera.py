@@ -20,3 +20,17 @@ def pinhole_rays(camera, i, j, u, v):
     d = dr.normalize(camera.forward + x * camera.right + y * camera.up)
     o = camera.origin + dr.zeros(t.Array3f, dr.width(d))
     return o, d
+
+
+def camera_rays(camera, features, i, j, u, v, lx=None, ly=None):
+    """Pinhole rays, or thin-lens rays when `features.lens`: from the lens point
+    origin + aperture (lx right + ly up) ((lx, ly) in the unit disk) through the
+    point where the pinhole ray meets the focal plane, the plane normal to the
+    view direction at focusdistance. Aperture 0 compiles the pinhole path, so
+    it gives the pinhole image exactly."""
+    o, d = pinhole_rays(camera, i, j, u, v)
+    if not features.lens:
+        return o, d
+    focal = o + d * (camera.focus_distance / dr.dot(d, camera.forward))
+    lens_p = o + camera.aperture * (lx * camera.right + ly * camera.up)
+    return lens_p, dr.normalize(focal - lens_p)

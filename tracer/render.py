@@ -4,21 +4,20 @@ Samples are traced in passes of at most PASS_LANES rays and accumulated on
 the device, so memory does not grow with spp. The seed and sample index are
 opaque, so a new seed or the next pass re-uses the compiled kernel.
 """
-import math
 import time
 
 import drjit as dr
 import numpy as np
 
-from .camera import pinhole_rays
+from .camera import camera_rays, pinhole_rays
 from .image import Image
 from .integrators.aov import primary_aov
 from .integrators.whitted import radiance
 from .llvm import check_llvm
+from .sampling import PATTERNS, camera_samples
 from .types import T
 
 PASS_LANES = 1 << 22     # rays per pass (a few million lanes; DESIGN.md "Memory")
-PATTERNS = ("center", "random", "stratified")
 
 
 class KernelStats:
@@ -60,87 +59,101 @@ def _pixel_grid(camera, first, count):
     return k % camera.width, k // camera.width
 
 
-def _strata(spp):
-    """Grid (nx, ny) of strata per pixel for `spp` samples: the most square
-    factorisation nx * ny = spp (spp prime: spp x 1 strips)."""
-    ny = int(math.isqrt(spp))
-    while spp % ny:
-        ny -= 1
-    return spp // ny, ny
-
-
-def _sample_offsets(pattern, spp, sample, seed, pixel, n):
-    """Offsets (u, v) in the pixel for sample index `sample` (opaque UInt32)."""
-    t = T()
-    if pattern == "center":
-        h = dr.full(t.Float, 0.5, n)
-        return h, h
-    rng = t.PCG32(size=n, initstate=t.UInt64(pixel) * 0x9E3779B97F4A7C15 + t.UInt64(seed),
-                  initseq=t.UInt64(sample) + 1)
-    u, v = t.Float(rng.next_float32()), t.Float(rng.next_float32())
-    if pattern == "random":
-        return u, v
-    nx, ny = _strata(spp)
-    sx = t.Float(sample % nx)
-    sy = t.Float(sample // nx)
-    return (sx + u) / nx, (sy + v) / ny
-
-
 def _resolve(scene, spp, seed, pattern, features):
     s = scene.desc.sampling
     spp = s.spp if spp is None else int(spp)
-    if spp < 1:
-        raise ValueError(f"spp must be >= 1, got {spp}")
+    if not 1 <= spp <= 1 << 20:
+        raise ValueError(f"spp must be between 1 and {1 << 20}, got {spp}")
     pattern = pattern or (s.pattern if spp == s.spp else ("center" if spp == 1 else "stratified"))
     if pattern not in PATTERNS:
         raise ValueError(f"pattern must be one of {PATTERNS}, got {pattern!r}")
     if pattern == "center" and spp > 1:
-        pattern = "stratified"
+        raise ValueError('pattern "center" takes exactly one sample per pixel; '
+                         'use "stratified" or "random" for spp > 1')
     seed = s.seed if seed is None else int(seed)
+    if not 0 <= seed < 2**32:
+        raise ValueError(f"seed must be in [0, 2^32), got {seed}")
     feats = features or scene.features.replace(jitter=pattern != "center")
     return spp, seed, pattern, feats
 
 
-def render(scene, spp=None, seed=None, pattern=None, features=None, progress=False):
+def plan_passes(n_pix, spp, pass_lanes=PASS_LANES):
+    """Split n_pix x spp samples into passes of at most `pass_lanes` lanes.
+
+    Returns (pixel_chunk, samples_per_pass): each pass traces `samples_per_pass`
+    samples (a divisor of spp, so every pass has the same shape and the same
+    kernel) of `pixel_chunk` consecutive pixels."""
+    if n_pix >= pass_lanes:
+        return pass_lanes, 1
+    k = max(1, min(spp, pass_lanes // n_pix))
+    while spp % k:
+        k -= 1
+    return n_pix, k
+
+
+def render(scene, spp=None, seed=None, pattern=None, features=None, progress=False,
+           pass_lanes=PASS_LANES):
     """Render `scene` to an :class:`Image`.
 
     spp, seed, pattern override the scene's "sampling" block (default: one
-    sample at the pixel centre). features : a Features record to compile
-    instead of the scene's own (tests use ``scene.features.all_on()``).
+    sample at the pixel centre). The pixel is the mean of its samples (box
+    filter). Samples are traced in passes of at most `pass_lanes` rays and
+    accumulated, so memory does not grow with spp; every pass has the same
+    shape, and the seed and pass offsets are opaque, so one kernel serves all.
+    progress : show a tqdm progress bar over the passes.
+    features : a Features record to compile instead of the scene's own (tests
+    use ``scene.features.all_on()``).
     """
     check_llvm()
     t = T()
     spp, seed, pattern, feats = _resolve(scene, spp, seed, pattern, features)
     cam = scene.camera
     n_pix = cam.width * cam.height
+    chunk, k = plan_passes(n_pix, spp, pass_lanes)
+    passes = [(p0, s0) for s0 in range(0, spp, k) for p0 in range(0, n_pix, chunk)]
     with KernelStats() as ks:
-        acc = None
-        seed_o = dr.opaque(t.UInt32, seed & 0xFFFFFFFF)
-        for s in _passes(spp, progress):
-            i, j = _pixel_grid(cam, 0, n_pix)
-            u, v = _sample_offsets(pattern, spp, dr.opaque(t.UInt32, s), seed_o,
-                                   dr.arange(t.UInt32, n_pix), n_pix)
-            o, d = pinhole_rays(cam, i, j, u, v)
+        acc = dr.zeros(t.Array3f, n_pix)
+        seed_o = dr.opaque(t.UInt32, seed)
+        bar = _progress(progress, spp * n_pix)
+        for p0, s0 in passes:
+            m = min(chunk, n_pix - p0)
+            lane = dr.arange(t.UInt32, m * k)
+            # Samples of one pixel are adjacent lanes: block_sum adds them in a
+            # fixed order (deterministic on any thread count).
+            pixel = lane // k + dr.opaque(t.UInt32, p0) if k > 1 else lane + dr.opaque(t.UInt32, p0)
+            sample = (lane % k if k > 1 else dr.zeros(t.UInt32, m)) + dr.opaque(t.UInt32, s0)
+            u, v, lx, ly = camera_samples(pattern, spp, pixel, sample, seed_o, feats.lens,
+                                          scene.desc.sampling.pixel_jitter)
+            o, d = camera_rays(cam, feats, pixel % cam.width, pixel // cam.width, u, v, lx, ly)
             L = radiance(scene, feats, o, d)
-            acc = L if acc is None else acc + L
+            if k > 1:
+                L = t.Array3f(*(dr.block_sum(L[c], k) for c in range(3)))
+            if m == n_pix:
+                acc = acc + L
+            else:
+                dr.scatter_reduce(dr.ReduceOp.Add, acc, L, dr.arange(t.UInt32, m) + p0)
             dr.eval(acc)
+            if bar is not None:
+                bar.update(m * k)
+        if bar is not None:
+            bar.close()
         if spp > 1:
             acc = acc * (1.0 / spp)
         tensor = t.TensorXf(dr.ravel(acc), shape=(cam.height, cam.width, 3))
         dr.eval(tensor)
     stats = {"features": feats.names(), "mode": feats.mode, "spp": spp, "pattern": pattern,
-             "seed": seed, "width": cam.width, "height": cam.height, **ks.as_dict()}
+             "seed": seed, "width": cam.width, "height": cam.height, "passes": len(passes),
+             "samples_per_pass": k, **ks.as_dict()}
     img = Image(tensor, feats.mode, cam.exposure_h, stats)
     img.kernel_history = ks.history     # Dr.Jit's records (with IR) of this render's kernels
     return img
 
 
-def _passes(spp, progress):
-    it = range(spp)
-    if progress:
-        from tqdm import tqdm
-        it = tqdm(it, unit="spp", desc="render")
-    return it
+def _progress(enabled, total):
+    if not enabled:
+        return None
+    from tqdm import tqdm
+    return tqdm(total=total, unit="sample", unit_scale=True, desc="render", smoothing=0.1)
 
 
 def render_aov(scene, name, features=None):

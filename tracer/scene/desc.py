@@ -58,6 +58,7 @@ class SamplingDesc:
     spp: int = 1
     pattern: str = "center"  # "center" | "random" | "stratified"
     seed: int = 0
+    pixel_jitter: bool = True  # False: pixel samples stay at the centre (lens sampled only)
 
 
 @dataclass(frozen=True)

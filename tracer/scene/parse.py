@@ -294,14 +294,15 @@ def _camera(r, c):
 
 def _sampling(r, s):
     r.obj(s, "sampling")
-    r.keys(s, "sampling", ("spp", "pattern", "seed"))
+    r.keys(s, "sampling", ("spp", "pattern", "seed", "pixeljitter"))
     spp = r.number(s.get("spp", 1), "sampling.spp", lo=1, hi=65536, integer=True)
     pattern = r.choice(s.get("pattern", "center" if spp == 1 else "stratified"),
                        "sampling.pattern", PATTERNS)
     if pattern == "center" and spp != 1:
         r.fail("sampling.spp", 'pattern "center" takes exactly one sample per pixel')
     seed = r.number(s.get("seed", 0), "sampling.seed", lo=0, hi=2**32 - 1, integer=True)
-    return SamplingDesc(spp=spp, pattern=pattern, seed=seed)
+    jitter = r.boolean(s.get("pixeljitter", True), "sampling.pixeljitter")
+    return SamplingDesc(spp=spp, pattern=pattern, seed=seed, pixel_jitter=jitter)
 
 
 def parse_scene_dict(data, file="<dict>", scene_dir=None):

@@ -65,6 +65,10 @@ class Camera:
         self.forward, self.right, self.up = _vec3([f]), _vec3([r]), _vec3([u])
         self.tan_half = _float([tan_half])
         self.exposure = _float([exposure])
+        self.aperture_h = float(self.desc.aperture)
+        self.focus_distance_h = float(self.desc.focus_distance)
+        self.aperture = _float([self.aperture_h])
+        self.focus_distance = _float([self.focus_distance_h])
 
 
 class Scene:
