@@ -50,3 +50,13 @@ def test04_find_libllvm_picks_16_or_newer():
         pytest.skip("no libLLVM >= 16 on the usual paths")
     import re
     assert int(re.search(r"libLLVM[-.](?:so\.)?(\d+)", os.path.basename(p)).group(1)) >= 16
+
+
+def test05_compare_command_writes_the_images(tmp_path):
+    pytest.importorskip("mitsuba")
+    scene = os.path.join(ROOT, "tests", "references", "scenes", "spheres.json")
+    r = run("compare", scene, "-o", str(tmp_path), "--spp", "16", "--batches", "4",
+            "--width", "32", "--height", "24")
+    assert r.returncode == 0, r.stderr
+    assert "mean |error|" in r.stdout and "z-test pass" in r.stdout
+    assert (tmp_path / "side_by_side.png").exists() and (tmp_path / "diff.png").exists()

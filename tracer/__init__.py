@@ -24,9 +24,9 @@ __all__ = ["SceneError", "TracerSetupError", "T", "set_variant", "Features", "Sc
            "load_scene", "scene_from_dict"]
 
 from .image import Image
-from .render import render, render_aov
+from .render import primary_rays, render, render_aov
 
-__all__ += ["Image", "render", "render_aov"]
+__all__ += ["Image", "primary_rays", "render", "render_aov"]
 
 from .params import SceneParameters, traverse
 

@@ -25,6 +25,19 @@ def _render(args):
     print(f"wrote {out}")
 
 
+def _compare(args):
+    from tracer import reference
+    from tracer.scene import load_scene
+    overrides = {k: v for k, v in (("width", args.width), ("height", args.height)) if v is not None}
+    scene = load_scene(args.scene, **overrides)
+    if scene.desc.rendermode != "physical":
+        print(f"note: {args.scene} is in {scene.desc.rendermode!r} mode; Mitsuba renders radiance, so "
+              f"the comparison is meaningful in 'physical' mode only")
+    res = reference.compare(scene, spp=args.spp, batches=args.batches, out_dir=args.output)
+    print(f"wrote ours.png/.exr, mitsuba.png/.exr, diff.png, side_by_side.png to {args.output}")
+    return res
+
+
 def main(argv=None):
     ap = argparse.ArgumentParser(prog="tracer", description="JIT-compiled Whitted ray tracer")
     sub = ap.add_subparsers(dest="cmd", required=True)
@@ -39,6 +52,14 @@ def main(argv=None):
     r.add_argument("--nbounces", type=int, help="max depth of the ray tree")
     r.add_argument("-q", "--quiet", action="store_true", help="no progress bar")
     r.set_defaults(fn=_render)
+    c = sub.add_parser("compare", help="render with tracer and Mitsuba 3 and compare")
+    c.add_argument("scene", help="scene file (.json), best in physical mode")
+    c.add_argument("-o", "--output", required=True, help="output folder")
+    c.add_argument("--spp", type=int, default=256, help="samples per pixel of each renderer")
+    c.add_argument("--batches", type=int, default=16, help="independent batches (for the z-test)")
+    c.add_argument("--width", type=int)
+    c.add_argument("--height", type=int)
+    c.set_defaults(fn=_compare)
     args = ap.parse_args(argv)
     from tracer.errors import SceneError, TracerSetupError
     try:

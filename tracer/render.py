@@ -156,18 +156,32 @@ def _progress(enabled, total):
     return tqdm(total=total, unit="sample", unit_scale=True, desc="render", smoothing=0.1)
 
 
+def _centre_rays(scene):
+    t = T()
+    cam = scene.camera
+    n_pix = cam.width * cam.height
+    i, j = _pixel_grid(cam, 0, n_pix)
+    h = dr.full(t.Float, 0.5, n_pix)
+    return pinhole_rays(cam, i, j, h, h)
+
+
+def primary_rays(scene):
+    """The rays render_aov traces (one per pixel centre, pinhole, row-major):
+    (o, d) as (H*W, 3) float32 numpy arrays."""
+    o, d = _centre_rays(scene)
+    dr.eval(o, d)
+    return (np.stack([np.asarray(c.numpy()) for c in o], axis=1).astype(np.float32),
+            np.stack([np.asarray(c.numpy()) for c in d], axis=1).astype(np.float32))
+
+
 def render_aov(scene, name, features=None):
     """Primary-hit AOV `name` (see tracer.integrators.aov) as an (H, W, C) numpy array.
 
     One ray per pixel centre. depth and shape have C = 1, the others C = 3.
     """
     check_llvm()
-    t = T()
     cam = scene.camera
-    n_pix = cam.width * cam.height
-    i, j = _pixel_grid(cam, 0, n_pix)
-    h = dr.full(t.Float, 0.5, n_pix)
-    o, d = pinhole_rays(cam, i, j, h, h)
+    o, d = _centre_rays(scene)
     ch = primary_aov(scene, features or scene.features, o, d, name)
     dr.eval(ch)
     return np.stack([np.asarray(c.numpy()) for c in ch], axis=-1).reshape(cam.height, cam.width, len(ch))

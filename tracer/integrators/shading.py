@@ -154,7 +154,12 @@ def shade_hit(scene, features, si, d, active):
         refr = mat.refractive
         contrib = dr.select(refr, S if features.mode != "physical" else zero, contrib)
         res.kr = dr.select(refr, F, res.kr)
-        res.kt = dr.select(refr, 1.0 - F, 0.0)
+        kt = 1.0 - F
+        if features.mode == "physical":
+            # Radiance is compressed into a smaller solid angle on entering a
+            # denser medium: Mitsuba's dielectric scales it by (eta_i/eta_t)^2.
+            kt = kt / (eta * eta)
+        res.kt = dr.select(refr, kt, 0.0)
         res.o_t = offset_ray_origin(si.p, -nf)
         res.d_t = refract(d, ns, eta, cos_i, cos_t)
     res.contrib = contrib

@@ -1,0 +1,310 @@
+"""Mitsuba 3 as the independent reference (imported lazily, only here).
+
+* :func:`to_mitsuba` converts a tracer Scene to a ``mi.load_dict`` dict with
+  the same camera conventions (vertical fov, look-at point, right-handed
+  image axes, box filter) and the ``physical`` meaning of the materials:
+  diffuse ``kd*C_d``; a ``blendbsdf`` of that and a perfect mirror by
+  ``reflectivity``; a ``dielectric`` with ``refractiveindex``; textures as
+  bitmaps. Capped cylinders become Mitsuba's open cylinder plus two disks.
+  Shape identities are kept (``optimize=False``): every Mitsuba shape's id
+  starts with ``s<index>_`` of the JSON shape it came from.
+* :func:`intersect` casts our own primary rays in Mitsuba (``ray_intersect``,
+  Embree) and returns the same AOVs as ``tracer.render_aov``.
+* :func:`compare` renders both and reports mean/max error and a per-pixel
+  two-sample z-test on batch means (Šidák-corrected), writing images.
+"""
+import math
+import os
+
+import numpy as np
+
+
+VARIANT = "llvm_ad_rgb"
+
+
+def _mi():
+    import mitsuba as mi
+    if mi.variant() != VARIANT:
+        mi.set_variant(VARIANT)
+    return mi
+
+
+def _frame_matrix(center, normal, scale):
+    """4x4 to_world taking the unit disk (z = 0, normal +z) to a disk at
+    `center` with normal `normal` and radius `scale` (right-handed frame)."""
+    n = np.asarray(normal, float) / np.linalg.norm(normal)
+    a = np.array([1.0, 0, 0]) if abs(n[0]) < 0.9 else np.array([0, 1.0, 0])
+    ex = np.cross(a, n); ex /= np.linalg.norm(ex)
+    ey = np.cross(n, ex)
+    M = np.eye(4)
+    M[:3, 0], M[:3, 1], M[:3, 2], M[:3, 3] = ex * scale, ey * scale, n, center
+    return M
+
+
+def _bsdf(mi, host, sid, texture_images, sphere=False):
+    """Mitsuba BSDF of shape `sid` (physical meaning). Opaque materials are
+    wrapped in `twosided`: Whitted shading (ours) lights both sides of a
+    surface, Mitsuba's diffuse and conductor are one-sided. For spheres the
+    texture is also flipped horizontally (see _sphere_to_world)."""
+    m = host.materials
+    kd = m["kd"][sid]
+    if m["isrefractive"][sid] > 0.5:
+        return {"type": "dielectric", "int_ior": float(m["refractiveindex"][sid]), "ext_ior": 1.0}
+    tex = int(m["texture"][sid])
+    if tex >= 0:
+        img, eight = texture_images[tex]
+        lin = np.where(img <= 0.04045, img / 12.92, ((img + 0.055) / 1.055) ** 2.4) if eight else img
+        # Mitsuba's bitmap reads row 0 at v = 0; ours has v = 0 at the bottom row.
+        data = np.flipud(lin * kd)
+        if sphere:
+            data = np.fliplr(data)
+        data = np.ascontiguousarray(data.astype(np.float32))
+        refl = {"type": "bitmap", "bitmap": mi.Bitmap(data), "raw": True,
+                "filter_type": "bilinear", "wrap_mode": "repeat"}
+    else:
+        refl = {"type": "rgb", "value": (kd * m["diffusecolor"][sid]).tolist()}
+    diffuse = {"type": "diffuse", "reflectance": refl}
+    if m["isreflective"][sid] > 0.5 and m["reflectivity"][sid] > 0:
+        return {"type": "twosided", "bsdf": {
+            "type": "blendbsdf", "weight": float(m["reflectivity"][sid]),
+            "bsdf_0": diffuse, "bsdf_1": {"type": "conductor", "material": "none"}}}
+    return {"type": "twosided", "bsdf": diffuse}
+
+
+def _sphere_to_world(center, radius):
+    """Mitsuba's sphere uv is (phi/2pi, theta/pi) in its local frame. With the
+    local frame x = -z, y = +x, z = -y (right-handed) its v equals ours and
+    its u is 1 - ours, which the horizontally flipped bitmap undoes."""
+    M = np.eye(4)
+    M[:3, 0] = [0, 0, -radius]
+    M[:3, 1] = [radius, 0, 0]
+    M[:3, 2] = [0, -radius, 0]
+    M[:3, 3] = center
+    return M
+
+
+def _mesh(mi, name, V, UV, N, bsdf):
+    """mi.Mesh of unshared triangles V (n, 3, 3), UV (n, 3, 2), N (n, 3, 3) or None."""
+    import drjit as dr
+    n = len(V)
+    P = V.reshape(-1, 3).astype(np.float32)
+    F = np.arange(3 * n, dtype=np.uint32).reshape(-1, 3)
+    props = mi.Properties()
+    props["bsdf"] = bsdf
+    mesh = mi.Mesh(name, vertex_count=3 * n, face_count=n, props=props,
+                   has_vertex_normals=N is not None, has_vertex_texcoords=True)
+    p = mi.traverse(mesh)
+    p["vertex_positions"] = dr.ravel(mi.Point3f(*(P[:, k] for k in range(3))))
+    p["faces"] = dr.ravel(mi.Vector3u(*(F[:, k] for k in range(3))))
+    T = UV.reshape(-1, 2).astype(np.float32)
+    p["vertex_texcoords"] = dr.ravel(mi.Point2f(T[:, 0], T[:, 1]))
+    if N is not None:
+        Nn = N.reshape(-1, 3).astype(np.float32)
+        p["vertex_normals"] = dr.ravel(mi.Normal3f(*(Nn[:, k] for k in range(3))))
+    p.update()
+    return mesh
+
+
+def to_mitsuba(scene, spp=16, max_depth=None):
+    """Mitsuba scene dict (for ``mi.load_dict(d, optimize=False)``) of `scene`.
+
+    Integrator: ``path`` with max_depth = nbounces + 2 (the longest specular
+    chain plus its light) and no Russian roulette. A non-black background
+    becomes a constant emitter, which also lights diffuse surfaces (Whitted
+    does not): reference comparisons use black backgrounds.
+    """
+    mi = _mi()
+    T = mi.ScalarTransform4f
+    d, h = scene.desc, scene.host
+    cam = d.camera
+    sensor = {"type": "thinlens" if cam.type == "thinlens" else "perspective",
+              "fov": cam.fov, "fov_axis": "y", "near_clip": 1e-4, "far_clip": 1e7,
+              "to_world": T().look_at(origin=list(cam.position), target=list(cam.look_at),
+                                      up=list(cam.up)),
+              "film": {"type": "hdrfilm", "width": cam.width, "height": cam.height,
+                       "rfilter": {"type": "box"}, "pixel_format": "rgb"},
+              "sampler": {"type": "independent", "sample_count": int(spp)}}
+    if cam.type == "thinlens":
+        sensor["aperture_radius"] = cam.aperture
+        sensor["focus_distance"] = cam.focus_distance
+    out = {"type": "scene",
+           "integrator": {"type": "path", "max_depth": int(max_depth or d.nbounces + 2),
+                          "rr_depth": 1 << 30},
+           "sensor": sensor}
+    for i, l in enumerate(d.lights):
+        out[f"light{i}"] = {"type": "point", "position": list(l.position),
+                            "intensity": {"type": "rgb", "value": list(l.intensity)}}
+    if any(c > 0 for c in d.background):
+        out["background"] = {"type": "constant", "radiance": {"type": "rgb", "value": list(d.background)}}
+    imgs = h.texture_images
+    for k, c in enumerate(h.sph_c):
+        sid = int(h.sph_shape[k])
+        out[f"s{sid}_sphere"] = {"type": "sphere", "to_world": T(_sphere_to_world(c, float(h.sph_r[k]))),
+                                 "bsdf": _bsdf(mi, h, sid, imgs, sphere=True)}
+    for k, c in enumerate(h.cyl_c):
+        sid = int(h.cyl_shape[k])
+        a, r, hh = h.cyl_a[k], float(h.cyl_r[k]), float(h.cyl_h[k])
+        bsdf = _bsdf(mi, h, sid, imgs)
+        out[f"s{sid}_body"] = {"type": "cylinder", "p0": (c - hh * a).tolist(),
+                               "p1": (c + hh * a).tolist(), "radius": r, "bsdf": bsdf}
+        for part, sgn in (("top", 1.0), ("bottom", -1.0)):
+            out[f"s{sid}_{part}"] = {"type": "disk", "bsdf": bsdf,
+                                     "to_world": T(_frame_matrix(c + sgn * hh * a, sgn * a, r))}
+    for sid in np.unique(h.tri_shape):
+        m = h.tri_shape == sid
+        N = h.tri_n[m] if np.any(h.tri_n[m]) else None
+        out[f"s{sid}_mesh"] = _mesh(mi, f"s{sid}_mesh", h.tri_v[m], h.tri_uv[m], N,
+                                    mi.load_dict(_bsdf(mi, h, int(sid), imgs)))
+    return out
+
+
+def load(scene, spp=16, max_depth=None):
+    """The Mitsuba scene of `scene` and, per Mitsuba shape (registry id), the
+    index of the JSON shape it came from: (mi.Scene, {registry id: index})."""
+    import drjit as dr
+    mi = _mi()
+    ms = mi.load_dict(to_mitsuba(scene, spp, max_depth), optimize=False)
+    ids = dr.reinterpret_array(mi.UInt32, ms.shapes_dr()).numpy()
+    index = {int(r): int(s.id().split("_")[0][1:]) for r, s in zip(ids, ms.shapes())}
+    return ms, index
+
+
+def intersect(scene, o, d, ms=None, index=None):
+    """Mitsuba ray_intersect of rays o, d ((n, 3) float32). Returns a dict of
+    numpy arrays: depth (inf on a miss), normal (geometric, n x 3), uv, shape (-1 on a miss)."""
+    import drjit as dr
+    mi = _mi()
+    if ms is None:
+        ms, index = load(scene)
+    ray = mi.Ray3f(o=mi.Point3f(*(o[:, k] for k in range(3))), d=mi.Vector3f(*(d[:, k] for k in range(3))))
+    si = ms.ray_intersect(ray)
+    valid = si.is_valid().numpy()
+    reg = dr.reinterpret_array(mi.UInt32, si.shape).numpy()
+    shape = np.array([index.get(int(r), -1) for r in reg]) if len(reg) else np.zeros(0, int)
+    shape[~valid] = -1
+    t = np.where(valid, si.t.numpy(), np.inf)
+    n = np.stack([c.numpy() for c in (si.n.x, si.n.y, si.n.z)], axis=1)
+    uv = np.stack([si.uv.x.numpy(), si.uv.y.numpy()], axis=1)
+    return {"depth": t, "normal": n, "uv": uv, "shape": shape}
+
+
+def render_mitsuba(scene, spp=64, batches=8, seed=0):
+    """Mitsuba path-traced image: (mean (H, W, 3), standard error of the mean
+    (H, W, 3)) from `batches` independent renders of spp/batches samples."""
+    mi = _mi()
+    per = max(1, spp // batches)
+    ms, _ = load(scene, spp=per)
+    imgs = np.stack([np.asarray(mi.render(ms, spp=per, seed=seed * 1000 + b)) for b in range(batches)])
+    return imgs.mean(0), imgs.std(0, ddof=1) / math.sqrt(batches)
+
+
+def render_ours(scene, spp=64, batches=8, seed=0):
+    """Our image as (mean, standard error) over `batches` seeds, like render_mitsuba."""
+    from .render import render
+    per = max(1, spp // batches)
+    pattern = "stratified" if per > 1 else "random"
+    imgs = np.stack([render(scene, spp=per, seed=seed * 1000 + b, pattern=pattern).numpy()
+                     for b in range(batches)])
+    return imgs.mean(0), imgs.std(0, ddof=1) / math.sqrt(batches)
+
+
+def t_two_sided_p(t, dof):
+    """P(|T| > t) for Student's t with integer `dof` (Abramowitz & Stegun 26.7.3-4)."""
+    th = math.atan(abs(t) / math.sqrt(dof))
+    c2, s = math.cos(th) ** 2, math.sin(th)
+    if dof % 2 == 0:
+        term, total = 1.0, 1.0
+        for k in range(2, dof, 2):
+            term *= c2 * (k - 1) / k
+            total += term
+        a = s * total
+    else:
+        term, total = 1.0, 1.0 if dof > 1 else 0.0
+        for k in range(3, dof, 2):
+            term *= c2 * (k - 1) / k
+            total += term
+        a = (2 / math.pi) * (th + (s * math.cos(th) * total if dof > 1 else 0.0))
+    return max(0.0, 1.0 - a)
+
+
+def t_critical(alpha, dof):
+    """t with P(|T| > t) = alpha (bisection on t_two_sided_p)."""
+    lo, hi = 0.0, 1e3
+    for _ in range(200):
+        mid = 0.5 * (lo + hi)
+        if t_two_sided_p(mid, dof) > alpha:
+            lo = mid
+        else:
+            hi = mid
+    return hi
+
+
+def z_test(mean_a, se_a, mean_b, se_b, alpha=0.01, dof=None, abs_tol=None):
+    """Per-pixel two-sample test of equal means (each channel a test), with
+    the Šidák-corrected level for the number of tests. The standard errors
+    come from batch means, so the statistic is Student-t distributed: `dof`
+    (batches - 1, a lower bound of Welch's degrees of freedom) sets the
+    critical value (None: normal). Returns (pass mask (H, W) - all channels
+    pass -, per-test alpha, statistic (H, W, 3)).
+
+    abs_tol : differences at most this large pass whatever the statistic
+    (default 1e-3 of the reference's peak): a path that one renderer never
+    sampled in all its batches has an estimated variance of 0, which would
+    turn a difference of 1e-5 into an infinite statistic."""
+    from statistics import NormalDist
+    n_tests = mean_a.size
+    alpha_1 = 1.0 - (1.0 - alpha) ** (1.0 / n_tests)
+    zcrit = NormalDist().inv_cdf(1.0 - alpha_1 / 2) if dof is None else t_critical(alpha_1, dof)
+    diff = mean_a - mean_b
+    if abs_tol is None:
+        abs_tol = 1e-3 * float(np.abs(mean_b).max())
+    se = np.sqrt(se_a ** 2 + se_b ** 2)
+    z = np.where(se > 0, diff / np.where(se > 0, se, 1), np.where(diff == 0, 0.0, np.inf))
+    ok = (np.abs(z) <= zcrit) | (np.abs(diff) <= abs_tol)
+    return np.all(ok, axis=-1), alpha_1, z
+
+
+def compare(scene, spp=64, batches=8, out_dir=None, seed=0, quiet=False):
+    """Render `scene` (physical mode) with tracer and Mitsuba; report errors.
+
+    Returns a dict: mean_abs_error, max_abs_error, pass_rate (z-test),
+    alpha_per_pixel; with out_dir, writes ours.png/exr, mitsuba.png/exr,
+    diff.png (signed: red = ours brighter, blue = Mitsuba brighter) and
+    side_by_side.png.
+    """
+    ours, se_o = render_ours(scene, spp, batches, seed)
+    ref, se_m = render_mitsuba(scene, spp, batches, seed + 1)
+    ok, alpha_1, z = z_test(ours, se_o, ref, se_m, dof=batches - 1)
+    err = np.abs(ours - ref)
+    res = {"mean_abs_error": float(err.mean()), "max_abs_error": float(err.max()),
+           "pass_rate": float(ok.mean()), "alpha_per_pixel": alpha_1, "spp": spp, "batches": batches}
+    if out_dir:
+        _write(scene, ours, ref, out_dir)
+    if not quiet:
+        print(f"{scene.desc.file}: mean |error| {res['mean_abs_error']:.5f}, max {res['max_abs_error']:.4f}, "
+              f"z-test pass {100 * res['pass_rate']:.2f}% of pixels (Sidak alpha 0.01 -> "
+              f"{alpha_1:.2e} per test, {spp} spp in {batches} batches each)")
+    return res
+
+
+def _write(scene, ours, ref, out_dir):
+    from .image import Image
+    from .types import T
+    os.makedirs(out_dir, exist_ok=True)
+    t = T()
+    exp = scene.camera.exposure_h
+    mk = lambda a: Image(t.TensorXf(np.ascontiguousarray(a, dtype=np.float32).reshape(-1), shape=a.shape),
+                         "physical", exp)
+    a, b = mk(ours), mk(ref)
+    for name, im in (("ours", a), ("mitsuba", b)):
+        im.save(os.path.join(out_dir, name + ".png"))
+        im.save(os.path.join(out_dir, name + ".exr"))
+    diff = (ours - ref).mean(axis=2) * exp
+    scale = max(float(np.abs(diff).max()), 1e-6)
+    rgb = np.zeros(ours.shape, np.float32)
+    rgb[..., 0] = np.clip(diff / scale, 0, 1)
+    rgb[..., 2] = np.clip(-diff / scale, 0, 1)
+    Image(t.TensorXf(rgb.reshape(-1), shape=rgb.shape), "phong").save(os.path.join(out_dir, "diff.png"))
+    from PIL import Image as PILImage
+    side = np.concatenate([a.to_uint8(), b.to_uint8(), (rgb * 255).astype(np.uint8)], axis=1)
+    PILImage.fromarray(side).save(os.path.join(out_dir, "side_by_side.png"))
