@@ -22,35 +22,52 @@ PASS_LANES = 1 << 22     # rays per pass (a few million lanes; DESIGN.md "Memory
 
 class KernelStats:
     """Collects Dr.Jit's kernel history over a block: kernels compiled vs
-    cache hits, compile and execution seconds."""
+    cache hits, compile and execution seconds.
+
+    Dr.Jit's history keeps every launch's IR; a render of many passes drains
+    it after each pass (:meth:`collect`) and keeps one record per distinct
+    kernel, so the history does not grow with spp (it did: +1.3 MiB a pass).
+    """
 
     def __enter__(self):
         self._flag = dr.scoped_set_flag(dr.JitFlag.KernelHistory, True)
         self._flag.__enter__()
         dr.kernel_history()                  # drop earlier entries
+        self.compiled = self.cache_hits = 0
+        self.compile_s = self.execute_s = 0.0
+        self.op_count = 0
+        self.hashes = []
+        self.history = []                    # one record per distinct kernel
         self.t0 = time.perf_counter()
         return self
+
+    def collect(self):
+        for k in dr.kernel_history():
+            if k["type"] != dr.KernelType.JIT:
+                continue
+            if k["cache_hit"]:
+                self.cache_hits += 1
+            else:
+                self.compiled += 1
+                self.compile_s += (k.get("codegen_time", 0) + k.get("backend_time", 0)) / 1000.0
+            self.execute_s += k.get("execution_time", 0) / 1000.0
+            self.op_count = max(self.op_count, k.get("operation_count", 0))
+            if k["hash"] not in self.hashes:
+                self.hashes.append(k["hash"])
+                self.history.append(k)
 
     def __exit__(self, *exc):
         dr.sync_thread()                     # kernels run asynchronously: wait for them
         self.wall = time.perf_counter() - self.t0
-        h = [k for k in dr.kernel_history() if k["type"] == dr.KernelType.JIT]
+        self.collect()
         self._flag.__exit__(*exc)
-        self.compiled = sum(1 for k in h if not k["cache_hit"])
-        self.cache_hits = sum(1 for k in h if k["cache_hit"])
-        self.compile_s = sum(k.get("codegen_time", 0) + k.get("backend_time", 0)
-                             for k in h if not k["cache_hit"]) / 1000.0
-        self.execute_s = sum(k.get("execution_time", 0) for k in h) / 1000.0
-        self.op_count = max((k.get("operation_count", 0) for k in h), default=0)
-        self.hashes = [k["hash"] for k in h]
-        self.history = h
         return False
 
     def as_dict(self):
         return {"kernels_compiled": self.compiled, "kernel_cache_hits": self.cache_hits,
                 "compile_seconds": self.compile_s, "execute_seconds": self.execute_s,
                 "wall_seconds": self.wall, "max_kernel_ops": self.op_count,
-                "kernel_hashes": self.hashes}
+                "kernel_hashes": list(self.hashes)}
 
 
 def _pixel_grid(camera, first, count):
@@ -133,6 +150,7 @@ def render(scene, spp=None, seed=None, pattern=None, features=None, progress=Fal
             else:
                 dr.scatter_reduce(dr.ReduceOp.Add, acc, L, dr.arange(t.UInt32, m) + p0)
             dr.eval(acc)
+            ks.collect()
             if bar is not None:
                 bar.update(m * k)
         if bar is not None:
