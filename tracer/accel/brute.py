@@ -39,11 +39,10 @@ def brute_force_intersect(scene, o, d, tmax=None):
     """Closest hit of each ray against every primitive. Returns a PrelimHit."""
     t = T()
     n = dr.width(o)
+    if scene.n_prims == 0:
+        return PrelimHit.miss(n)
     if tmax is None:
         tmax = dr.full(t.Float, dr.inf, n)
-    if scene.n_prims == 0:
-        return PrelimHit(dr.full(t.Float, dr.inf, n), dr.full(t.UInt32, INVALID_REF, n),
-                         dr.zeros(t.Float, n), dr.zeros(t.Float, n))
     with dr.suspend_grad():
         th, ref, b1, b2 = _brute(scene, scene.features, scene.prim_refs,
                                  dr.opaque(t.UInt32, scene.n_prims), dr.detach(o), dr.detach(d),

@@ -28,6 +28,13 @@ class PrelimHit:
     def valid(self):
         return self.prim_ref != INVALID_REF
 
+    @classmethod
+    def miss(cls, n):
+        """n lanes that hit nothing (a scene without primitives)."""
+        t = T()
+        return cls(dr.full(t.Float, dr.inf, n), dr.full(t.UInt32, INVALID_REF, n),
+                   dr.zeros(t.Float, n), dr.zeros(t.Float, n))
+
 
 def gather_triangle(scene, idx, active=True, table=None):
     """Three Array3f of triangle `idx` from a 12-floats-per-triangle table
@@ -191,11 +198,10 @@ def closest_hit(scene, features, o, d, tmax=None, active=True):
     """Nearest hit of rays (o, d) in (0, tmax). Returns a PrelimHit."""
     t = T()
     n = dr.width(o)
+    if scene.n_prims == 0:
+        return PrelimHit.miss(n)
     if tmax is None:
         tmax = dr.full(t.Float, dr.inf, n)
-    if scene.n_prims == 0:
-        return PrelimHit(dr.full(t.Float, dr.inf, n), dr.full(t.UInt32, INVALID_REF, n),
-                         dr.zeros(t.Float, n), dr.zeros(t.Float, n))
     with dr.suspend_grad():
         th, ref, b1, b2 = _traverse(scene, features, dr.detach(o), dr.detach(d),
                                     dr.detach(tmax), False, active)
