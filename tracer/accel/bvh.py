@@ -26,7 +26,7 @@ import numpy as np
 N_BINS = 16          # SAH candidate planes per axis: 15
 MAX_LEAF = 4         # leaves of 2-4 primitives traverse fastest (DRJIT_NOTES section 9)
 MAX_DEPTH = 64       # the traversal's stack size; the builder asserts the tree fits
-SAH_SAMPLES = 4096   # primitives binned per node at most (a strided sample of larger nodes)
+SAH_SAMPLES = 1024   # primitives binned per node at most (a strided sample of larger nodes)
 SAH_MIN = 16         # nodes of at most this many primitives split in Morton order (no binning)
 
 
@@ -48,15 +48,21 @@ def _area(lo, hi):
     return 2.0 * (e[..., 0] * e[..., 1] + e[..., 1] * e[..., 2] + e[..., 2] * e[..., 0])
 
 
+def _part1by2(x):
+    """Spread the low 10 bits of x (uint64) to every third bit (magic-number expansion)."""
+    x &= np.uint64(0x3FF)
+    x = (x | (x << np.uint64(16))) & np.uint64(0x030000FF)
+    x = (x | (x << np.uint64(8))) & np.uint64(0x0300F00F)
+    x = (x | (x << np.uint64(4))) & np.uint64(0x030C30C3)
+    x = (x | (x << np.uint64(2))) & np.uint64(0x09249249)
+    return x
+
+
 def _morton(c):
     """30-bit Morton codes of points c (n, 3), quantised to their bounding box."""
     lo, hi = c.min(0), c.max(0)
     q = ((c - lo) / np.where(hi > lo, hi - lo, 1.0) * 1023.0).astype(np.uint64)
-    code = np.zeros(len(c), dtype=np.uint64)
-    for bit in range(10):
-        for a in range(3):
-            code |= ((q[:, a] >> np.uint64(bit)) & np.uint64(1)) << np.uint64(3 * bit + (2 - a))
-    return code
+    return (_part1by2(q[:, 0]) << np.uint64(2)) | (_part1by2(q[:, 1]) << np.uint64(1)) | _part1by2(q[:, 2])
 
 
 def build_bvh(lo, hi, max_leaf=MAX_LEAF, n_bins=N_BINS, sah_min=SAH_MIN):
@@ -87,7 +93,7 @@ def build_bvh(lo, hi, max_leaf=MAX_LEAF, n_bins=N_BINS, sah_min=SAH_MIN):
     # Working set, kept in the current order (contiguous per node) and permuted
     # along with the primitives, so no level gathers through an index array.
     # float32: half the memory traffic; _flatten rounds node boxes outwards.
-    prims = np.argsort(_morton(cen), kind="stable")
+    prims = np.argsort(_morton(cen))        # any order among equal codes will do
     w_c = cen[prims].astype(np.float32)
     w_lo = lo[prims].astype(np.float32)
     w_hi = hi[prims].astype(np.float32)
@@ -151,13 +157,13 @@ def _stable_partition(go_right, seg, starts, seg_count, k):
     """Destinations that put, within each segment, the primitives going left
     first, then those going right, each in their previous order (O(n), no sort).
     Returns (dest, n_left per segment)."""
-    gl = ~go_right
-    n_left = np.bincount(seg, weights=gl, minlength=k).astype(np.int64)
+    gl = (~go_right).astype(np.int64)
+    n_left = np.add.reduceat(gl, starts)          # segments are never empty
     cl = np.cumsum(gl) - gl                       # exclusive prefix count of lefts
     rank_l = cl - np.repeat(cl[starts], seg_count)
     cr = np.arange(len(gl)) - cl                  # exclusive prefix count of rights
     rank_r = cr - np.repeat(cr[starts], seg_count)
-    dest = np.where(gl, np.repeat(starts, seg_count) + rank_l,
+    dest = np.where(gl == 1, np.repeat(starts, seg_count) + rank_l,
                     np.repeat(starts + n_left, seg_count) + rank_r)
     return dest, n_left
 
