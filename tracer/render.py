@@ -124,6 +124,8 @@ def render(scene, spp=None, seed=None, pattern=None, features=None, progress=Fal
     check_llvm()
     t = T()
     spp, seed, pattern, feats = _resolve(scene, spp, seed, pattern, features)
+    if not isinstance(pass_lanes, int) or pass_lanes < 1:
+        raise ValueError(f"pass_lanes must be a positive integer, got {pass_lanes!r}")
     cam = scene.camera
     n_pix = cam.width * cam.height
     chunk, k = plan_passes(n_pix, spp, pass_lanes)
