@@ -129,3 +129,23 @@ def test07_aovs_of_one_sphere():
     np.testing.assert_allclose(np.linalg.norm(pos[hit], axis=1), 1.0, atol=1e-6)   # on the sphere
     with pytest.raises(ValueError, match="unknown AOV"):
         tracer.render_aov(s, "albedo")
+
+
+def test08_float64_variant_renders_the_same_image(tmp_path):
+    """The kernels are written against tracer.T(): float64 is a switch away."""
+    import subprocess
+    import sys
+    code = ("import sys, numpy as np, tracer\n"
+            "s = tracer.load_scene(sys.argv[1], width=48, height=32)\n"
+            "a = tracer.render(s, spp=4).numpy()\n"
+            "tracer.set_variant('llvm', double=True)\n"
+            "s = tracer.load_scene(sys.argv[1], width=48, height=32)\n"
+            "b = tracer.render(s, spp=4)\n"
+            "assert b.tensor.array.__class__.__name__.endswith('64'), type(b.tensor.array)\n"
+            "d = np.abs(a - b.numpy()).max(axis=2)\n"
+            "print(np.mean(d <= 1e-3), d.max())\n")
+    r = subprocess.run([sys.executable, "-c", code, os.path.join(SCENES, "showcase.json")],
+                       capture_output=True, text=True, timeout=600)
+    assert r.returncode == 0, r.stderr
+    frac, worst = map(float, r.stdout.split())
+    assert frac >= 0.99                     # edge pixels may flip between precisions
