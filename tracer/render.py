@@ -12,9 +12,10 @@ import numpy as np
 from .camera import camera_rays, pinhole_rays
 from .image import Image
 from .integrators.aov import primary_aov
+from .integrators.singlepath import radiance_singlepath
 from .integrators.whitted import radiance
 from .llvm import check_llvm
-from .sampling import PATTERNS, camera_samples
+from .sampling import PATTERNS, camera_samples, pcg
 from .types import T
 
 PASS_LANES = 1 << 22     # rays per pass (a few million lanes; DESIGN.md "Memory")
@@ -108,8 +109,11 @@ def plan_passes(n_pix, spp, pass_lanes=PASS_LANES):
     return n_pix, k
 
 
+INTEGRATORS = ("whitted", "singlepath")
+
+
 def render(scene, spp=None, seed=None, pattern=None, features=None, progress=False,
-           pass_lanes=PASS_LANES):
+           pass_lanes=PASS_LANES, integrator="whitted"):
     """Render `scene` to an :class:`Image`.
 
     spp, seed, pattern override the scene's "sampling" block (default: one
@@ -118,12 +122,17 @@ def render(scene, spp=None, seed=None, pattern=None, features=None, progress=Fal
     accumulated, so memory does not grow with spp; every pass has the same
     shape, and the seed and pass offsets are opaque, so one kernel serves all.
     progress : show a tqdm progress bar over the passes.
+    integrator : "whitted" (the deterministic ray tree) or "singlepath" (one
+    random child per hit and one random light: the same expectation,
+    differentiable w.r.t. every value, noisy; use spp > 1).
     features : a Features record to compile instead of the scene's own (tests
     use ``scene.features.all_on()``).
     """
     check_llvm()
     t = T()
     spp, seed, pattern, feats = _resolve(scene, spp, seed, pattern, features)
+    if integrator not in INTEGRATORS:
+        raise ValueError(f"integrator must be one of {INTEGRATORS}, got {integrator!r}")
     if not isinstance(pass_lanes, int) or pass_lanes < 1:
         raise ValueError(f"pass_lanes must be a positive integer, got {pass_lanes!r}")
     cam = scene.camera
@@ -144,7 +153,12 @@ def render(scene, spp=None, seed=None, pattern=None, features=None, progress=Fal
             u, v, lx, ly = camera_samples(pattern, spp, pixel, sample, seed_o, feats.lens,
                                           scene.desc.sampling.pixel_jitter)
             o, d = camera_rays(cam, feats, pixel % cam.width, pixel // cam.width, u, v, lx, ly)
-            L = radiance(scene, feats, o, d)
+            if integrator == "whitted":
+                L = radiance(scene, feats, o, d)
+            else:
+                rng = pcg(m * k, t.UInt64(pixel) * 0x2545F4914F6CDD1D + t.UInt64(seed_o),
+                           t.UInt64(sample) * 2 + 0x9E3779B9)
+                L = radiance_singlepath(scene, feats, o, d, rng)
             if k > 1:
                 L = t.Array3f(*(dr.block_sum(L[c], k) for c in range(3)))
             if m == n_pix:
@@ -161,7 +175,8 @@ def render(scene, spp=None, seed=None, pattern=None, features=None, progress=Fal
             acc = acc * (1.0 / spp)
         tensor = t.TensorXf(dr.ravel(acc), shape=(cam.height, cam.width, 3))
         dr.eval(tensor)
-    stats = {"features": feats.names(), "mode": feats.mode, "spp": spp, "pattern": pattern,
+    stats = {"features": feats.names(), "mode": feats.mode, "integrator": integrator,
+             "spp": spp, "pattern": pattern,
              "seed": seed, "width": cam.width, "height": cam.height, "passes": len(passes),
              "samples_per_pass": k, **ks.as_dict()}
     img = Image(tensor, feats.mode, cam.exposure_h, stats)

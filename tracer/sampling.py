@@ -54,7 +54,7 @@ def concentric_disk(u, v):
     return (dr.select(zero, 0.0, r * dr.cos(phi)), dr.select(zero, 0.0, r * dr.sin(phi)))
 
 
-def _pcg(n, state, seq):
+def pcg(n, state, seq):
     """PCG32 seeded exactly by (state, seq) per lane. (The constructor would add
     arange(n) to both, tying the numbers to the lane instead of the sample.)"""
     rng = T().PCG32(size=n)
@@ -75,7 +75,7 @@ def camera_samples(pattern, spp, pixel, sample, seed, lens, pixel_jitter=True):
         h = dr.full(t.Float, 0.5, n)
         z = dr.zeros(t.Float, n)
         return h, h, (z if lens else None), (z if lens else None)
-    rng = _pcg(n, t.UInt64(pixel) * 0x9E3779B97F4A7C15 + t.UInt64(seed), t.UInt64(sample) * 2 + 1)
+    rng = pcg(n, t.UInt64(pixel) * 0x9E3779B97F4A7C15 + t.UInt64(seed), t.UInt64(sample) * 2 + 1)
     nxt = lambda: t.Float(rng.next_float32())
     u, v = nxt(), nxt()
     lu = lv = None
@@ -88,7 +88,7 @@ def camera_samples(pattern, spp, pixel, sample, seed, lens, pixel_jitter=True):
         if lens:
             # Independent permutation of the lens strata: q = (a s + c) mod spp, with
             # c random per pixel (same for all of its samples: one stream per pixel).
-            prng = _pcg(n, t.UInt64(pixel) * 0x9E3779B97F4A7C15 + t.UInt64(seed),
+            prng = pcg(n, t.UInt64(pixel) * 0x9E3779B97F4A7C15 + t.UInt64(seed),
                         dr.full(t.UInt64, 0xDA3E39CB, n))
             c = prng.next_uint32_bounded(spp)
             q = (sample * _coprime_step(spp) + c) % spp

@@ -38,8 +38,35 @@ def _frame_u(axis):
     return t.Array3f(1.0 + sign * axis.x * axis.x * a, sign * b, -sign * axis.x)
 
 
-def surface_interaction(scene, features, o, d, hit):
-    """Full record of the hit `hit` (PrelimHit) of rays (o, d)."""
+def _barycentrics(p, v0, v1, v2):
+    """Weights (b1, b2) of v1 and v2 of the point p in the triangle's plane."""
+    e1, e2, ep = v1 - v0, v2 - v0, p - v0
+    d00, d01, d11 = dr.dot(e1, e1), dr.dot(e1, e2), dr.dot(e2, e2)
+    d20, d21 = dr.dot(ep, e1), dr.dot(ep, e2)
+    inv = dr.rcp(d00 * d11 - d01 * d01)
+    return (d11 * d20 - d01 * d21) * inv, (d00 * d21 - d01 * d20) * inv
+
+
+def _sphere_root(o, d, c, r, t_ref):
+    """The root of |o + t d - c| = r closest to t_ref, as a differentiable expression."""
+    f = o - c
+    a = dr.squared_norm(d)
+    hb = dr.dot(f, d)
+    l = f - (hb / a) * d
+    disc = dr.maximum(a * (r * r - dr.squared_norm(l)), 0.0)
+    q = -(hb + dr.copysign(dr.sqrt(disc), hb))
+    t0, t1 = (dr.squared_norm(f) - r * r) / q, q / a
+    return dr.select(dr.abs(t0 - t_ref) < dr.abs(t1 - t_ref), t0, t1)
+
+
+def surface_interaction(scene, features, o, d, hit, moving=False):
+    """Full record of the hit `hit` (PrelimHit) of rays (o, d).
+
+    moving : o and d may carry gradients (the single-path loop follows
+    refracted and reflected directions differentiably): triangle and sphere hits are
+    re-intersected differentiably so the hit point moves with the ray; the
+    traversal's values are used otherwise. Cylinders always use the
+    traversal's distance (their hit point does not follow the ray)."""
     from ..accel.traverse import gather_cylinder, gather_sphere, gather_triangle
     t = T()
     n_l = dr.width(hit.t)
@@ -56,9 +83,18 @@ def surface_interaction(scene, features, o, d, hit):
         m = valid & (kind == TRIANGLE)
         v0, v1, v2 = gather_triangle(scene, idx, m)
         b1, b2 = hit.b1, hit.b2
-        b0 = 1.0 - b1 - b2
-        pt = b0 * v0 + b1 * v1 + b2 * v2      # more accurate than o + t d
         nt = dr.normalize(dr.cross(v1 - v0, v2 - v0))
+        if moving:
+            # Differentiable re-intersection with the triangle's plane, so the
+            # hit point (and its barycentrics) follow the ray's origin and direction.
+            t_ad = dr.dot(v0 - o, nt) / dr.dot(d, nt)
+            pt = o + t_ad * d
+            b1, b2 = _barycentrics(pt, v0, v1, v2)
+            b0 = 1.0 - b1 - b2
+            tt = dr.select(m, t_ad, tt)
+        else:
+            b0 = 1.0 - b1 - b2
+            pt = b0 * v0 + b1 * v1 + b2 * v2      # more accurate than o + t d
         uvs = [dr.gather(t.Array2f, scene.tri_uv, idx * 3 + k, m) for k in range(3)]
         p = dr.select(m, pt, p)
         nrm = dr.select(m, nt, nrm)
@@ -72,6 +108,10 @@ def surface_interaction(scene, features, o, d, hit):
     if features.spheres:
         m = valid & (kind == SPHERE)
         c, r = gather_sphere(scene, idx, m)
+        if moving:
+            # Differentiable root nearest to the traversal's distance.
+            ts = _sphere_root(o, d, c, r, dr.detach(tt))
+            tt = dr.select(m, ts, tt)
         ns = dr.normalize(o + tt * d - c)
         p = dr.select(m, c + r * ns, p)       # re-projected onto the sphere
         nrm = dr.select(m, ns, nrm)

@@ -23,4 +23,7 @@ def offset_ray_origin(p, n):
         bits = dr.reinterpret_array(I, pk)
         moved = dr.reinterpret_array(t.Float, bits + dr.select(pk < 0, -of, of))
         out.append(dr.select(dr.abs(pk) < tol.OFFSET_ORIGIN, pk + tol.OFFSET_FLOAT_SCALE * nk, moved))
-    return t.Array3f(*out)
+    out = t.Array3f(*out)
+    # Same value, but differentiable: the spawned origin moves with p (the
+    # integer nudge alone would cut the gradient).
+    return p + dr.detach(out - p)

@@ -70,6 +70,29 @@ def refract(d, n, eta, cos_i, cos_t):
     return dr.normalize(d / eta + (cos_i / eta - cos_t) * n)
 
 
+def _one_light(scene, features, li, p, p_out, nf, v, kd_cd, ks_cs, exponent, active):
+    """Diffuse and specular terms of light `li` (UInt32 per lane), with its shadow ray."""
+    t = T()
+    lp = dr.gather(t.Array3f, scene.light_p, li, active)
+    I = dr.gather(t.Array3f, scene.light_i, li, active)
+    to_l = lp - p
+    dist = dr.norm(to_l)
+    l = to_l / dist
+    ndl = dr.dot(nf, l)
+    lit = active & (ndl > 0)
+    lit &= ~any_hit(scene, features, p_out, l, dist * tol.SHADOW_T_SCALE, lit)
+    if features.mode == "physical":
+        D = I * kd_cd * (ndl / (dist * dist * math.pi))
+    else:
+        D = I * kd_cd * ndl
+    if features.specular and features.mode != "physical":
+        h = dr.normalize(l + v)
+        S = I * ks_cs * dr.power(dr.maximum(dr.dot(nf, h), 0.0), exponent)
+    else:
+        S = dr.zeros(t.Array3f, dr.width(p))
+    return dr.select(lit, D, 0.0), dr.select(lit, S, 0.0)
+
+
 @dr.syntax
 def _light_sum(scene, features, p, p_out, nf, v, kd_cd, ks_cs, exponent, active):
     """Sum over point lights of the diffuse and specular terms, with shadow rays."""
@@ -78,25 +101,10 @@ def _light_sum(scene, features, p, p_out, nf, v, kd_cd, ks_cs, exponent, active)
     D = dr.zeros(t.Array3f, n)               # diffuse sum
     S = dr.zeros(t.Array3f, n)               # specular (Blinn-Phong) sum
     li = dr.zeros(t.UInt32, n)               # light index
-    physical = features.mode == "physical"
-    specular = features.specular and not physical
     while dr.hint(li < scene.n_lights, label="tracer_lights"):
-        lp = dr.gather(t.Array3f, scene.light_p, li)
-        I = dr.gather(t.Array3f, scene.light_i, li)
-        to_l = lp - p
-        dist = dr.norm(to_l)
-        l = to_l / dist
-        ndl = dr.dot(nf, l)
-        lit = active & (ndl > 0)
-        lit &= ~any_hit(scene, features, p_out, l, dist * tol.SHADOW_T_SCALE, lit)
-        if lit:
-            if dr.hint(physical, mode="scalar"):
-                D += I * kd_cd * (ndl / (dist * dist * math.pi))
-            else:
-                D += I * kd_cd * ndl
-            if dr.hint(specular, mode="scalar"):
-                h = dr.normalize(l + v)
-                S += I * ks_cs * dr.power(dr.maximum(dr.dot(nf, h), 0.0), exponent)
+        dl, sl = _one_light(scene, features, li, p, p_out, nf, v, kd_cd, ks_cs, exponent, active)
+        D += dl
+        S += sl
         li += 1
     return D, S
 
@@ -107,8 +115,13 @@ class HitShading:
     none); o_r, d_r, o_t, d_t : their origins and directions."""
 
 
-def shade_hit(scene, features, si, d, active):
-    """Local shading and children of the hits `si` of rays with direction `d`."""
+def shade_hit(scene, features, si, d, active, light=None):
+    """Local shading and children of the hits `si` of rays with direction `d`.
+
+    light : None sums every point light (the Whitted tree); a UInt32 light
+    index per lane evaluates that one light only, weighted by the number of
+    lights (the single-path estimator picks it uniformly at random, which
+    keeps its loop free of a nested differentiable loop)."""
     t = T()
     n = dr.width(d)
     mat = Material(scene, features, dr.maximum(si.shape, 0), active)
@@ -128,9 +141,13 @@ def shade_hit(scene, features, si, d, active):
         ambient = dr.zeros(t.Array3f, n)
     else:
         ambient = mat.ka * cd
-    if features.shadows:
+    if features.shadows and light is None:
         D, S = _light_sum(scene, features, si.p, p_out, ns, v, mat.kd * cd, mat.ks * mat.specular,
                           mat.exponent, active)
+    elif features.shadows:
+        D, S = _one_light(scene, features, light, si.p, p_out, ns, v, mat.kd * cd,
+                          mat.ks * mat.specular, mat.exponent, active & (scene.n_lights > 0))
+        D, S = D * scene.n_lights, S * scene.n_lights
     else:
         D = S = dr.zeros(t.Array3f, n)
     local = ambient + D + S

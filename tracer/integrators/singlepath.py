@@ -1,0 +1,81 @@
+"""Single-path estimator of the Whitted tree: differentiable w.r.t. everything.
+
+The Whitted loop keeps pending rays in local memory, which Dr.Jit cannot
+differentiate, so its gradients cover only values that do not change ray
+weights. This loop follows one child per hit instead: at a dielectric it
+reflects with probability P = kr / (kr + kt) and refracts otherwise,
+dividing the weight by the (detached) probability, and it evaluates one
+point light picked uniformly (weighted by the number of lights). Its
+expectation is exactly the tree's image; its weight is ordinary loop state,
+so Dr.Jit differentiates it in forward and reverse mode (DRJIT_NOTES
+section 10) w.r.t. reflectivity, refractive index, light positions and
+intensities, colours and vertex positions (shading only: visibility is not
+differentiated). The per-hit work is the same shade_hit as the tree's.
+"""
+import drjit as dr
+
+from ..accel.traverse import closest_hit
+from ..geometry.interaction import surface_interaction
+from ..types import T
+from .shading import shade_hit
+
+
+def _scene_has_gradients(scene):
+    arrays = list(scene.mat.values()) + [scene.light_p, scene.light_i, scene.background,
+                                         scene.tri_f, scene.sph_f, scene.cyl_f]
+    return any(dr.grad_enabled(a) for a in arrays)
+
+
+def radiance_singlepath(scene, features, o, d, rng, active=True):
+    """One-path radiance estimate per lane; rng : PCG32 of width(o)."""
+    t = T()
+    n = dr.width(o)
+    if features.mode == "binary":
+        hit = closest_hit(scene, features, o, d, active=active)
+        return dr.select(hit.valid, t.Array3f(1.0), t.Array3f(0.0))
+    o, d = t.Array3f(o), t.Array3f(d)
+    if _scene_has_gradients(scene):
+        # A loop variable is differentiable only if it is at entry: without
+        # this the direction's dependence on eta (refraction) was dropped.
+        dr.enable_grad(o, d)
+    return _path(scene, features, o, d, rng, t.Bool(active) | dr.zeros(t.Bool, n))
+
+
+@dr.syntax
+def _path(scene, features, o, d, rng, active):
+    t = T()
+    n = dr.width(o)
+    nb = features.nbounces
+    o = t.Array3f(o)                         # current ray origin
+    d = t.Array3f(d)                         # current ray direction (unit)
+    w = dr.full(t.Array3f, 1.0, n)           # path weight (carries gradients)
+    # Depth in the tree (primary = 0); DONE once the path has ended. (A Bool
+    # "live" in the state made Dr.Jit 1.5's reverse-mode loop emit invalid
+    # LLVM IR: an i8 stored value selected as i1.)
+    DONE = nb + 1
+    depth = dr.select(active, t.UInt32(0), t.UInt32(DONE))
+    L = dr.zeros(t.Array3f, n)               # radiance gathered so far
+
+    while dr.hint(depth < DONE, label="tracer_singlepath", max_iterations=nb + 1):
+        live = depth < DONE
+        # --- trace, pick a light, shade ---
+        hit = closest_hit(scene, features, o, d, active=live)
+        si = surface_interaction(scene, features, o, d, hit, moving=True)
+        u_light = t.Float(rng.next_float32())
+        u_child = t.Float(rng.next_float32())
+        light = dr.minimum(t.UInt32(u_light * scene.n_lights), max(scene.n_lights - 1, 0))
+        sh = shade_hit(scene, features, si, d, live & hit.valid, light=light)
+        L += w * dr.select(hit.valid, sh.contrib, scene.background)
+
+        # --- follow one child (reflected with probability kr / (kr + kt)) ---
+        total = sh.kr + sh.kt
+        go = live & hit.valid & (depth < nb) & (total > 0)
+        p_r = dr.detach(dr.select(total > 0, sh.kr / dr.select(total > 0, total, 1.0), 0.0))
+        take_r = u_child < p_r
+        k = dr.select(take_r, sh.kr / dr.select(p_r > 0, p_r, 1.0),
+                      sh.kt / dr.select(p_r < 1, 1.0 - p_r, 1.0))
+        w = dr.select(go, w * k, w)
+        o = dr.select(take_r, sh.o_r, sh.o_t)     # not detached: the next hit follows it
+        d = dr.select(take_r, sh.d_r, sh.d_t)
+        depth = dr.select(go, depth + 1, t.UInt32(DONE))
+    return L
