@@ -1,0 +1,33 @@
+"""Every example runs at a tiny size (so none rots) and prints its table."""
+import os
+import subprocess
+import sys
+
+import pytest
+
+from conftest import ROOT, SCENES
+
+
+def run(script, *args):
+    r = subprocess.run([sys.executable, os.path.join(ROOT, "examples", script), *args],
+                       capture_output=True, text=True, timeout=600, cwd=ROOT)
+    assert r.returncode == 0, r.stderr
+    return r.stdout
+
+
+def test01_bench_scenes():
+    out = run("bench_scenes.py", "--runs", "1", os.path.join(SCENES, "12_textured_chair.json"))
+    assert "compile s" in out and "12_textured_chair.json" in out and "texture lookups" in out
+
+
+def test02_bench_memory():
+    out = run("bench_memory.py", "--scene", os.path.join(SCENES, "05_blinn_phong.json"),
+              "--width", "32", "--height", "24", "--spp", "1", "4")
+    rows = [l for l in out.splitlines() if l.strip().split(" ")[0] in ("1", "4")]
+    assert len(rows) == 2 and "peak RSS" in out
+
+
+def test03_bench_traversal():
+    pytest.importorskip("mitsuba")
+    out = run("bench_traversal.py", "--quick", "--runs", "1", "--sizes", "10k")
+    assert ("Embree" in out and "10k" in out) or "nothing to measure" in out
