@@ -1,5 +1,4 @@
 """Distributed ray tracing: sampling patterns, determinism, thin lens, passes, memory."""
-import json
 import math
 import os
 import subprocess

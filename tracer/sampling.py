@@ -42,7 +42,6 @@ def _coprime_step(spp):
 
 def concentric_disk(u, v):
     """Shirley-Chiu concentric map of [0,1)^2 to the unit disk (area-preserving)."""
-    t = T()
     a = 2.0 * u - 1.0
     b = 2.0 * v - 1.0
     use_a = dr.abs(a) > dr.abs(b)

@@ -1,6 +1,6 @@
 """Scene: JSON -> SceneDesc (parse) -> host tables + BVH (build) -> Dr.Jit arrays (upload)."""
-from .desc import SceneDesc
-from .features import Features
+from .desc import SceneDesc  # noqa: F401  (re-exported)
+from .features import Features  # noqa: F401  (re-exported)
 from .parse import parse_scene_dict, parse_scene_file
 from .build import build_host_scene
 from .upload import Scene

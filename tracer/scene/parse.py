@@ -8,8 +8,6 @@ import json
 import math
 import os
 
-import numpy as np
-
 from .. import tolerances as tol
 from ..errors import SceneError
 from .desc import (CameraDesc, LightDesc, MaterialDesc, SamplingDesc,
