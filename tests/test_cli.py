@@ -27,6 +27,14 @@ def test01_render_prints_what_it_did_and_writes_the_image(tmp_path):
     assert "shadows" in r.stdout            # features compiled in
 
 
+def test01b_singlepath_integrator_from_the_command_line(tmp_path):
+    out = tmp_path / "sp.png"
+    r = run("render", os.path.join(SCENES, "07_refraction.json"), "-o", str(out), "--width", "32",
+            "--height", "24", "--spp", "4", "--integrator", "singlepath", "-q")
+    assert r.returncode == 0, r.stderr
+    assert "integrator singlepath" in r.stdout and out.exists()
+
+
 def test02_bad_scene_exits_2_with_the_field(tmp_path):
     r = run("render", os.path.join(SCENES, "05_blinn_phong.json"), "-o", str(tmp_path / "y.png"),
             "--width", "0")

@@ -14,11 +14,13 @@ def _render(args):
     scene = load_scene(args.scene, **overrides)
     t_load = time.perf_counter() - t0
     print(f"loaded {scene} in {t_load:.3f} s (BVH build {scene.host.bvh_seconds:.3f} s)")
-    img = tracer.render(scene, spp=args.spp, seed=args.seed, progress=not args.quiet)
+    img = tracer.render(scene, spp=args.spp, seed=args.seed, progress=not args.quiet,
+                        integrator=args.integrator)
     out = img.save(args.output)
     s = img.stats
     print(f"rendered {s['width']}x{s['height']} at {s['spp']} spp ({s['pattern']}), "
-          f"mode {s['mode']}, features: {', '.join(s['features']) or 'none'}")
+          f"mode {s['mode']}, integrator {s['integrator']}, "
+          f"features: {', '.join(s['features']) or 'none'}")
     print(f"kernels: {s['kernels_compiled']} compiled, {s['kernel_cache_hits']} cache hits; "
           f"compile {s['compile_seconds']:.3f} s, execute {s['execute_seconds']:.3f} s, "
           f"render wall {s['wall_seconds']:.3f} s")
@@ -50,6 +52,8 @@ def main(argv=None):
     r.add_argument("--height", type=int, help="image height (overrides camera.height)")
     r.add_argument("--mode", choices=("binary", "phong", "physical"), help="render mode")
     r.add_argument("--nbounces", type=int, help="max depth of the ray tree")
+    r.add_argument("--integrator", choices=("whitted", "singlepath"), default="whitted",
+                   help="the Whitted tree (default) or its single-path estimator")
     r.add_argument("-q", "--quiet", action="store_true", help="no progress bar")
     r.set_defaults(fn=_render)
     c = sub.add_parser("compare", help="render with tracer and Mitsuba 3 and compare")
