@@ -5,7 +5,8 @@ same rays, plus BVH build times.
 
 Meshes of ~10k, ~100k and ~1M triangles (the 1M one is ten translated copies
 of the dragon) from ../shared/real-assets (skipped when absent). Rays:
-coherent camera rays (1024x768 pinhole, looking at the mesh) and incoherent
+coherent camera rays (1024x768 pinhole, looking at the mesh, in the 4x4-tile
+order tracer.render uses; both renderers get the same order) and incoherent
 rays (random origins around the mesh, random directions through its box).
 Each timing is the median of --runs; ours and Embree's are measured
 alternately in one process, and the ratio is ours/Embree in rays/s.
@@ -59,7 +60,9 @@ def rays(V, coherent, n_side=(1024, 768), seed=0):
         x = (2 * (i + 0.5) / W - 1) * th * W / H
         y = (1 - 2 * (j + 0.5) / H) * th
         d = f + x[..., None] * right + y[..., None] * up
-        d = d.reshape(-1, 3)
+        # issued in 4x4 pixel tiles, as tracer.render traces camera rays
+        from tracer.render import _tile_order_np
+        d = d.reshape(-1, 3)[_tile_order_np(W, H)]
         o = np.broadcast_to(eye, d.shape)
     else:
         n = n_side[0] * n_side[1]
