@@ -6,10 +6,15 @@ set -euo pipefail
 cd "$(dirname "$0")/.."
 
 have_llvm16() {
-    ls /usr/lib/*/libLLVM-1[6-9]*.so* /usr/lib/*/libLLVM.so.1[6-9]* \
-       /usr/lib/*/libLLVM-2[0-9]*.so* /usr/lib/*/libLLVM.so.2[0-9]* \
-       /usr/lib/llvm-1[6-9]/lib/libLLVM*.so* /usr/lib/llvm-2[0-9]/lib/libLLVM*.so* \
-       >/dev/null 2>&1
+    # true if any libLLVM of version 16..29 is installed (each glob on its own:
+    # `ls a b` fails as soon as one pattern matches nothing)
+    local f
+    for f in /usr/lib/*/libLLVM-1[6-9]*.so* /usr/lib/*/libLLVM.so.1[6-9]* \
+             /usr/lib/*/libLLVM-2[0-9]*.so* /usr/lib/*/libLLVM.so.2[0-9]* \
+             /usr/lib/llvm-1[6-9]/lib/libLLVM*.so* /usr/lib/llvm-2[0-9]/lib/libLLVM*.so*; do
+        [ -e "$f" ] && return 0
+    done
+    return 1
 }
 
 if ! have_llvm16; then
