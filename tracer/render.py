@@ -106,15 +106,26 @@ def _tile_order_np(width, height):
     return key.astype(np.uint32)
 
 
-def tile_order(width, height):
+def tile_order(camera):
     """(order, inverse) as UInt32: order[q] is the pixel traced by sequence
     position q (4x4 tiles, row-major within and between tiles); inverse maps
     back. Neighbouring lanes then trace neighbouring pixels, which keeps SIMD
     packets coherent: measured on the dragon, 16-lane efficiency 0.73 -> 0.81
-    and closest-hit throughput +13% over row-major lanes."""
-    t = T()
-    o = _tile_order_np(width, height)
-    return t.UInt32(o), t.UInt32(np.argsort(o).astype(np.uint32))
+    and closest-hit throughput +13% over row-major lanes.
+
+    Kept on the camera: arrays made anew from numpy on every render gave the
+    final kernel a different hash on the first render than on later ones."""
+    key = (camera.width, camera.height, T().name)
+    cached = getattr(camera, "_tile_order", None)
+    if cached is None or cached[0] != key:
+        t = T()
+        o = _tile_order_np(camera.width, camera.height)
+        inv = np.argsort(o).astype(np.uint32)
+        # Dr.Jit wraps numpy buffers without copying: keep them referenced too.
+        order, inverse = t.UInt32(o), t.UInt32(inv)
+        dr.make_opaque(order, inverse)
+        camera._tile_order = cached = (key, order, inverse, o, inv)
+    return cached[1], cached[2]
 
 
 def plan_passes(n_pix, spp, pass_lanes=PASS_LANES):
@@ -161,7 +172,7 @@ def render(scene, spp=None, seed=None, pattern=None, features=None, progress=Fal
     n_pix = cam.width * cam.height
     chunk, k = plan_passes(n_pix, spp, pass_lanes)
     passes = [(p0, s0) for s0 in range(0, spp, k) for p0 in range(0, n_pix, chunk)]
-    order, inverse = tile_order(cam.width, cam.height)
+    order, inverse = tile_order(cam)
     with KernelStats() as ks:
         acc = dr.zeros(t.Array3f, n_pix)
         seed_o = dr.opaque(t.UInt32, seed)
