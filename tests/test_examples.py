@@ -31,3 +31,11 @@ def test03_bench_traversal():
     pytest.importorskip("mitsuba")
     out = run("bench_traversal.py", "--quick", "--runs", "1", "--sizes", "10k")
     assert ("Embree" in out and "10k" in out) or "nothing to measure" in out
+
+
+def test04_sweep_and_fit():
+    out = run("sweep_and_fit.py", "--width", "32", "--steps", "30")
+    compiled = [int(l.split()[3]) for l in out.splitlines() if l.startswith("sweep:") and l.split()[1][0].isdigit()]
+    assert len(compiled) == 4 and compiled[1:] == [0, 0, 0]      # the sweep re-uses the kernel
+    r = float(out.strip().splitlines()[-1].split()[3])
+    assert abs(r - 0.8) < 0.05                                   # the fit recovers the reflectivity

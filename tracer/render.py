@@ -157,7 +157,8 @@ def render(scene, spp=None, seed=None, pattern=None, features=None, progress=Fal
     progress : show a tqdm progress bar over the passes.
     integrator : "whitted" (the deterministic ray tree) or "singlepath" (one
     random child per hit and one random light: the same expectation,
-    differentiable w.r.t. every value, noisy; use spp > 1).
+    differentiable in both modes w.r.t. colours, lights, reflectivity and
+    refractive index, but not visibility; noisy, use spp > 1).
     features : a Features record to compile instead of the scene's own (tests
     use ``scene.features.all_on()``).
     """
