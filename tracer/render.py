@@ -72,12 +72,6 @@ class KernelStats:
                 "kernel_hashes": list(self.hashes)}
 
 
-def _pixel_grid(camera, first, count):
-    t = T()
-    k = dr.arange(t.UInt32, count) + first
-    return k % camera.width, k // camera.width
-
-
 def _resolve(scene, spp, seed, pattern, features):
     s = scene.desc.sampling
     spp = s.spp if spp is None else int(spp)
@@ -232,9 +226,9 @@ def _centre_rays(scene):
     t = T()
     cam = scene.camera
     n_pix = cam.width * cam.height
-    i, j = _pixel_grid(cam, 0, n_pix)
+    k = dr.arange(t.UInt32, n_pix)
     h = dr.full(t.Float, 0.5, n_pix)
-    return pinhole_rays(cam, i, j, h, h)
+    return pinhole_rays(cam, k % cam.width, k // cam.width, h, h)
 
 
 def primary_rays(scene):

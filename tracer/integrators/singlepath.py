@@ -18,6 +18,7 @@ from ..accel.traverse import closest_hit
 from ..geometry.interaction import surface_interaction
 from ..types import T
 from .shading import shade_hit
+from .whitted import radiance
 
 
 def _scene_has_gradients(scene):
@@ -30,9 +31,8 @@ def radiance_singlepath(scene, features, o, d, rng, active=True):
     """One-path radiance estimate per lane; rng : PCG32 of width(o)."""
     t = T()
     n = dr.width(o)
-    if features.mode == "binary":
-        hit = closest_hit(scene, features, o, d, active=active)
-        return dr.select(hit.valid, t.Array3f(1.0), t.Array3f(0.0))
+    if features.mode == "binary":             # nothing to estimate: the tree's answer
+        return radiance(scene, features, o, d, active)
     o, d = t.Array3f(o), t.Array3f(d)
     if _scene_has_gradients(scene):
         # A loop variable is differentiable only if it is at entry: without
