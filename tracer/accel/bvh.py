@@ -14,11 +14,14 @@ and visit the nearer one first without fetching them:
 
 A child with ``count == 0`` is the interior node ``offset``; one with
 ``count > 0`` is a leaf of the primitives ``prim_order[offset:offset+count]``.
+The traversal reads these as 64-byte records (:func:`device_nodes`).
 The root is always interior (the traversal starts by expanding node 0): a
 root with few primitives is still split in two, and a single primitive is
 referenced by both child slots. (An "empty" slot cannot be expressed by a
 box: the slab test accepts an inverted box as if it were ordered.)
 """
+import os
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 
 import numpy as np
@@ -28,6 +31,7 @@ MAX_LEAF = 4         # leaves of 2-4 primitives traverse fastest (DRJIT_NOTES se
 MAX_DEPTH = 64       # the traversal's stack size; the builder asserts the tree fits
 SAH_SAMPLES = 1024   # primitives binned per node at most (a strided sample of larger nodes)
 SAH_MIN = 16         # nodes of at most this many primitives split in Morton order (no binning)
+PARALLEL_MIN = 200_000  # builds at least this large split the root and build both halves in threads
 
 
 @dataclass
@@ -41,6 +45,33 @@ class BVH:
     @property
     def n_nodes(self):
         return len(self.node_u) // 4
+
+
+LEAF_BIT = 1 << 31     # device child reference of a leaf: LEAF_BIT | offset << 3 | count
+LEAF_SHIFT = 3         # counts 1..MAX_LEAF fit in the low 3 bits
+NODE_WORDS = 16        # device node record: one 64-byte cache line
+assert MAX_LEAF < (1 << LEAF_SHIFT)
+
+
+def device_nodes(bvh):
+    """(n_nodes * 16,) uint32: the traversal's node records.
+
+    Words 0-11 are the two child boxes (``node_f``'s float32 bit patterns),
+    words 12-13 the two children's references, 14-15 unused: 64 bytes, so
+    a node read touches one cache line (the 12 + 2 words in two arrays touched
+    about 1.75). A reference is the interior child's node index, or for a leaf
+    LEAF_BIT | offset << 3 | count, so a popped stack entry needs no lookup.
+    """
+    off = bvh.node_u[0::2].astype(np.uint64)
+    cnt = bvh.node_u[1::2].astype(np.uint64)
+    if off.max(initial=0) >= 1 << (31 - LEAF_SHIFT):
+        raise ValueError(f"BVH too large for 32-bit child references "
+                         f"(more than {1 << (31 - LEAF_SHIFT)} primitives or nodes)")
+    ref = np.where(cnt > 0, np.uint64(LEAF_BIT) | (off << np.uint64(LEAF_SHIFT)) | cnt, off)
+    rows = np.zeros((bvh.n_nodes, NODE_WORDS), dtype=np.uint32)
+    rows[:, :12] = bvh.node_f.astype(np.float32).reshape(-1, 12).view(np.uint32)
+    rows[:, 12:14] = ref.astype(np.uint32).reshape(-1, 2)
+    return rows.reshape(-1)
 
 
 def _area(lo, hi):
@@ -65,7 +96,7 @@ def _morton(c):
     return (_part1by2(q[:, 0]) << np.uint64(2)) | (_part1by2(q[:, 1]) << np.uint64(1)) | _part1by2(q[:, 2])
 
 
-def build_bvh(lo, hi, max_leaf=MAX_LEAF, n_bins=N_BINS, sah_min=SAH_MIN):
+def build_bvh(lo, hi, max_leaf=MAX_LEAF, n_bins=N_BINS, sah_min=SAH_MIN, threads=None):
     """Build a BVH over primitive boxes.
 
     lo, hi : (n, 3) float  primitive bounds (n >= 1)
@@ -73,12 +104,18 @@ def build_bvh(lo, hi, max_leaf=MAX_LEAF, n_bins=N_BINS, sah_min=SAH_MIN):
     ones at the middle of their primitives in Morton order (the primitives are
     Morton-sorted once and every partition is stable, so each node's list
     stays in Morton order): an LBVH-style split that costs no binning.
+    Large inputs (``PARALLEL_MIN``) are split at the root by binned SAH and
+    the two halves built in two threads (numpy releases the GIL in its bulk
+    array operations), then joined under a new root (:func:`_build_split`).
     Returns a :class:`BVH`.
     """
     lo = np.asarray(lo, dtype=np.float64)
     hi = np.asarray(hi, dtype=np.float64)
     n = len(lo)
     assert n >= 1 and lo.shape == (n, 3) and hi.shape == (n, 3)
+    threads = min(2, os.cpu_count() or 1) if threads is None else threads
+    if threads > 1 and n >= PARALLEL_MIN:
+        return _build_split(lo, hi, max_leaf, n_bins, sah_min)
     cen = 0.5 * (lo + hi)
     cap = 2 * n + 1                         # nodes of a binary tree with n leaves, at most
     box_lo = np.empty((cap, 3), dtype=np.float32)
@@ -151,6 +188,59 @@ def build_bvh(lo, hi, max_leaf=MAX_LEAF, n_bins=N_BINS, sah_min=SAH_MIN):
     m = next_id
     return _flatten(left[:m], leaf_start[:m], leaf_count[:m], box_lo[:m], box_hi[:m],
                     out_order, levels)
+
+
+def _root_split(lo, hi, n_bins):
+    """Binned-SAH split of one node's primitives -> (left indices, right indices)."""
+    n = len(lo)
+    c = 0.5 * (lo + hi)
+    right = _sah_partition(c.astype(np.float32), lo.astype(np.float32), hi.astype(np.float32),
+                           np.array([n]), n_bins, np.zeros(n, dtype=bool))
+    if right.all() or not right.any():       # no SAH plane separates anything: Morton median
+        right = np.zeros(n, dtype=bool)
+        right[np.argsort(_morton(c), kind="stable")[n // 2:]] = True
+    return np.flatnonzero(~right), np.flatnonzero(right)
+
+
+def _build_split(lo, hi, max_leaf, n_bins, sah_min):
+    """Root split by binned SAH; both halves built concurrently, then joined.
+
+    Measured on 1M triangles (10 dragons, 2 cores, medians of 4 alternating
+    runs): serial 4.2-4.6 s, two halves 2.6-2.8 s, four quarters 3.1 s and
+    eight 3.6 s (each extra level is a serial SAH split over all primitives).
+    """
+    parts = _root_split(lo, hi, n_bins)
+
+    def build(idx):
+        t = build_bvh(lo[idx], hi[idx], max_leaf, n_bins, sah_min, threads=1)
+        t.prim_order = idx[t.prim_order]              # subset -> global primitive ids
+        return t
+    with ThreadPoolExecutor(2) as pool:
+        left, right = pool.map(build, parts)
+    return _join(left, right, lo, hi)
+
+
+def _join(a, b, lo, hi):
+    """Two BVHs over disjoint primitive sets (prim_order: global ids) -> one
+    BVH with a new root whose children are the two (their nodes follow it
+    depth-first; b's leaves index after a's)."""
+    f32 = lambda x, d: np.nextafter(x.astype(np.float32), d)
+    ia, ib = a.prim_order, b.prim_order
+    root_f = np.concatenate([f32(lo[ia].min(0), -np.inf), f32(hi[ia].max(0), np.inf),
+                             f32(lo[ib].min(0), -np.inf), f32(hi[ib].max(0), np.inf)])
+    root_u = np.array([1, 0, 1 + a.n_nodes, 0], dtype=np.uint32)
+
+    def shifted(t, node_shift, prim_shift):
+        u = t.node_u.reshape(-1, 2).astype(np.int64)
+        u[:, 0] += np.where(u[:, 1] == 0, node_shift, prim_shift)
+        return u.astype(np.uint32).reshape(-1)
+
+    depth = 1 + max(a.depth, b.depth)
+    if depth > MAX_DEPTH:
+        raise RuntimeError(f"BVH deeper than {MAX_DEPTH} levels; the traversal stack cannot hold it")
+    return BVH(np.concatenate([root_f.astype(np.float32), a.node_f, b.node_f]),
+               np.concatenate([root_u, shifted(a, 1, 0), shifted(b, 1 + a.n_nodes, len(ia))]),
+               np.concatenate([ia, ib]), depth=depth, n_leaves=a.n_leaves + b.n_leaves)
 
 
 def _stable_partition(go_right, seg, starts, seg_count, k):

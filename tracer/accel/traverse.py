@@ -15,7 +15,10 @@ from ..geometry.cylinder import intersect_cylinder
 from ..geometry.sphere import intersect_sphere
 from ..geometry.triangle import RayShear, intersect_triangle
 from ..types import T
-from .bvh import MAX_DEPTH
+from .bvh import LEAF_BIT, LEAF_SHIFT, MAX_DEPTH, NODE_WORDS
+
+COUNT_MASK = (1 << LEAF_SHIFT) - 1
+OFFSET_MASK = (1 << (31 - LEAF_SHIFT)) - 1
 
 
 class PrelimHit:
@@ -36,28 +39,40 @@ class PrelimHit:
                    dr.zeros(t.Float, n), dr.zeros(t.Float, n))
 
 
+def gather_row(table, idx, stride, count, active=True, dtype=None):
+    """Words 0..count-1 of row `idx` of a flat table with `stride` words per
+    row, as `count` separate gathers (of `dtype`, default Float).
+
+    Separate gathers, not ``dr.gather(Array4f, ...)``: Dr.Jit's packet gather
+    (16 vector loads and a transpose per 4 words) measured 5-11% slower in
+    the traversal on this AVX-512 CPU than the hardware gathers
+    (examples/bench_traversal.py, 100k dragon), and it is used or not
+    depending on the source buffer's alignment, which made the kernel (and
+    its hash) depend on where numpy happened to allocate the scene arrays.
+    """
+    t = T()
+    base = idx * stride
+    return [dr.gather(dtype or t.Float, table, base + k, active) for k in range(count)]
+
+
 def gather_triangle(scene, idx, active=True, table=None):
-    """Three Array3f of triangle `idx` from a 12-floats-per-triangle table
+    """Three Array3f of triangle `idx` from a 9-floats-per-triangle table
     (default: vertices; scene.tri_nf: vertex normals)."""
     t = T()
-    table = scene.tri_f if table is None else table
-    a = dr.gather(t.Array4f, table, idx * 3 + 0, active)
-    b = dr.gather(t.Array4f, table, idx * 3 + 1, active)
-    c = dr.gather(t.Array4f, table, idx * 3 + 2, active)
-    return (t.Array3f(a.x, a.y, a.z), t.Array3f(a.w, b.x, b.y), t.Array3f(b.z, b.w, c.x))
+    g = gather_row(scene.tri_f if table is None else table, idx, 9, 9, active)
+    return t.Array3f(g[0], g[1], g[2]), t.Array3f(g[3], g[4], g[5]), t.Array3f(g[6], g[7], g[8])
 
 
 def gather_sphere(scene, idx, active=True):
     t = T()
-    a = dr.gather(t.Array4f, scene.sph_f, idx, active)
-    return t.Array3f(a.x, a.y, a.z), a.w
+    g = gather_row(scene.sph_f, idx, 4, 4, active)
+    return t.Array3f(g[0], g[1], g[2]), g[3]
 
 
 def gather_cylinder(scene, idx, active=True):
     t = T()
-    a = dr.gather(t.Array4f, scene.cyl_f, idx * 2 + 0, active)
-    b = dr.gather(t.Array4f, scene.cyl_f, idx * 2 + 1, active)
-    return t.Array3f(a.x, a.y, a.z), t.Array3f(b.x, b.y, b.z), a.w, b.w
+    g = gather_row(scene.cyl_f, idx, 8, 8, active)
+    return t.Array3f(g[0], g[1], g[2]), t.Array3f(g[4], g[5], g[6]), g[3], g[7]
 
 
 def intersect_primitive(scene, features, ray, ref, tmax, active):
@@ -129,7 +144,7 @@ def _traverse(scene, features, o, d, tmax, any_hit: bool, active):
     # Scenes of triangles only store them in leaf order: no prim_refs indirection.
     direct = scene.tri_leaf_order and not (features.spheres or features.cylinders)
 
-    stack = dr.alloc_local(t.UInt32, MAX_DEPTH + 1)  # child slots still to visit
+    stack = dr.alloc_local(t.UInt32, MAX_DEPTH + 1)  # child references still to visit
     sp = dr.zeros(t.UInt32, n)                       # stack pointer: full width (DRJIT_NOTES bug 1)
     node = dr.zeros(t.UInt32, n)                     # interior node to expand next
     has_node = t.Bool(active) | dr.zeros(t.Bool, n)  # True: expand `node`; False: pop
@@ -159,38 +174,37 @@ def _traverse(scene, features, o, d, tmax, any_hit: bool, active):
             pi += 1
         else:
             go = t.Bool(False)
-            slot = t.UInt32(0)
+            child = t.UInt32(0)
             if has_node:
                 # --- both children of `node`: visit the nearer, push the farther ---
-                base = node * 3
-                p0 = dr.gather(t.Array4f, scene.node_f, base)
-                p1 = dr.gather(t.Array4f, scene.node_f, base + 1)
-                p2 = dr.gather(t.Array4f, scene.node_f, base + 2)
-                h0, tn0 = _box_test(t.Array3f(p0.x, p0.y, p0.z), t.Array3f(p0.w, p1.x, p1.y),
+                w = gather_row(scene.node_u, node, NODE_WORDS, 14, dtype=t.UInt32)  # 64-byte record
+                g = [t.Float(dr.reinterpret_array(t.Float32, x)) for x in w[:12]]
+                h0, tn0 = _box_test(t.Array3f(g[0], g[1], g[2]), t.Array3f(g[3], g[4], g[5]),
                                     o, inv_d, t_best)
-                h1, tn1 = _box_test(t.Array3f(p1.z, p1.w, p2.x), t.Array3f(p2.y, p2.z, p2.w),
+                h1, tn1 = _box_test(t.Array3f(g[6], g[7], g[8]), t.Array3f(g[9], g[10], g[11]),
                                     o, inv_d, t_best)
+                ref0, ref1 = w[12], w[13]
                 first1 = (h1 & ~h0) | (h0 & h1 & (tn1 < tn0))
                 if h0 & h1:
-                    stack[sp] = node * 2 + dr.select(first1, t.UInt32(0), t.UInt32(1))
+                    stack[sp] = dr.select(first1, ref0, ref1)
                     sp += 1
                 go = h0 | h1
-                slot = node * 2 + dr.select(first1, t.UInt32(1), t.UInt32(0))
+                child = dr.select(first1, ref1, ref0)
             if ~go:
                 if sp > 0:
                     sp -= 1
-                    slot = stack[sp]
+                    child = stack[sp]
                     go = t.Bool(True)
                 else:
                     live = t.Bool(False)
             if go:
-                oc = dr.gather(t.Array2u, scene.node_u, slot)    # (offset, count): one packet
-                off = oc.x
-                cnt = oc.y
-                has_node = cnt == 0
-                node = off
-                pi = dr.select(has_node, pi, off)
-                pe = dr.select(has_node, pe, off + cnt)
+                # a child reference (bvh.device_nodes): interior node index,
+                # or LEAF_BIT | offset << LEAF_SHIFT | count
+                has_node = (child & LEAF_BIT) == 0
+                node = child
+                first = (child >> LEAF_SHIFT) & OFFSET_MASK
+                pi = dr.select(has_node, pi, first)
+                pe = dr.select(has_node, pe, first + (child & COUNT_MASK))
     return t_best, ref_best, b1, b2
 
 

@@ -9,6 +9,7 @@ import numpy as np
 import drjit as dr
 
 from ..types import T
+from ..accel.bvh import NODE_WORDS, device_nodes
 from .build import MATERIAL_COLORS, MATERIAL_FLAGS, MATERIAL_SCALARS, HostScene, camera_frame
 from .features import Features
 
@@ -20,6 +21,22 @@ def _pad(a, width):
     return a
 
 
+def _owned(x):
+    """A copy of `x` in memory that Dr.Jit allocated itself.
+
+    An array made from a numpy buffer wraps that buffer, and whether Dr.Jit
+    treats it as aligned depends on where numpy allocated it; a packet
+    gather (``dr.gather(Array4f, ...)``) from an unaligned array silently
+    becomes separate gathers. The same scene then compiled to different
+    kernels (different hashes, no cache hit) from one run to the next; its
+    dr.copy keeps the flag. Scattering into a fresh array does not.
+    """
+    y = dr.zeros(type(x), dr.width(x))
+    dr.scatter(y, x, dr.arange(T().UInt32, dr.width(x)))
+    dr.eval(y)
+    return y
+
+
 def _float(a):
     t = T()
     a = np.asarray(a, dtype=np.float64).reshape(-1)
@@ -28,18 +45,14 @@ def _float(a):
         # alignment annotation (align 1 vs 4), which changed the kernel hash
         # and recompiled on a value change; dr.opaque allocates them itself.
         return dr.opaque(t.Float, float(a[0]))
-    x = t.Float(np.ascontiguousarray(a, dtype=np.float64 if t.double else np.float32))
-    dr.make_opaque(x)
-    return x
+    return _owned(t.Float(np.ascontiguousarray(a, dtype=np.float64 if t.double else np.float32)))
 
 
 def _uint(a):
     a = np.asarray(a).reshape(-1).astype(np.uint32)
     if len(a) == 0:
         a = np.zeros(1, np.uint32)
-    x = T().UInt32(a)
-    dr.make_opaque(x)
-    return x
+    return _owned(T().UInt32(a))
 
 
 def _vec3(a):
@@ -75,9 +88,10 @@ class Scene:
     """A loaded scene: its description, features and device arrays.
 
     Attributes are Dr.Jit arrays indexed by primitive, shape or light id.
-    ``tri_f`` packs each triangle as 12 floats (v0, v1, v2, 3 unused) so the
-    kernel reads it with three 4-wide gathers; ``sph_f`` is (center, radius),
-    ``cyl_f`` is (center, radius, axis, half height).
+    ``tri_f`` packs each triangle as 9 floats (v0, v1, v2; ``tri_nf`` the
+    vertex normals alike), ``sph_f`` is (center, radius), ``cyl_f`` is
+    (center, radius, axis, half height), ``node_u`` the BVH's 16-word node
+    records (:func:`tracer.accel.bvh.device_nodes`).
     """
 
     def __init__(self, host: HostScene):
@@ -87,11 +101,11 @@ class Scene:
         self.types = t
         self.features = self.derive_features()
         tv = host.tri_v.reshape(-1, 9)
-        self.tri_f = _float(np.concatenate([_pad(tv, 9), np.zeros((max(len(tv), 1), 3))], axis=1))
+        self.tri_f = _float(_pad(tv, 9))
         self.tri_uv = _float(_pad(host.tri_uv.reshape(-1, 6), 6))
         self.tri_shape = _uint(host.tri_shape)
         tn = host.tri_n.reshape(-1, 9)
-        self.tri_nf = _float(np.concatenate([_pad(tn, 9), np.zeros((max(len(tn), 1), 3))], axis=1))
+        self.tri_nf = _float(_pad(tn, 9))
         self.textures = [self._texture(img, eight) for img, eight in host.texture_images]
         self.sph_f = _float(_pad(np.concatenate([host.sph_c, host.sph_r[:, None]], axis=1), 4))
         self.sph_shape = _uint(host.sph_shape)
@@ -101,11 +115,10 @@ class Scene:
         self.n_prims = host.n_prims
         self.tri_leaf_order = host.tri_leaf_order
         if host.bvh is not None:
-            self.node_f = _float(host.bvh.node_f)
-            self.node_u = _uint(host.bvh.node_u)
+            self.node_u = _uint(device_nodes(host.bvh))
             self.prim_refs = _uint(host.prim_refs)
         else:
-            self.node_f, self.node_u, self.prim_refs = _float(np.zeros(12)), _uint([]), _uint([])
+            self.node_u, self.prim_refs = _uint(np.zeros(NODE_WORDS)), _uint([])
         self.n_shapes = len(d.shapes)
         self.mat = {}
         for k in MATERIAL_SCALARS + MATERIAL_FLAGS + ("texture",):
