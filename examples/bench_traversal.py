@@ -9,7 +9,11 @@ coherent camera rays (1024x768 pinhole, looking at the mesh, in the 4x4-tile
 order tracer.render uses; both renderers get the same order) and incoherent
 rays (random origins around the mesh, random directions through its box).
 Each timing is the median of --runs; ours and Embree's are measured
-alternately in one process, and the ratio is ours/Embree in rays/s.
+alternately in one process, and the ratio is ours/Embree in rays/s. Ours is
+tracer.accel.traverse.closest_hit with its default schedule="auto" (packet
+for the coherent rays, persistent for the incoherent ones: the column
+"schedule"). Build times are medians of 3 builds each, measured before any
+rays are traced (Embree's: mi.load_dict of the mesh).
 """
 import argparse
 import os
@@ -93,34 +97,35 @@ def main():
     import mitsuba as mi
     import trimesh
     import tracer
-    from tracer.accel.traverse import closest_hit
+    from tracer.accel.bvh import build_bvh
+    from tracer.accel.traverse import _schedule, closest_hit
     mi.set_variant("llvm_ad_rgb")
     side = (256, 192) if args.quick else (1024, 768)
     ms = [m for m in meshes(args.quick) if m[0] in args.sizes.split(",")]
     if not ms:
         print("no meshes found under ../shared/real-assets; nothing to measure")
         return
-    print(f"{'mesh':>5} {'tris':>8} {'rays':>11} {'ours Mray/s':>12} {'Embree Mray/s':>14} "
-          f"{'ratio':>6} {'our build s':>11} {'Embree build s':>14}")
+    print(f"{'mesh':>5} {'tris':>8} {'rays':>11} {'schedule':>10} {'ours Mray/s':>12} "
+          f"{'Embree Mray/s':>14} {'ratio':>6} {'our build s':>11} {'Embree build s':>14}")
     tmp = tempfile.mkdtemp()
     t = tracer.T()
     for label, V, F in ms:
         path = os.path.join(tmp, f"{label}.ply")
         trimesh.Trimesh(V, F, process=False).export(path)
-        t0 = time.perf_counter()
         scene = tracer.scene_from_dict({
             "camera": {"width": 8, "height": 8, "position": [0, 0, -5], "lookAt": [0, 0, 0],
                        "upVector": [0, 1, 0], "fov": 40},
             "scene": {"shapes": [{"type": "trianglemesh", "file": path, "material": {}}]}})
-        our_build = scene.host.bvh_seconds
+        tv = V[F].astype(np.float32)
+        lo, hi = tv.min(1), tv.max(1)
+        our_build = time_it(lambda: build_bvh(lo, hi), 3)
         mesh = mi.Mesh("m", vertex_count=len(V), face_count=len(F))
         p = mi.traverse(mesh)
         p["vertex_positions"] = dr.ravel(mi.Point3f(*(V[:, k].astype(np.float32) for k in range(3))))
         p["faces"] = dr.ravel(mi.Vector3u(*(F[:, k].astype(np.uint32) for k in range(3))))
         p.update()
-        t0 = time.perf_counter()
+        emb_build = time_it(lambda: mi.load_dict({"type": "scene", "m": mesh}), 3)
         ms_scene = mi.load_dict({"type": "scene", "m": mesh})
-        emb_build = time.perf_counter() - t0
         for coherent in (True, False):
             o, d = rays(V, coherent, side)
             O = t.Array3f(*(t.Float(o[:, k]) for k in range(3)))
@@ -147,8 +152,9 @@ def main():
             n = len(o)
             ro, re = n / statistics.median(to) / 1e6, n / statistics.median(te) / 1e6
             kind = "coherent" if coherent else "incoherent"
-            print(f"{label:>5} {len(F):>8} {kind:>11} {ro:>12.2f} {re:>14.2f} {ro / re:>6.2f} "
-                  f"{our_build:>11.3f} {emb_build:>14.3f}")
+            sched = _schedule("auto", D, n)
+            print(f"{label:>5} {len(F):>8} {kind:>11} {sched:>10} {ro:>12.2f} {re:>14.2f} "
+                  f"{ro / re:>6.2f} {our_build:>11.3f} {emb_build:>14.3f}")
 
 
 if __name__ == "__main__":

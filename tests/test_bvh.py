@@ -4,7 +4,9 @@ import pytest
 
 import tracer
 from tracer.accel.brute import brute_force_intersect
-from tracer.accel.bvh import build_bvh
+import tracer.accel.bvh as bvh_mod
+import tracer.accel.traverse as traverse_mod
+from tracer.accel.bvh import LEAF_BIT, LEAF_SHIFT, build_bvh, device_nodes
 from tracer.accel.traverse import any_hit, closest_hit
 from tracer.geometry import INDEX_MASK, TYPE_SHIFT
 
@@ -54,12 +56,12 @@ def shape_of(scene, ref):
     return out
 
 
-@pytest.mark.parametrize("seed", [1, 2])
-def test01_bvh_equals_brute_force_on_random_rays(seed):
+@pytest.mark.parametrize("seed,schedule", [(1, "packet"), (2, "persistent")])
+def test01_bvh_equals_brute_force_on_random_rays(seed, schedule):
     rng = np.random.default_rng(seed)
     scene = random_scene(rng)
     o, d = random_rays(rng, 60_000)                      # 2 seeds: 120k rays in all
-    a = closest_hit(scene, scene.features, o, d)
+    a = closest_hit(scene, scene.features, o, d, schedule=schedule)
     b = brute_force_intersect(scene, o, d)
     ta, tb = a.t.numpy(), b.t.numpy()
     sa, sb = shape_of(scene, a.prim_ref.numpy()), shape_of(scene, b.prim_ref.numpy())
@@ -80,11 +82,54 @@ def test02_any_hit_agrees_with_closest_hit_distance(rng):
         np.testing.assert_array_equal(occluded.numpy(), tb < tmax)
 
 
-def test03_build_covers_every_primitive_once_and_boxes_contain_children(rng):
+def test01b_schedules_agree_with_mask_and_tmax(rng):
+    """The persistent schedule (rays from a queue) gives the packet schedule's
+    hits bit for bit, also for inactive lanes and a finite tmax."""
+    scene = random_scene(rng)
+    o, d = random_rays(rng, 70_000)
+    t = tracer.T()
+    active = t.Bool(rng.random(70_000) < 0.8)
+    tmax = t.Float(rng.uniform(0.5, 4.0, 70_000).astype(np.float32))
+    a = closest_hit(scene, scene.features, o, d, tmax, active, schedule="packet")
+    b = closest_hit(scene, scene.features, o, d, tmax, active, schedule="persistent")
+    for x, y in ((a.t, b.t), (a.prim_ref, b.prim_ref), (a.b1, b.b1), (a.b2, b.b2)):
+        np.testing.assert_array_equal(x.numpy(), y.numpy())
+    act = active.numpy()
+    assert np.isfinite(a.t.numpy()[act]).sum() > 5000 and not np.isfinite(a.t.numpy()[~act]).any()
+    with pytest.raises(ValueError, match="schedule"):
+        closest_hit(scene, scene.features, o, d, schedule="fast")
+
+
+def test01c_auto_schedule_follows_ray_coherence(rng):
+    t = tracer.T()
+    n = 70_000
+    _, d_random = random_rays(rng, n)
+    ang = np.linspace(-0.3, 0.3, n)
+    d_camera = t.Array3f(t.Float(np.sin(ang).astype(np.float32)), t.Float(np.zeros(n, np.float32)),
+                         t.Float(np.cos(ang).astype(np.float32)))
+    assert traverse_mod._schedule("auto", d_random, n) == "persistent"
+    assert traverse_mod._schedule("auto", d_camera, n) == "packet"
+    assert traverse_mod._schedule("auto", d_random, 1000) == "packet"      # small batch
+    assert traverse_mod._schedule("persistent", d_camera, n) == "persistent"
+
+
+def test03_build_covers_every_primitive_once_and_boxes_contain_children(rng, monkeypatch):
     lo = rng.uniform(-1, 1, (5000, 3))
     hi = lo + rng.uniform(0, 0.1, (5000, 3))
-    b = build_bvh(lo, hi)
-    assert sorted(b.prim_order.tolist()) == list(range(5000))
+    check_tree(build_bvh(lo, hi), lo, hi, rng)
+    # the two-thread build (root split, halves joined) on the same input
+    monkeypatch.setattr(bvh_mod, "PARALLEL_MIN", 1000)
+    b = build_bvh(lo, hi, threads=2)
+    assert b.n_nodes == 1 + sum(build_bvh(lo[p], hi[p], threads=1).n_nodes
+                                for p in bvh_mod._root_split(lo, hi, bvh_mod.N_BINS))
+    check_tree(b, lo, hi, rng)
+
+
+def check_tree(b, lo, hi, rng):
+    """Every primitive in exactly one leaf, child boxes contain their
+    primitives, leaves of at most 4."""
+    n = len(lo)
+    assert sorted(b.prim_order.tolist()) == list(range(n))
     nf = b.node_f.reshape(-1, 12)
     nu = b.node_u.reshape(-1, 4)
 
@@ -100,6 +145,43 @@ def test03_build_covers_every_primitive_once_and_boxes_contain_children(rng):
             assert np.all(hi[p] <= nf[node, 6 * k + 3:6 * k + 6] + 1e-7)
     leaf_sizes = [c for i in range(b.n_nodes) for c in (nu[i, 1], nu[i, 3]) if c]
     assert max(leaf_sizes) <= 4
+
+
+def sah_cost(b):
+    nf = b.node_f.reshape(-1, 12).astype(np.float64)
+    nu = b.node_u.reshape(-1, 4)
+    root = bvh_mod._area(np.minimum(nf[0, 0:3], nf[0, 6:9]), np.maximum(nf[0, 3:6], nf[0, 9:12]))
+    cost = 1.0
+    for k in range(2):
+        a = bvh_mod._area(nf[:, 6 * k:6 * k + 3], nf[:, 6 * k + 3:6 * k + 6]) / root
+        cost += np.sum(a * np.maximum(nu[:, 2 * k + 1], 1))
+    return cost
+
+
+def test03b_small_node_sah_sweep_lowers_the_tree_cost(rng, monkeypatch):
+    """Nodes of 5-8 primitives split by the exact SAH sweep give a cheaper
+    tree (SAH cost: node visits plus primitive tests, by area) than the
+    Morton-median split they replaced."""
+    c = rng.uniform(-1, 1, (20000, 3)) * [1, 0.3, 0.6]
+    lo, hi = c - rng.uniform(0, 0.05, (20000, 3)), c + rng.uniform(0, 0.05, (20000, 3))
+    swept = build_bvh(lo, hi)
+    check_tree(swept, lo, hi, rng)
+    monkeypatch.setattr(bvh_mod, "SWEEP_MAX", 0)
+    median = build_bvh(lo, hi)
+    assert sah_cost(swept) < 0.97 * sah_cost(median)
+
+
+def test03c_device_node_records_decode_to_the_tree(rng):
+    lo = rng.uniform(-1, 1, (3000, 3))
+    b = build_bvh(lo, lo + 0.05)
+    rec = device_nodes(b).reshape(-1, 16)
+    np.testing.assert_array_equal(rec[:, :12].view(np.float32), b.node_f.reshape(-1, 12))
+    nu = b.node_u.reshape(-1, 2)
+    ref = rec[:, 12:14].reshape(-1).astype(np.int64)
+    leaf = (ref & LEAF_BIT) != 0
+    np.testing.assert_array_equal(leaf, nu[:, 1] > 0)
+    np.testing.assert_array_equal(np.where(leaf, (ref & ~LEAF_BIT) >> LEAF_SHIFT, ref), nu[:, 0])
+    np.testing.assert_array_equal(np.where(leaf, ref & 7, 0), nu[:, 1])
 
 
 def test04_single_primitive_and_identical_centroids():

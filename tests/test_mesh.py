@@ -149,9 +149,11 @@ def test08_dragon_bvh_equals_brute_force():
     d /= np.linalg.norm(d, axis=1)[:, None]
     O = t.Array3f(*(t.Float(o[:, k].astype(np.float32)) for k in range(3)))
     D = t.Array3f(*(t.Float(d[:, k].astype(np.float32)) for k in range(3)))
-    a, b = closest_hit(s, s.features, O, D), brute_force_intersect(s, O, D)
-    ta, tb = a.t.numpy(), b.t.numpy()
+    b = brute_force_intersect(s, O, D)
+    tb = b.t.numpy()
     assert np.isfinite(tb).sum() > 500
-    np.testing.assert_array_equal(np.isfinite(ta), np.isfinite(tb))
     hit = np.isfinite(tb)
-    np.testing.assert_allclose(ta[hit], tb[hit], rtol=1e-6)
+    for schedule in ("packet", "persistent"):
+        ta = closest_hit(s, s.features, O, D, schedule=schedule).t.numpy()
+        np.testing.assert_array_equal(np.isfinite(ta), hit)
+        np.testing.assert_allclose(ta[hit], tb[hit], rtol=1e-6)

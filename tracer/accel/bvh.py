@@ -30,7 +30,8 @@ N_BINS = 16          # SAH candidate planes per axis: 15
 MAX_LEAF = 4         # leaves of 2-4 primitives traverse fastest (DRJIT_NOTES section 9)
 MAX_DEPTH = 64       # the traversal's stack size; the builder asserts the tree fits
 SAH_SAMPLES = 1024   # primitives binned per node at most (a strided sample of larger nodes)
-SAH_MIN = 16         # nodes of at most this many primitives split in Morton order (no binning)
+SAH_MIN = 16         # nodes of more primitives split by binned SAH ...
+SWEEP_MAX = 8        # ... of at most this many by an exact SAH sweep, in between at the Morton median
 PARALLEL_MIN = 200_000  # builds at least this large split the root and build both halves in threads
 
 
@@ -100,10 +101,15 @@ def build_bvh(lo, hi, max_leaf=MAX_LEAF, n_bins=N_BINS, sah_min=SAH_MIN, threads
     """Build a BVH over primitive boxes.
 
     lo, hi : (n, 3) float  primitive bounds (n >= 1)
-    Nodes with more than `sah_min` primitives are split by binned SAH; smaller
-    ones at the middle of their primitives in Morton order (the primitives are
-    Morton-sorted once and every partition is stable, so each node's list
-    stays in Morton order): an LBVH-style split that costs no binning.
+    Nodes with more than `sah_min` primitives are split by binned SAH; nodes
+    of at most SWEEP_MAX by an exact SAH sweep along their longest axis
+    (:func:`_sweep_partition`); the ones in between at the middle of their
+    primitives in Morton order (the primitives are Morton-sorted once and
+    every partition is stable, so each node's list stays in Morton order), an
+    LBVH-style split that costs no binning. Measured (SAH cost of the tree,
+    build time on 2 cores): 100k dragon 51.5 -> 47.4 with the sweep, build
+    unchanged within noise (0.27-0.35 s); binning the 9-16-primitive nodes too
+    gives 45.7 for +30% build time, so they keep the median split.
     Large inputs (``PARALLEL_MIN``) are split at the root by binned SAH and
     the two halves built in two threads (numpy releases the GIL in its bulk
     array operations), then joined under a new root (:func:`_build_split`).
@@ -158,6 +164,11 @@ def build_bvh(lo, hi, max_leaf=MAX_LEAF, n_bins=N_BINS, sah_min=SAH_MIN, threads
             sel = np.flatnonzero(np.repeat(big, seg_count))
             go_right[sel] = _sah_partition(w_c.take(sel, 0), w_lo.take(sel, 0), w_hi.take(sel, 0),
                                            seg_count[big], n_bins, go_right[sel])
+        small = (seg_count <= SWEEP_MAX) & (seg_count > max_leaf)
+        if small.any():
+            sel = np.flatnonzero(np.repeat(small, seg_count))
+            go_right[sel] = _sweep_partition(w_c.take(sel, 0), w_lo.take(sel, 0), w_hi.take(sel, 0),
+                                             seg_count[small])
         dest, n_left = _stable_partition(go_right, seg, starts, seg_count, k)
         order = np.empty_like(dest)
         order[dest] = np.arange(len(dest))        # gather indices: take() beats scatter
@@ -217,17 +228,17 @@ def _build_split(lo, hi, max_leaf, n_bins, sah_min):
         return t
     with ThreadPoolExecutor(2) as pool:
         left, right = pool.map(build, parts)
-    return _join(left, right, lo, hi)
+    return _join(left, right)
 
 
-def _join(a, b, lo, hi):
+def _join(a, b):
     """Two BVHs over disjoint primitive sets (prim_order: global ids) -> one
     BVH with a new root whose children are the two (their nodes follow it
     depth-first; b's leaves index after a's)."""
-    f32 = lambda x, d: np.nextafter(x.astype(np.float32), d)
-    ia, ib = a.prim_order, b.prim_order
-    root_f = np.concatenate([f32(lo[ia].min(0), -np.inf), f32(hi[ia].max(0), np.inf),
-                             f32(lo[ib].min(0), -np.inf), f32(hi[ib].max(0), np.inf)])
+    def root_box(t):             # the union of the subtree root's two child boxes
+        f = t.node_f[:12].reshape(2, 6)
+        return np.concatenate([f[:, :3].min(0), f[:, 3:].max(0)])
+    root_f = np.concatenate([root_box(a), root_box(b)]).astype(np.float32)
     root_u = np.array([1, 0, 1 + a.n_nodes, 0], dtype=np.uint32)
 
     def shifted(t, node_shift, prim_shift):
@@ -238,9 +249,10 @@ def _join(a, b, lo, hi):
     depth = 1 + max(a.depth, b.depth)
     if depth > MAX_DEPTH:
         raise RuntimeError(f"BVH deeper than {MAX_DEPTH} levels; the traversal stack cannot hold it")
-    return BVH(np.concatenate([root_f.astype(np.float32), a.node_f, b.node_f]),
-               np.concatenate([root_u, shifted(a, 1, 0), shifted(b, 1 + a.n_nodes, len(ia))]),
-               np.concatenate([ia, ib]), depth=depth, n_leaves=a.n_leaves + b.n_leaves)
+    return BVH(np.concatenate([root_f, a.node_f, b.node_f]),
+               np.concatenate([root_u, shifted(a, 1, 0), shifted(b, 1 + a.n_nodes, len(a.prim_order))]),
+               np.concatenate([a.prim_order, b.prim_order]), depth=depth,
+               n_leaves=a.n_leaves + b.n_leaves)
 
 
 def _stable_partition(go_right, seg, starts, seg_count, k):
@@ -256,6 +268,37 @@ def _stable_partition(go_right, seg, starts, seg_count, k):
     dest = np.where(gl == 1, np.repeat(starts, seg_count) + rank_l,
                     np.repeat(starts + n_left, seg_count) + rank_r)
     return dest, n_left
+
+
+def _sweep_partition(c, lo, hi, seg_count):
+    """Exact SAH partition of small nodes (contiguous segments of `seg_count`
+    primitives, centroids c, boxes lo, hi) along each node's longest centroid
+    axis: every split between neighbours in centroid order is costed, all
+    nodes at once in arrays padded to the largest node. Returns go_right."""
+    k = len(seg_count)
+    P = int(seg_count.max())
+    starts = np.concatenate(([0], np.cumsum(seg_count)[:-1]))
+    j = np.arange(P)
+    valid = j[None, :] < seg_count[:, None]
+    idx = np.where(valid, starts[:, None] + j[None, :], 0)
+    ext = np.maximum.reduceat(c, starts, axis=0) - np.minimum.reduceat(c, starts, axis=0)
+    axis = np.argmax(ext, axis=1)
+    order = np.argsort(np.where(valid, c[idx, axis[:, None]], np.inf), axis=1, kind="stable")
+    sidx = np.take_along_axis(idx, order, 1)
+    sval = np.take_along_axis(valid, order, 1)[..., None]
+    slo = np.where(sval, lo[sidx], np.inf)             # padding: empty boxes
+    shi = np.where(sval, hi[sidx], -np.inf)
+    n_left = np.arange(1, P)[None, :]                   # split after sorted position i
+    n_right = seg_count[:, None] - n_left
+    with np.errstate(invalid="ignore"):
+        left = _area(np.minimum.accumulate(slo, axis=1)[:, :-1], np.maximum.accumulate(shi, axis=1)[:, :-1])
+        right = _area(np.minimum.accumulate(slo[:, ::-1], axis=1)[:, ::-1][:, 1:],
+                      np.maximum.accumulate(shi[:, ::-1], axis=1)[:, ::-1][:, 1:])
+        cost = n_left * left + n_right * np.where(n_right > 0, right, 0)
+    pos = np.argmin(np.where(n_right > 0, cost, np.inf), axis=1)
+    rank = np.empty_like(order)
+    np.put_along_axis(rank, order, np.broadcast_to(j, order.shape), 1)
+    return (rank > pos[:, None])[valid]
 
 
 def _sah_partition(c, lo, hi, seg_count, n_bins, fallback):

@@ -118,32 +118,108 @@ def intersect_primitive(scene, features, ray, ref, tmax, active):
     return res
 
 
+def _min(a, b):
+    # a < b ? a : b is exactly x86's MINPS (one instruction); dr.fmin is
+    # llvm.minnum, whose NaN rules cost a compare and a blend more (+5%
+    # coherent, +3% incoherent rays/s, 100k dragon). The box test never sees
+    # a NaN: inv_d is finite (_inv_dir) and so are the boxes.
+    return dr.select(a < b, a, b)
+
+
+def _max(a, b):
+    return dr.select(a > b, a, b)
+
+
 def _box_test(lo, hi, o, inv_d, tmax):
-    """Slab test of one box per lane (inv_d has no infinities, see _traverse).
+    """Slab test of one box per lane (inv_d has no infinities, see _inv_dir).
     The far distance is widened by BOX_WIDEN so rounding never culls a
     primitive. Returns (hit, t_near)."""
     t0 = (lo - o) * inv_d
     t1 = (hi - o) * inv_d
-    tn = dr.fmin(t0, t1)
-    tf = dr.fmax(t0, t1)
-    t_near = dr.fmax(dr.fmax(tn.x, tn.y), dr.fmax(tn.z, 0))
-    t_far = dr.fmin(dr.fmin(tf.x, tf.y), dr.fmin(tf.z, tmax)) * tol.BOX_WIDEN
+    tn = _min(t0, t1)
+    tf = _max(t0, t1)
+    t_near = _max(_max(tn.x, tn.y), _max(tn.z, 0))
+    t_far = _min(_min(tf.x, tf.y), _min(tf.z, tmax)) * tol.BOX_WIDEN
     return t_near <= t_far, t_near
+
+
+def _inv_dir(d):
+    # Zero direction components become a tiny value of the same sign: 1/0 = inf
+    # would give 0*inf = NaN for a ray in a slab's plane (found by the
+    # watertightness test: rays from the origin along the axes missed boxes).
+    return dr.rcp(dr.select(d == 0, dr.copysign(tol.TINY_DIRECTION, d), d))
+
+
+@dr.syntax
+def _step(scene, features, ray, inv_d, any_hit: bool, stack, active,
+          sp, node, has_node, pi, pe, t_best, ref_best, b1, b2):
+    """One unit of traversal work per lane: one primitive of the current
+    leaf, or both children of the current node (visit the nearer, push the
+    farther) and, where neither is hit, a pop. Returns (done, new state):
+    done where the lane has finished its ray."""
+    t = T()
+    o = ray[0]
+    # Scenes of triangles only store them in leaf order: no prim_refs indirection.
+    direct = scene.tri_leaf_order and not (features.spheres or features.cylinders)
+    done = dr.zeros(t.Bool, dr.width(pi))
+    if pi < pe:
+        # --- one primitive of the current leaf ---
+        if dr.hint(direct, mode="scalar"):
+            ref = pi                         # triangle table is in leaf order
+        else:
+            ref = dr.gather(t.UInt32, scene.prim_refs, pi)
+        hit, th, hb1, hb2 = intersect_primitive(scene, features, ray, ref, t_best, active)
+        if hit:
+            t_best = th
+            ref_best = ref
+            b1 = hb1
+            b2 = hb2
+            if dr.hint(any_hit, mode="scalar"):
+                done = t.Bool(True)
+        pi += 1
+    else:
+        go = t.Bool(False)
+        child = t.UInt32(0)
+        if has_node:
+            # --- both children of `node`: visit the nearer, push the farther ---
+            w = gather_row(scene.node_u, node, NODE_WORDS, 14, dtype=t.UInt32)  # 64-byte record
+            g = [t.Float(dr.reinterpret_array(t.Float32, x)) for x in w[:12]]
+            h0, tn0 = _box_test(t.Array3f(g[0], g[1], g[2]), t.Array3f(g[3], g[4], g[5]),
+                                o, inv_d, t_best)
+            h1, tn1 = _box_test(t.Array3f(g[6], g[7], g[8]), t.Array3f(g[9], g[10], g[11]),
+                                o, inv_d, t_best)
+            ref0, ref1 = w[12], w[13]
+            first1 = (h1 & ~h0) | (h0 & h1 & (tn1 < tn0))
+            if h0 & h1:
+                stack[sp] = dr.select(first1, ref0, ref1)
+                sp += 1
+            go = h0 | h1
+            child = dr.select(first1, ref1, ref0)
+        if ~go:
+            if sp > 0:
+                sp -= 1
+                child = stack[sp]
+                go = t.Bool(True)
+            else:
+                done = t.Bool(True)
+        if go:
+            # a child reference (bvh.device_nodes): interior node index,
+            # or LEAF_BIT | offset << LEAF_SHIFT | count
+            has_node = (child & LEAF_BIT) == 0
+            node = child
+            first = (child >> LEAF_SHIFT) & OFFSET_MASK
+            pi = dr.select(has_node, pi, first)
+            pe = dr.select(has_node, pe, first + (child & COUNT_MASK))
+    return done, sp, node, has_node, pi, pe, t_best, ref_best, b1, b2
 
 
 @dr.syntax
 def _traverse(scene, features, o, d, tmax, any_hit: bool, active):
+    """Packet schedule: lane i traces ray i until it is done."""
     t = T()
     n = dr.width(o)
-    shear = RayShear(o, d) if features.triangles else None
-    ray = (o, d, shear)
-    # Zero direction components become a tiny value of the same sign: 1/0 = inf
-    # would give 0*inf = NaN for a ray in a slab's plane (found by the
-    # watertightness test: rays from the origin along the axes missed boxes).
-    inv_d = dr.rcp(dr.select(d == 0, dr.copysign(tol.TINY_DIRECTION, d), d))
-    # Scenes of triangles only store them in leaf order: no prim_refs indirection.
-    direct = scene.tri_leaf_order and not (features.spheres or features.cylinders)
-
+    ray = (o, d, RayShear(o, d) if features.triangles else None)
+    inv_d = _inv_dir(d)
     stack = dr.alloc_local(t.UInt32, MAX_DEPTH + 1)  # child references still to visit
     sp = dr.zeros(t.UInt32, n)                       # stack pointer: full width (DRJIT_NOTES bug 1)
     node = dr.zeros(t.UInt32, n)                     # interior node to expand next
@@ -157,68 +233,140 @@ def _traverse(scene, features, o, d, tmax, any_hit: bool, active):
     live = t.Bool(active) | dr.zeros(t.Bool, n)      # lanes still traversing
 
     while dr.hint(live, label="tracer_traverse"):
-        if pi < pe:
-            # --- one primitive of the current leaf ---
-            if dr.hint(direct, mode="scalar"):
-                ref = pi                         # triangle table is in leaf order
-            else:
-                ref = dr.gather(t.UInt32, scene.prim_refs, pi)
-            hit, th, hb1, hb2 = intersect_primitive(scene, features, ray, ref, t_best, live)
-            if hit:
-                t_best = th
-                ref_best = ref
-                b1 = hb1
-                b2 = hb2
-                if dr.hint(any_hit, mode="scalar"):
-                    live = t.Bool(False)
-            pi += 1
-        else:
-            go = t.Bool(False)
-            child = t.UInt32(0)
-            if has_node:
-                # --- both children of `node`: visit the nearer, push the farther ---
-                w = gather_row(scene.node_u, node, NODE_WORDS, 14, dtype=t.UInt32)  # 64-byte record
-                g = [t.Float(dr.reinterpret_array(t.Float32, x)) for x in w[:12]]
-                h0, tn0 = _box_test(t.Array3f(g[0], g[1], g[2]), t.Array3f(g[3], g[4], g[5]),
-                                    o, inv_d, t_best)
-                h1, tn1 = _box_test(t.Array3f(g[6], g[7], g[8]), t.Array3f(g[9], g[10], g[11]),
-                                    o, inv_d, t_best)
-                ref0, ref1 = w[12], w[13]
-                first1 = (h1 & ~h0) | (h0 & h1 & (tn1 < tn0))
-                if h0 & h1:
-                    stack[sp] = dr.select(first1, ref0, ref1)
-                    sp += 1
-                go = h0 | h1
-                child = dr.select(first1, ref1, ref0)
-            if ~go:
-                if sp > 0:
-                    sp -= 1
-                    child = stack[sp]
-                    go = t.Bool(True)
-                else:
-                    live = t.Bool(False)
-            if go:
-                # a child reference (bvh.device_nodes): interior node index,
-                # or LEAF_BIT | offset << LEAF_SHIFT | count
-                has_node = (child & LEAF_BIT) == 0
-                node = child
-                first = (child >> LEAF_SHIFT) & OFFSET_MASK
-                pi = dr.select(has_node, pi, first)
-                pe = dr.select(has_node, pe, first + (child & COUNT_MASK))
+        done, sp, node, has_node, pi, pe, t_best, ref_best, b1, b2 = _step(
+            scene, features, ray, inv_d, any_hit, stack, live,
+            sp, node, has_node, pi, pe, t_best, ref_best, b1, b2)
+        live &= ~done
     return t_best, ref_best, b1, b2
 
 
-def closest_hit(scene, features, o, d, tmax=None, active=True):
-    """Nearest hit of rays (o, d) in (0, tmax). Returns a PrelimHit."""
+PERSISTENT_LANES = 4096   # lanes of the persistent kernel
+PERSISTENT_MIN = 65536    # smaller batches use the packet schedule
+REFILL_EVERY = 8          # waiting lanes fetch rays every 8th iteration (a power of two)
+
+
+@dr.syntax
+def _traverse_persistent(scene, features, O, D, TMAX, any_hit: bool):
+    """Persistent schedule: PERSISTENT_LANES lanes take rays from a shared
+    queue (dr.scatter_inc), write each finished ray's hit to the output
+    arrays and take the next, so no lane idles until its packet's slowest
+    ray is done. Waiting lanes are refilled together every REFILL_EVERY
+    iterations (refilling as soon as a lane finished ran the refill code in
+    ~40% of iterations: 3.9 vs 4.6 Mray/s, 100k dragon, incoherent rays).
+    """
     t = T()
-    n = dr.width(o)
+    n = dr.width(O)
+    W = PERSISTENT_LANES
+    out = (dr.zeros(t.Float, n), dr.zeros(t.UInt32, n), dr.zeros(t.Float, n), dr.zeros(t.Float, n))
+    dr.eval(out)
+    queue = dr.opaque(t.UInt32, W, 1)          # next ray to hand out (rays 0..W-1 go first)
+
+    rid = dr.arange(t.UInt32, W)
+    ok = rid < n
+    o = dr.gather(t.Array3f, O, rid, ok)
+    d = dr.gather(t.Array3f, D, rid, ok)
+    t_best = dr.gather(t.Float, TMAX, rid, ok)
+    shear = RayShear(o, d).fields()
+    inv_d = _inv_dir(d)
+    stack = dr.alloc_local(t.UInt32, MAX_DEPTH + 1)
+    sp = dr.zeros(t.UInt32, W)
+    node = dr.zeros(t.UInt32, W)
+    has_node = t.Bool(ok)
+    pi = dr.zeros(t.UInt32, W)
+    pe = dr.zeros(t.UInt32, W)
+    ref_best = dr.full(t.UInt32, INVALID_REF, W)
+    b1 = dr.zeros(t.Float, W)
+    b2 = dr.zeros(t.Float, W)
+    busy = t.Bool(ok)                           # tracing ray `rid` (else waiting for one)
+    live = t.Bool(ok)                           # the queue still had a ray for this lane
+    k = dr.zeros(t.UInt32, W)                   # iteration count (the same in every lane)
+
+    while dr.hint(live, label="tracer_traverse_persistent"):
+        k += 1
+        if busy:
+            ray = (o, d, RayShear.from_fields(*shear))
+            done, sp, node, has_node, pi, pe, t_best, ref_best, b1, b2 = _step(
+                scene, features, ray, inv_d, any_hit, stack, busy,
+                sp, node, has_node, pi, pe, t_best, ref_best, b1, b2)
+            if done:
+                for a, v in zip(out, (t_best, ref_best, b1, b2)):
+                    dr.scatter(a, v, rid)
+                busy = t.Bool(False)
+        if ~busy & ((k & (REFILL_EVERY - 1)) == 0):
+            rid = dr.scatter_inc(queue, t.UInt32(0))
+            ok = rid < n
+            o = dr.gather(t.Array3f, O, rid, ok)
+            d = dr.gather(t.Array3f, D, rid, ok)
+            t_best = dr.gather(t.Float, TMAX, rid, ok)
+            shear = RayShear(o, d).fields()
+            inv_d = _inv_dir(d)
+            sp = t.UInt32(0)
+            node = t.UInt32(0)
+            has_node = t.Bool(ok)
+            pi = t.UInt32(0)
+            pe = t.UInt32(0)
+            ref_best = t.UInt32(INVALID_REF)
+            b1 = t.Float(0)
+            b2 = t.Float(0)
+            busy = t.Bool(ok)
+            live = t.Bool(ok)
+    dr.eval(out)
+    return out
+
+
+def _coherent(d):
+    """True when neighbouring rays (in lane order) point alike: the mean
+    cosine between ray i and ray i+1 over a strided sample of lanes exceeds
+    0.9 (camera rays: > 0.99; random directions: ~0). Synchronises."""
+    t = T()
+    n = dr.width(d)
+    m = min(n - 1, 4096)
+    i = dr.arange(t.UInt32, m) * ((n - 1) // m)
+    a, b = dr.gather(t.Array3f, d, i), dr.gather(t.Array3f, d, i + 1)
+    cos = dr.dot(a, b) * dr.rsqrt(dr.squared_norm(a) * dr.squared_norm(b))
+    return dr.mean(cos)[0] > 0.9
+
+
+def _schedule(schedule, d, n):
+    if schedule not in ("auto", "packet", "persistent"):
+        raise ValueError(f"closest_hit(): schedule must be 'auto', 'packet' or 'persistent', "
+                         f"not {schedule!r}")
+    if dr.flag(dr.JitFlag.SymbolicScope):
+        # Inside a symbolic loop (the Whitted kernel) a separate kernel cannot
+        # be launched: the packet loop is the only choice.
+        return "packet"
+    if schedule == "auto":
+        return "packet" if n < PERSISTENT_MIN or _coherent(d) else "persistent"
+    return schedule
+
+
+def closest_hit(scene, features, o, d, tmax=None, active=True, schedule="auto"):
+    """Nearest hit of rays (o, d) in (0, tmax). Returns a PrelimHit.
+
+    schedule: "packet" (lane i traces ray i: best for coherent rays, whose
+    16-lane packets visit the same nodes), "persistent" (lanes take rays
+    from a queue: best for incoherent rays; a kernel of its own, so only at
+    top level) or "auto": the packet schedule inside symbolic code and for
+    batches below PERSISTENT_MIN rays, else persistent unless neighbouring
+    directions agree (:func:`_coherent`). Both give the same hits.
+    """
+    t = T()
+    n = dr.width(o, d)
     if scene.n_prims == 0:
         return PrelimHit.miss(n)
     if tmax is None:
         tmax = dr.full(t.Float, dr.inf, n)
     with dr.suspend_grad():
-        th, ref, b1, b2 = _traverse(scene, features, dr.detach(o), dr.detach(d),
-                                    dr.detach(tmax), False, active)
+        o, d, tmax = dr.detach(o), dr.detach(d), dr.detach(tmax)
+        if _schedule(schedule, d, n) == "persistent":
+            # inactive rays get tmax = -1: the root's boxes reject them
+            O = t.Array3f(o) + dr.zeros(t.Array3f, n)
+            D = t.Array3f(d) + dr.zeros(t.Array3f, n)
+            TM = dr.select(active, tmax, -1.0) + dr.zeros(t.Float, n)
+            dr.eval(O, D, TM)
+            th, ref, b1, b2 = _traverse_persistent(scene, features, O, D, TM, False)
+        else:
+            th, ref, b1, b2 = _traverse(scene, features, o, d, tmax, False, active)
     th = dr.select(ref != INVALID_REF, th, dr.inf)
     return PrelimHit(th, ref, b1, b2)
 

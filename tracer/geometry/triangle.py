@@ -32,6 +32,19 @@ class RayShear:
         self.sy = self._pick(d, ky) / dz
         self.sz = 1.0 / dz
 
+    FIELDS = ("o", "kx", "ky", "kz", "sx", "sy", "sz")
+
+    def fields(self):
+        """The per-ray constants as a tuple (to carry them as loop state)."""
+        return tuple(getattr(self, k) for k in self.FIELDS)
+
+    @classmethod
+    def from_fields(cls, *values):
+        s = cls.__new__(cls)
+        for k, v in zip(cls.FIELDS, values):
+            setattr(s, k, v)
+        return s
+
     @staticmethod
     def _pick(v, k):
         return dr.select(k == 0, v.x, dr.select(k == 1, v.y, v.z))
