@@ -158,17 +158,18 @@ def sah_cost(b):
     return cost
 
 
-def test03b_small_node_sah_sweep_lowers_the_tree_cost(rng, monkeypatch):
-    """Nodes of 5-8 primitives split by the exact SAH sweep give a cheaper
-    tree (SAH cost: node visits plus primitive tests, by area) than the
-    Morton-median split they replaced."""
+def test03b_small_node_sah_sweep_lowers_the_tree_cost(rng):
+    """Small nodes split by the exact SAH sweep give a cheaper tree (SAH
+    cost: node visits plus primitive tests, by area) than the Morton-median
+    split they replaced, and sweeping up to 16 primitives beats up to 8."""
     c = rng.uniform(-1, 1, (20000, 3)) * [1, 0.3, 0.6]
     lo, hi = c - rng.uniform(0, 0.05, (20000, 3)), c + rng.uniform(0, 0.05, (20000, 3))
-    swept = build_bvh(lo, hi)
-    check_tree(swept, lo, hi, rng)
-    monkeypatch.setattr(bvh_mod, "SWEEP_MAX", 0)
-    median = build_bvh(lo, hi)
-    assert sah_cost(swept) < 0.97 * sah_cost(median)
+    cost = {}
+    for m in (0, 8, 16):
+        b = build_bvh(lo, hi, sweep_max=m)
+        check_tree(b, lo, hi, rng)
+        cost[m] = sah_cost(b)
+    assert cost[8] < 0.97 * cost[0] and cost[16] < cost[8]
 
 
 def test03c_device_node_records_decode_to_the_tree(rng):

@@ -31,7 +31,8 @@ MAX_LEAF = 4         # leaves of 2-4 primitives traverse fastest (DRJIT_NOTES se
 MAX_DEPTH = 64       # the traversal's stack size; the builder asserts the tree fits
 SAH_SAMPLES = 1024   # primitives binned per node at most (a strided sample of larger nodes)
 SAH_MIN = 16         # nodes of more primitives split by binned SAH ...
-SWEEP_MAX = 8        # ... of at most this many by an exact SAH sweep, in between at the Morton median
+SWEEP_MAX = 16       # ... of at most this many by an exact SAH sweep, in between at the Morton median
+SWEEP_MAX_LARGE = 8  # the same for builds of PARALLEL_MIN primitives or more (keeps 1M under 3 s)
 PARALLEL_MIN = 200_000  # builds at least this large split the root and build both halves in threads
 
 
@@ -97,19 +98,21 @@ def _morton(c):
     return (_part1by2(q[:, 0]) << np.uint64(2)) | (_part1by2(q[:, 1]) << np.uint64(1)) | _part1by2(q[:, 2])
 
 
-def build_bvh(lo, hi, max_leaf=MAX_LEAF, n_bins=N_BINS, sah_min=SAH_MIN, threads=None):
+def build_bvh(lo, hi, max_leaf=MAX_LEAF, n_bins=N_BINS, sah_min=SAH_MIN, threads=None,
+              sweep_max=None):
     """Build a BVH over primitive boxes.
 
     lo, hi : (n, 3) float  primitive bounds (n >= 1)
     Nodes with more than `sah_min` primitives are split by binned SAH; nodes
-    of at most SWEEP_MAX by an exact SAH sweep along their longest axis
-    (:func:`_sweep_partition`); the ones in between at the middle of their
+    of at most `sweep_max` (default SWEEP_MAX, SWEEP_MAX_LARGE for large
+    builds) by an exact SAH sweep along their longest axis
+    (:func:`_sweep_partition`); any in between at the middle of their
     primitives in Morton order (the primitives are Morton-sorted once and
     every partition is stable, so each node's list stays in Morton order), an
-    LBVH-style split that costs no binning. Measured (SAH cost of the tree,
-    build time on 2 cores): 100k dragon 51.5 -> 47.4 with the sweep, build
-    unchanged within noise (0.27-0.35 s); binning the 9-16-primitive nodes too
-    gives 45.7 for +30% build time, so they keep the median split.
+    LBVH-style split that costs no binning. Measured (SAH cost of the tree;
+    build time, 2 cores): 100k dragon: median splits below 16 primitives
+    51.5 (0.27-0.30 s), sweep up to 8: 47.4 (same time), up to 16: 45.7
+    (0.36 s); 1M: 76.5 (2.8-2.9 s), 70.6 (2.8-2.9 s), 68.4 (3.2-3.3 s).
     Large inputs (``PARALLEL_MIN``) are split at the root by binned SAH and
     the two halves built in two threads (numpy releases the GIL in its bulk
     array operations), then joined under a new root (:func:`_build_split`).
@@ -120,8 +123,10 @@ def build_bvh(lo, hi, max_leaf=MAX_LEAF, n_bins=N_BINS, sah_min=SAH_MIN, threads
     n = len(lo)
     assert n >= 1 and lo.shape == (n, 3) and hi.shape == (n, 3)
     threads = min(2, os.cpu_count() or 1) if threads is None else threads
+    if sweep_max is None:
+        sweep_max = SWEEP_MAX if n < PARALLEL_MIN else SWEEP_MAX_LARGE
     if threads > 1 and n >= PARALLEL_MIN:
-        return _build_split(lo, hi, max_leaf, n_bins, sah_min)
+        return _build_split(lo, hi, max_leaf, n_bins, sah_min, sweep_max)
     cen = 0.5 * (lo + hi)
     cap = 2 * n + 1                         # nodes of a binary tree with n leaves, at most
     box_lo = np.empty((cap, 3), dtype=np.float32)
@@ -164,7 +169,7 @@ def build_bvh(lo, hi, max_leaf=MAX_LEAF, n_bins=N_BINS, sah_min=SAH_MIN, threads
             sel = np.flatnonzero(np.repeat(big, seg_count))
             go_right[sel] = _sah_partition(w_c.take(sel, 0), w_lo.take(sel, 0), w_hi.take(sel, 0),
                                            seg_count[big], n_bins, go_right[sel])
-        small = (seg_count <= SWEEP_MAX) & (seg_count > max_leaf)
+        small = (seg_count <= sweep_max) & (seg_count > max_leaf)
         if small.any():
             sel = np.flatnonzero(np.repeat(small, seg_count))
             go_right[sel] = _sweep_partition(w_c.take(sel, 0), w_lo.take(sel, 0), w_hi.take(sel, 0),
@@ -213,7 +218,7 @@ def _root_split(lo, hi, n_bins):
     return np.flatnonzero(~right), np.flatnonzero(right)
 
 
-def _build_split(lo, hi, max_leaf, n_bins, sah_min):
+def _build_split(lo, hi, max_leaf, n_bins, sah_min, sweep_max):
     """Root split by binned SAH; both halves built concurrently, then joined.
 
     Measured on 1M triangles (10 dragons, 2 cores, medians of 4 alternating
@@ -223,7 +228,7 @@ def _build_split(lo, hi, max_leaf, n_bins, sah_min):
     parts = _root_split(lo, hi, n_bins)
 
     def build(idx):
-        t = build_bvh(lo[idx], hi[idx], max_leaf, n_bins, sah_min, threads=1)
+        t = build_bvh(lo[idx], hi[idx], max_leaf, n_bins, sah_min, threads=1, sweep_max=sweep_max)
         t.prim_order = idx[t.prim_order]              # subset -> global primitive ids
         return t
     with ThreadPoolExecutor(2) as pool:
