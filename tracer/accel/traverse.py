@@ -1,11 +1,15 @@
-"""BVH traversal: closest hit and any hit, as one Dr.Jit symbolic loop each.
+"""BVH traversal: closest hit and any hit as a Dr.Jit symbolic loop.
 
-Each loop iteration does one unit of work per lane, so the loop body stays
-small (DRJIT_NOTES section 9): either it tests one primitive of the current
-leaf, or it tests both child boxes of the current node (children's boxes are
-stored in the parent), descends into the nearer child and pushes the farther
-one, or it pops the stack. Traversal never carries gradients; it returns only
-the preliminary hit (t, prim_ref, b1, b2).
+Each loop iteration does one unit of work per lane (:func:`_step`), so the
+loop body stays small (DRJIT_NOTES section 9): either it tests one primitive
+of the current leaf, or it tests both child boxes of the current node
+(children's boxes are stored in the parent), descends into the nearer child
+and pushes the farther one, or it pops the stack. Two schedules drive it:
+packet (:func:`_traverse`, lane i traces ray i: coherent rays, and anything
+traced inside another symbolic loop) and persistent
+(:func:`_traverse_persistent`, lanes take rays from a queue: large top-level
+batches of incoherent rays); :func:`closest_hit` chooses. Traversal never
+carries gradients; it returns only the preliminary hit (t, prim_ref, b1, b2).
 """
 import drjit as dr
 
