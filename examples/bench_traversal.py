@@ -8,12 +8,16 @@ of the dragon) from ../shared/real-assets (skipped when absent). Rays:
 coherent camera rays (1024x768 pinhole, looking at the mesh, in the 4x4-tile
 order tracer.render uses; both renderers get the same order) and incoherent
 rays (random origins around the mesh, random directions through its box).
-Each timing is the median of --runs; ours and Embree's are measured
-alternately in one process, and the ratio is ours/Embree in rays/s. Ours is
+Each rate is the median of --runs; ours and Embree's are measured
+alternately in one process, and the ratio (ours/Embree in rays/s) is the
+median of the per-run ratios. Ours is
 tracer.accel.traverse.closest_hit with its default schedule="auto" (packet
 for the coherent rays, persistent for the incoherent ones: the column
 "schedule"). Build times are medians of 3 builds each, measured before any
-rays are traced (Embree's: mi.load_dict of the mesh).
+rays are traced (Embree's: mi.load_dict of the mesh). Embree is timed with
+ray_intersect_preliminary (traversal only, like ours); --full adds Mitsuba's
+ray_intersect (a SurfaceInteraction3f) against our closest_hit followed by
+the surface interaction our shader uses (p, n, shading n, uv, shape).
 """
 import argparse
 import os
@@ -92,6 +96,9 @@ def main():
     ap.add_argument("--runs", type=int, default=5)
     ap.add_argument("--quick", action="store_true", help="skip the 1M mesh, 256x192 rays")
     ap.add_argument("--sizes", default="10k,100k,1M", help="meshes to measure (comma list)")
+    ap.add_argument("--full", action="store_true",
+                    help="also time full hits: our closest_hit + surface_interaction against "
+                         "Mitsuba's ray_intersect (SurfaceInteraction3f)")
     args = ap.parse_args()
     import drjit as dr
     import mitsuba as mi
@@ -99,6 +106,7 @@ def main():
     import tracer
     from tracer.accel.bvh import build_bvh
     from tracer.accel.traverse import _schedule, closest_hit
+    from tracer.geometry.interaction import surface_interaction
     mi.set_variant("llvm_ad_rgb")
     side = (256, 192) if args.quick else (1024, 768)
     ms = [m for m in meshes(args.quick) if m[0] in args.sizes.split(",")]
@@ -106,7 +114,8 @@ def main():
         print("no meshes found under ../shared/real-assets; nothing to measure")
         return
     print(f"{'mesh':>5} {'tris':>8} {'rays':>11} {'schedule':>10} {'ours Mray/s':>12} "
-          f"{'Embree Mray/s':>14} {'ratio':>6} {'our build s':>11} {'Embree build s':>14}")
+          f"{'Embree Mray/s':>14} {'ratio':>6} {'our build s':>11} {'Embree build s':>14}"
+          + (f" {'full ours':>10} {'full Embree':>11} {'full ratio':>10}" if args.full else ""))
     tmp = tempfile.mkdtemp()
     t = tracer.T()
     for label, V, F in ms:
@@ -144,17 +153,38 @@ def main():
                 dr.eval(pi.t, pi.prim_index, pi.prim_uv)
                 dr.sync_thread()
 
-            ours(); embree()                     # compile / warm up
-            to, te = [], []
-            for _ in range(args.runs):           # alternate: both see the same machine load
-                to.append(time_it(ours, 1))
-                te.append(time_it(embree, 1))
+            def ours_full():                     # + the surface interaction the shader uses
+                h = closest_hit(scene, scene.features, O, D)
+                si = surface_interaction(scene, scene.features, O, D, h)
+                dr.eval(si.t, si.p, si.n, si.ns, si.uv, si.shape)
+                dr.sync_thread()
+
+            def embree_full():                   # Mitsuba's ray_intersect: SurfaceInteraction3f
+                si = ms_scene.ray_intersect(mray)
+                dr.eval(si.t, si.p, si.n, si.sh_frame.n, si.uv, si.prim_index)
+                dr.sync_thread()
+
+            fns = (ours, embree) + ((ours_full, embree_full) if args.full else ())
+            times = [[] for _ in fns]
+            for fn in fns:                       # compile / warm up
+                fn()
+            for _ in range(args.runs):           # alternate: all see the same machine load
+                for ts, fn in zip(times, fns):
+                    ts.append(time_it(fn, 1))
             n = len(o)
-            ro, re = n / statistics.median(to) / 1e6, n / statistics.median(te) / 1e6
+            rate = [n / statistics.median(ts) / 1e6 for ts in times]
+            # ratio: the median over the runs of Embree's time / ours in the
+            # same run (adjacent in time, so a burst of load on the shared
+            # machine hits both sides of a pair)
+            ratio = [statistics.median(e / o for o, e in zip(times[k], times[k + 1]))
+                     for k in range(0, len(times), 2)]
             kind = "coherent" if coherent else "incoherent"
             sched = _schedule("auto", D, n)
-            print(f"{label:>5} {len(F):>8} {kind:>11} {sched:>10} {ro:>12.2f} {re:>14.2f} "
-                  f"{ro / re:>6.2f} {our_build:>11.3f} {emb_build:>14.3f}")
+            line = (f"{label:>5} {len(F):>8} {kind:>11} {sched:>10} {rate[0]:>12.2f} {rate[1]:>14.2f} "
+                    f"{ratio[0]:>6.2f} {our_build:>11.3f} {emb_build:>14.3f}")
+            if args.full:
+                line += f" {rate[2]:>10.2f} {rate[3]:>11.2f} {ratio[1]:>10.2f}"
+            print(line)
 
 
 if __name__ == "__main__":

@@ -29,8 +29,10 @@ def test02_bench_memory():
 
 def test03_bench_traversal():
     pytest.importorskip("mitsuba")
-    out = run("bench_traversal.py", "--quick", "--runs", "1", "--sizes", "10k")
-    assert ("Embree" in out and "10k" in out) or "nothing to measure" in out
+    out = run("bench_traversal.py", "--quick", "--runs", "1", "--sizes", "10k", "--full")
+    rows = [l.split() for l in out.splitlines() if l.startswith("  10k")]
+    assert "nothing to measure" in out or (
+        "full ratio" in out and len(rows) == 2 and all(len(r) == 12 for r in rows))
 
 
 def test04_sweep_and_fit():
