@@ -100,6 +100,20 @@ def test01b_schedules_agree_with_mask_and_tmax(rng):
         closest_hit(scene, scene.features, o, d, schedule="fast")
 
 
+def test01d_persistent_schedule_on_a_triangle_only_scene(rng):
+    """Triangle-only scenes take the direct (leaf-order) path and keep no
+    ray direction in the persistent loop: same hits as the brute force."""
+    scene = random_scene(rng, n_sph=0, n_cyl=0, n_tri=400, n_quad=0)
+    assert scene.tri_leaf_order and not (scene.features.spheres or scene.features.cylinders)
+    o, d = random_rays(rng, 70_000)
+    a = closest_hit(scene, scene.features, o, d, schedule="persistent")
+    b = brute_force_intersect(scene, o, d)
+    ta, tb = a.t.numpy(), b.t.numpy()
+    assert np.isfinite(tb).sum() > 5000
+    np.testing.assert_array_equal(np.isfinite(ta), np.isfinite(tb))
+    np.testing.assert_array_equal(shape_of(scene, a.prim_ref.numpy()), shape_of(scene, b.prim_ref.numpy()))
+
+
 def test01c_auto_schedule_follows_ray_coherence(rng):
     t = tracer.T()
     n = 70_000
