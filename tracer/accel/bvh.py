@@ -1,8 +1,10 @@
-"""Binned-SAH BVH build in numpy, into flat depth-first arrays.
+"""SAH BVH build in numpy, into flat depth-first arrays.
 
-The build is level-synchronous: all nodes of one tree level are binned and
-split together with vectorised segment operations, so Python does O(depth)
-iterations of numpy work instead of one per node.
+The build is level-synchronous: all nodes of one tree level are split
+together with vectorised segment operations (binned SAH for large nodes, an
+exact SAH sweep for small ones, see :func:`build_bvh`), so Python does
+O(depth) iterations of numpy work instead of one per node; large builds run
+their two root halves in two threads.
 
 Layout (what the traversal kernel reads). Only interior nodes are stored; node
 0 is the root and the first child of a node follows it (depth-first). Each
