@@ -83,6 +83,28 @@ def _area(lo, hi):
     return 2.0 * (e[..., 0] * e[..., 1] + e[..., 1] * e[..., 2] + e[..., 2] * e[..., 0])
 
 
+def _split_areas(lo, hi):
+    """Boxes (k, m, 3) in sweep order (bins or sorted primitives; empty ones
+    inverted) -> surface areas (k, m-1) of the union of boxes [0, s] and of
+    boxes [s+1, m) for each split s. Empty unions give NaN or 0."""
+    with np.errstate(invalid="ignore"):
+        left = _area(np.minimum.accumulate(lo, axis=1)[:, :-1],
+                     np.maximum.accumulate(hi, axis=1)[:, :-1])
+        right = _area(np.minimum.accumulate(lo[:, ::-1], axis=1)[:, ::-1][:, 1:],
+                      np.maximum.accumulate(hi[:, ::-1], axis=1)[:, ::-1][:, 1:])
+    return left, right
+
+
+def _starts(counts):
+    """Start offsets of consecutive segments of the given sizes."""
+    return np.concatenate(([0], np.cumsum(counts)[:-1]))
+
+
+def _check_depth(levels):
+    if levels > MAX_DEPTH:
+        raise RuntimeError(f"BVH deeper than {MAX_DEPTH} levels; the traversal stack cannot hold it")
+
+
 def _part1by2(x):
     """Spread the low 10 bits of x (uint64) to every third bit (magic-number expansion)."""
     x &= np.uint64(0x3FF)
@@ -157,10 +179,9 @@ def build_bvh(lo, hi, max_leaf=MAX_LEAF, n_bins=N_BINS, sah_min=SAH_MIN, threads
     next_id = 1
     while len(seg_count):
         levels += 1
-        if levels > MAX_DEPTH:
-            raise RuntimeError(f"BVH deeper than {MAX_DEPTH} levels; the traversal stack cannot hold it")
+        _check_depth(levels)
         k = len(seg_count)
-        starts = np.concatenate(([0], np.cumsum(seg_count)[:-1]))
+        starts = _starts(seg_count)
         seg = np.repeat(np.arange(k, dtype=np.int32), seg_count)
         local = np.arange(len(prims)) - np.repeat(starts, seg_count)
         go_right = local >= np.repeat(seg_count // 2, seg_count)     # median split
@@ -184,7 +205,7 @@ def build_bvh(lo, hi, max_leaf=MAX_LEAF, n_bins=N_BINS, sah_min=SAH_MIN, threads
 
         # Children: segments (node, left) then (node, right), both non-empty.
         ch_count = np.stack([n_left, n_right], axis=1).reshape(-1)
-        ch_start = np.concatenate(([0], np.cumsum(ch_count)[:-1]))
+        ch_start = _starts(ch_count)
         ids = next_id + np.arange(2 * k)
         next_id += 2 * k
         box_lo[ids] = np.minimum.reduceat(w_lo, ch_start, axis=0)
@@ -193,7 +214,7 @@ def build_bvh(lo, hi, max_leaf=MAX_LEAF, n_bins=N_BINS, sah_min=SAH_MIN, threads
         is_leaf = ch_count <= max_leaf
         in_leaf = np.repeat(is_leaf, ch_count)
         lc = ch_count[is_leaf]
-        leaf_start[ids[is_leaf]] = out_len + np.concatenate(([0], np.cumsum(lc)[:-1]))
+        leaf_start[ids[is_leaf]] = out_len + _starts(lc)
         leaf_count[ids[is_leaf]] = lc
         out_order[out_len:out_len + lc.sum()] = prims[in_leaf]
         out_len += int(lc.sum())
@@ -254,8 +275,7 @@ def _join(a, b):
         return u.astype(np.uint32).reshape(-1)
 
     depth = 1 + max(a.depth, b.depth)
-    if depth > MAX_DEPTH:
-        raise RuntimeError(f"BVH deeper than {MAX_DEPTH} levels; the traversal stack cannot hold it")
+    _check_depth(depth)
     return BVH(np.concatenate([root_f, a.node_f, b.node_f]),
                np.concatenate([root_u, shifted(a, 1, 0), shifted(b, 1 + a.n_nodes, len(a.prim_order))]),
                np.concatenate([a.prim_order, b.prim_order]), depth=depth,
@@ -284,7 +304,7 @@ def _sweep_partition(c, lo, hi, seg_count):
     nodes at once in arrays padded to the largest node. Returns go_right."""
     k = len(seg_count)
     P = int(seg_count.max())
-    starts = np.concatenate(([0], np.cumsum(seg_count)[:-1]))
+    starts = _starts(seg_count)
     j = np.arange(P)
     valid = j[None, :] < seg_count[:, None]
     idx = np.where(valid, starts[:, None] + j[None, :], 0)
@@ -297,11 +317,8 @@ def _sweep_partition(c, lo, hi, seg_count):
     shi = np.where(sval, hi[sidx], -np.inf)
     n_left = np.arange(1, P)[None, :]                   # split after sorted position i
     n_right = seg_count[:, None] - n_left
-    with np.errstate(invalid="ignore"):
-        left = _area(np.minimum.accumulate(slo, axis=1)[:, :-1], np.maximum.accumulate(shi, axis=1)[:, :-1])
-        right = _area(np.minimum.accumulate(slo[:, ::-1], axis=1)[:, ::-1][:, 1:],
-                      np.maximum.accumulate(shi[:, ::-1], axis=1)[:, ::-1][:, 1:])
-        cost = n_left * left + n_right * np.where(n_right > 0, right, 0)
+    left, right = _split_areas(slo, shi)
+    cost = n_left * left + n_right * np.where(n_right > 0, right, 0)
     pos = np.argmin(np.where(n_right > 0, cost, np.inf), axis=1)
     rank = np.empty_like(order)
     np.put_along_axis(rank, order, np.broadcast_to(j, order.shape), 1)
@@ -314,7 +331,7 @@ def _sah_partition(c, lo, hi, seg_count, n_bins, fallback):
     go_right (bool per primitive); nodes where no plane separates anything
     (all centroids in one bin) keep `fallback`."""
     k = len(seg_count)
-    starts = np.concatenate(([0], np.cumsum(seg_count)[:-1]))
+    starts = _starts(seg_count)
     seg = np.repeat(np.arange(k, dtype=np.int32), seg_count)
     cmin = np.minimum.reduceat(c, starts, axis=0)
     cmax = np.maximum.reduceat(c, starts, axis=0)
@@ -352,13 +369,8 @@ def _sah_partition(c, lo, hi, seg_count, n_bins, fallback):
         # Sweep: left side = bins [0, s], right side = bins [s+1, n_bins).
         lcnt = np.cumsum(cnt, axis=1)[:, :-1]
         rcnt = np.cumsum(cnt[:, ::-1], axis=1)[:, ::-1][:, 1:]
-        llo = np.minimum.accumulate(blo, axis=1)[:, :-1]
-        lhi = np.maximum.accumulate(bhi, axis=1)[:, :-1]
-        rlo = np.minimum.accumulate(blo[:, ::-1], axis=1)[:, ::-1][:, 1:]
-        rhi = np.maximum.accumulate(bhi[:, ::-1], axis=1)[:, ::-1][:, 1:]
-        with np.errstate(invalid="ignore"):
-            cost = lcnt * np.where(lcnt > 0, _area(llo, lhi), 0) + \
-                   rcnt * np.where(rcnt > 0, _area(rlo, rhi), 0)
+        la, ra = _split_areas(blo, bhi)
+        cost = lcnt * np.where(lcnt > 0, la, 0) + rcnt * np.where(rcnt > 0, ra, 0)
         cost = np.where((lcnt > 0) & (rcnt > 0), cost, np.inf)
         s = np.argmin(cost, axis=1)
         cbest = cost[np.arange(k), s]
