@@ -100,11 +100,17 @@ def test01b_schedules_agree_with_mask_and_tmax(rng):
         closest_hit(scene, scene.features, o, d, schedule="fast")
 
 
-def test01d_persistent_schedule_on_a_triangle_only_scene(rng):
-    """Triangle-only scenes take the direct (leaf-order) path and keep no
-    ray direction in the persistent loop: same hits as the brute force."""
-    scene = random_scene(rng, n_sph=0, n_cyl=0, n_tri=400, n_quad=0)
-    assert scene.tri_leaf_order and not (scene.features.spheres or scene.features.cylinders)
+@pytest.mark.parametrize("kind", ["triangles", "spheres"])
+def test01d_persistent_schedule_on_single_type_scenes(rng, kind):
+    """Triangle-only scenes take the direct (leaf-order) path and keep no ray
+    direction in the persistent loop, sphere-only ones keep no shear: same
+    hits as the brute force."""
+    if kind == "triangles":
+        scene = random_scene(rng, n_sph=0, n_cyl=0, n_tri=400, n_quad=0)
+        assert scene.tri_leaf_order and not (scene.features.spheres or scene.features.cylinders)
+    else:
+        scene = random_scene(rng, n_sph=60, n_cyl=0, n_tri=0, n_quad=0)
+        assert not scene.features.triangles
     o, d = random_rays(rng, 70_000)
     a = closest_hit(scene, scene.features, o, d, schedule="persistent")
     b = brute_force_intersect(scene, o, d)

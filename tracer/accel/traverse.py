@@ -249,15 +249,18 @@ PERSISTENT_MIN = 65536    # smaller batches use the packet schedule
 REFILL_EVERY = 8          # waiting lanes fetch rays every 8th iteration (a power of two)
 
 
-def _fetch(O, D, TMAX, rid, keep_d):
-    """Ray `rid` (where rid < n) for the persistent loop: (ok, o, d or None,
-    tmax, the shear constants but o, 1/d)."""
+def _fetch(features, O, D, TMAX, rid):
+    """Ray `rid` (where rid < n) for the persistent loop: (ok, o, d, tmax,
+    the shear constants but o, 1/d). Like the packet loop, d is kept only
+    where spheres or cylinders need it and the shear only for triangles
+    (fewer loop variables)."""
     t = T()
     ok = rid < dr.width(O)
     o = dr.gather(t.Array3f, O, rid, ok)
     d = dr.gather(t.Array3f, D, rid, ok)
-    return (ok, o, d if keep_d else None, dr.gather(t.Float, TMAX, rid, ok),
-            RayShear(o, d).fields()[1:], _inv_dir(d))
+    keep_d = features.spheres or features.cylinders
+    shear = RayShear(o, d).fields()[1:] if features.triangles else ()
+    return ok, o, d if keep_d else None, dr.gather(t.Float, TMAX, rid, ok), shear, _inv_dir(d)
 
 
 @dr.syntax
@@ -276,10 +279,8 @@ def _traverse_persistent(scene, features, O, D, TMAX, any_hit: bool):
     dr.eval(out)
     queue = dr.opaque(t.UInt32, W, 1)          # next ray to hand out (rays 0..W-1 go first)
 
-    # Ray state; d only where spheres or cylinders need it (fewer loop variables)
-    keep_d = features.spheres or features.cylinders
     rid = dr.arange(t.UInt32, W)
-    ok, o, d, t_best, shear, inv_d = _fetch(O, D, TMAX, rid, keep_d)
+    ok, o, d, t_best, shear, inv_d = _fetch(features, O, D, TMAX, rid)
     stack = dr.alloc_local(t.UInt32, MAX_DEPTH + 1)
     sp = dr.zeros(t.UInt32, W)
     node = dr.zeros(t.UInt32, W)
@@ -296,7 +297,7 @@ def _traverse_persistent(scene, features, O, D, TMAX, any_hit: bool):
     while dr.hint(live, label="tracer_traverse_persistent"):
         k += 1
         if busy:
-            ray = (o, d, RayShear.from_fields(o, *shear))
+            ray = (o, d, RayShear.from_fields(o, *shear) if shear else None)
             done, sp, node, has_node, pi, pe, t_best, ref_best, b1, b2 = _step(
                 scene, features, ray, inv_d, any_hit, stack, busy,
                 sp, node, has_node, pi, pe, t_best, ref_best, b1, b2)
@@ -306,7 +307,7 @@ def _traverse_persistent(scene, features, O, D, TMAX, any_hit: bool):
                 busy = t.Bool(False)
         if ~busy & ((k & (REFILL_EVERY - 1)) == 0):
             rid = dr.scatter_inc(queue, t.UInt32(0))
-            ok, o, d, t_best, shear, inv_d = _fetch(O, D, TMAX, rid, keep_d)
+            ok, o, d, t_best, shear, inv_d = _fetch(features, O, D, TMAX, rid)
             sp = t.UInt32(0)
             node = t.UInt32(0)
             has_node = t.Bool(ok)
