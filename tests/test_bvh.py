@@ -36,13 +36,11 @@ def random_scene(rng, n_sph=25, n_cyl=15, n_tri=150, n_quad=10):
     return tracer.scene_from_dict(scene_dict([shapes[i] for i in order]))
 
 
-def random_rays(rng, n):
-    t = tracer.T()
-    o = rng.uniform(-2.5, 2.5, (n, 3)).astype(np.float32)
+def random_rays(rng, n, scene):
+    """n random world-space rays in the scene's device coordinates."""
+    o = rng.uniform(-2.5, 2.5, (n, 3))
     d = rng.normal(size=(n, 3))
-    d = (d / np.linalg.norm(d, axis=1)[:, None]).astype(np.float32)
-    return (t.Array3f(*(t.Float(o[:, k]) for k in range(3))),
-            t.Array3f(*(t.Float(d[:, k]) for k in range(3))))
+    return scene.device_rays(o, d / np.linalg.norm(d, axis=1)[:, None])
 
 
 def shape_of(scene, ref):
@@ -60,7 +58,7 @@ def shape_of(scene, ref):
 def test01_bvh_equals_brute_force_on_random_rays(seed, schedule):
     rng = np.random.default_rng(seed)
     scene = random_scene(rng)
-    o, d = random_rays(rng, 60_000)                      # 2 seeds: 120k rays in all
+    o, d = random_rays(rng, 60_000, scene)                      # 2 seeds: 120k rays in all
     a = closest_hit(scene, scene.features, o, d, schedule=schedule)
     b = brute_force_intersect(scene, o, d)
     ta, tb = a.t.numpy(), b.t.numpy()
@@ -74,7 +72,7 @@ def test01_bvh_equals_brute_force_on_random_rays(seed, schedule):
 
 def test02_any_hit_agrees_with_closest_hit_distance(rng):
     scene = random_scene(rng, n_tri=60)
-    o, d = random_rays(rng, 20_000)
+    o, d = random_rays(rng, 20_000, scene)
     t = tracer.T()
     tb = brute_force_intersect(scene, o, d).t.numpy()
     for tmax in (0.3, 1.0, 3.0):
@@ -86,7 +84,7 @@ def test01b_schedules_agree_with_mask_and_tmax(rng):
     """The persistent schedule (rays from a queue) gives the packet schedule's
     hits bit for bit, also for inactive lanes and a finite tmax."""
     scene = random_scene(rng)
-    o, d = random_rays(rng, 70_000)
+    o, d = random_rays(rng, 70_000, scene)
     t = tracer.T()
     active = t.Bool(rng.random(70_000) < 0.8)
     tmax = t.Float(rng.uniform(0.5, 4.0, 70_000).astype(np.float32))
@@ -111,7 +109,7 @@ def test01d_persistent_schedule_on_single_type_scenes(rng, kind):
     else:
         scene = random_scene(rng, n_sph=60, n_cyl=0, n_tri=0, n_quad=0)
         assert not scene.features.triangles
-    o, d = random_rays(rng, 70_000)
+    o, d = random_rays(rng, 70_000, scene)
     a = closest_hit(scene, scene.features, o, d, schedule="persistent")
     b = brute_force_intersect(scene, o, d)
     ta, tb = a.t.numpy(), b.t.numpy()
@@ -123,7 +121,7 @@ def test01d_persistent_schedule_on_single_type_scenes(rng, kind):
 def test01c_auto_schedule_follows_ray_coherence(rng):
     t = tracer.T()
     n = 70_000
-    _, d_random = random_rays(rng, n)
+    _, d_random = random_rays(rng, n, random_scene(rng, 1, 0, 0, 0))
     ang = np.linspace(-0.3, 0.3, n)
     d_camera = t.Array3f(t.Float(np.sin(ang).astype(np.float32)), t.Float(np.zeros(n, np.float32)),
                          t.Float(np.cos(ang).astype(np.float32)))

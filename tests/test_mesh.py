@@ -96,7 +96,7 @@ def test03_vertex_normals_change_shading_not_silhouettes(tmp_path):
 def test04_transform_scale_rotate_translate(tmp_path):
     p = write_quad_ply(tmp_path / "q.ply")
     s = mesh_scene(p, transform={"scale": [2, 1, 1], "rotate": [0, 90, 0], "translate": [0, 0, 5]})
-    v = s.host.tri_v.reshape(-1, 3)
+    v = s.host.tri_v.reshape(-1, 3) + s.host.origin     # host positions are camera-relative
     # x scaled by 2 -> [-2, 2]; rotated 90 deg about y: x -> -z; then z += 5
     np.testing.assert_allclose(sorted(set(np.round(v[:, 2], 6))), [3, 7], atol=1e-6)
     np.testing.assert_allclose(np.abs(v[:, 0]).max(), 0, atol=1e-6)
@@ -147,8 +147,7 @@ def test08_dragon_bvh_equals_brute_force():
     target = rng.uniform(-1, 1, (n, 3)) * [1.3, 0.9, 0.6]
     d = target - o
     d /= np.linalg.norm(d, axis=1)[:, None]
-    O = t.Array3f(*(t.Float(o[:, k].astype(np.float32)) for k in range(3)))
-    D = t.Array3f(*(t.Float(d[:, k].astype(np.float32)) for k in range(3)))
+    O, D = s.device_rays(o, d)
     b = brute_force_intersect(s, O, D)
     tb = b.t.numpy()
     assert np.isfinite(tb).sum() > 500

@@ -36,8 +36,7 @@ def test01_rays_at_vertices_and_edges_never_miss(icosphere_scene, origin):
     o = np.broadcast_to(np.asarray(origin, dtype=np.float64), p.shape)
     d = p - o
     d /= np.linalg.norm(d, axis=1)[:, None]
-    O = t.Array3f(*(t.Float(o[:, k].astype(np.float32)) for k in range(3)))
-    D = t.Array3f(*(t.Float(d[:, k].astype(np.float32)) for k in range(3)))
+    O, D = scene.device_rays(o, d)
     for hit in (closest_hit(scene, scene.features, O, D), brute_force_intersect(scene, O, D)):
         th = hit.t.numpy()
         assert np.all(np.isfinite(th)), f"{np.sum(~np.isfinite(th))} of {len(th)} rays slipped through"

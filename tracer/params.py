@@ -76,8 +76,9 @@ class SceneParameters:
             return tuple(d.background)
         m = re.fullmatch(r"scene\.lightsources\[(\d+)\]\.(\w+)", key)
         if m:
-            arr = h.light_p if m.group(2) == "position" else h.light_i
-            return tuple(arr[int(m.group(1))])
+            if m.group(2) == "position":          # host positions are camera-relative
+                return tuple(h.light_p[int(m.group(1))] + h.origin)
+            return tuple(h.light_i[int(m.group(1))])
         m = re.fullmatch(r"scene\.shapes\[(\d+)\]\.material\.(\w+)", key)
         v = h.materials[m.group(2)][int(m.group(1))]
         return tuple(v) if np.ndim(v) else (bool(v) if m.group(2) in MATERIAL_FLAGS else float(v))
@@ -141,6 +142,8 @@ class SceneParameters:
             if m:
                 i, f = int(m.group(1)), m.group(2)
                 dirty.add("light_p" if f == "position" else "light_i")
+                if f == "position" and not dr.is_array_v(v):
+                    v = tuple(np.asarray(v, dtype=np.float64) - h.origin)
                 self._store(k, v, h.light_p if f == "position" else h.light_i, i)
                 continue
             m = re.fullmatch(r"scene\.shapes\[(\d+)\]\.material\.(\w+)", k)
@@ -179,7 +182,10 @@ class SceneParameters:
             m = pat.match(k)
             if m:
                 typ = type(arr)
-                dr.scatter(arr, typ(v), t.UInt32(int(m.group(1))))
+                v = typ(v)
+                if field == "light_p":     # world -> camera-relative (in float64 for the origin)
+                    v = v - _vec3([h.origin])
+                dr.scatter(arr, v, t.UInt32(int(m.group(1))))
         if field in ("light_p", "light_i"):
             setattr(sc, field, arr)
         else:

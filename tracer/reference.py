@@ -137,11 +137,12 @@ def to_mitsuba(scene, spp=16, max_depth=None):
     if any(c > 0 for c in d.background):
         out["background"] = {"type": "constant", "radiance": {"type": "rgb", "value": list(d.background)}}
     imgs = h.texture_images
-    for k, c in enumerate(h.sph_c):
+    # host positions are camera-relative (HostScene.origin): back to world
+    for k, c in enumerate(h.sph_c + h.origin):
         sid = int(h.sph_shape[k])
         out[f"s{sid}_sphere"] = {"type": "sphere", "to_world": T(_sphere_to_world(c, float(h.sph_r[k]))),
                                  "bsdf": _bsdf(mi, h, sid, imgs, sphere=True)}
-    for k, c in enumerate(h.cyl_c):
+    for k, c in enumerate(h.cyl_c + h.origin):
         sid = int(h.cyl_shape[k])
         a, r, hh = h.cyl_a[k], float(h.cyl_r[k]), float(h.cyl_h[k])
         bsdf = _bsdf(mi, h, sid, imgs)
@@ -153,7 +154,7 @@ def to_mitsuba(scene, spp=16, max_depth=None):
     for sid in np.unique(h.tri_shape):
         m = h.tri_shape == sid
         N = h.tri_n[m] if np.any(h.tri_n[m]) else None
-        out[f"s{sid}_mesh"] = _mesh(mi, f"s{sid}_mesh", h.tri_v[m], h.tri_uv[m], N,
+        out[f"s{sid}_mesh"] = _mesh(mi, f"s{sid}_mesh", h.tri_v[m] + h.origin, h.tri_uv[m], N,
                                     mi.load_dict(_bsdf(mi, h, int(sid), imgs)))
     return out
 

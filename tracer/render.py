@@ -236,7 +236,8 @@ def primary_rays(scene):
     (o, d) as (H*W, 3) float32 numpy arrays."""
     o, d = _centre_rays(scene)
     dr.eval(o, d)
-    return (np.stack([np.asarray(c.numpy()) for c in o], axis=1).astype(np.float32),
+    o_w = np.stack([np.asarray(c.numpy(), dtype=np.float64) for c in o], axis=1) + scene.origin
+    return (o_w.astype(np.float32),
             np.stack([np.asarray(c.numpy()) for c in d], axis=1).astype(np.float32))
 
 
@@ -250,4 +251,10 @@ def render_aov(scene, name, features=None):
     o, d = _centre_rays(scene)
     ch = primary_aov(scene, features or scene.features, o, d, name)
     dr.eval(ch)
-    return np.stack([np.asarray(c.numpy()) for c in ch], axis=-1).reshape(cam.height, cam.width, len(ch))
+    out = np.stack([np.asarray(c.numpy()) for c in ch], axis=-1).reshape(cam.height, cam.width, len(ch))
+    if name == "position":
+        # device positions are camera-relative: back to world coordinates,
+        # in float64 (a float32 sum would lose what camera-relative kept)
+        hit = np.isfinite(render_aov(scene, "depth", features)[..., 0])
+        out = np.where(hit[..., None], out.astype(np.float64) + scene.origin, 0.0)
+    return out

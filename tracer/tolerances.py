@@ -3,13 +3,36 @@
 Nothing else in the package hard-codes an epsilon.
 """
 
-# Secondary-ray origins are moved off the surface by integer ULP steps of the
-# hit point along the geometric normal (Wächter & Binder, Ray Tracing Gems
-# ch. 6), so the offset scales with the coordinates' magnitude: a fixed
-# epsilon breaks as soon as a scene is scaled up (acne) or down (leaks).
-OFFSET_INT_SCALE = 256.0          # ULP steps per unit normal component (float32)
-OFFSET_FLOAT_SCALE = 1.0 / 65536  # absolute offset near the origin, where ULPs are tiny
-OFFSET_ORIGIN = 1.0 / 32          # |p| below this uses the absolute offset
+# Rounding: every floating-point operation is exact * (1 +- u), u the unit
+# roundoff of the precision (2^-24 float32, 2^-53 float64); a chain of n
+# operations is off by at most gamma(n) = n u / (1 - n u) relative to the
+# magnitudes of its operands (pbrt-v4, util/float.h). Hit points carry such
+# bounds (tracer.geometry), and rays leave a surface outside them
+# (tracer.geometry.offset), so no absolute epsilon is needed anywhere: the
+# bounds scale with the scene (a scene scaled by 1e-4 or 1e4 gets offsets
+# scaled alike) and follow its coordinates' magnitude.
+
+
+def unit_roundoff(double):
+    """u of float64 (double=True) or float32."""
+    return 2.0**-53 if double else 2.0**-24
+
+
+def gamma(n, double):
+    """gamma(n): the relative error bound of n rounded operations."""
+    u = unit_roundoff(double)
+    return n * u / (1 - n * u)
+
+
+def shadow_t_scale(double):
+    """Shadow rays to a point light stop at dist * (1 - 32 u): the direction
+    and distance to the light are computed from the spawned origin in 3 to 4
+    rounded operations (gamma(4) ~ 4u), and 32 u (Mitsuba 3, PR #1962) leaves
+    a margin of 8 over that, so that a surface the light sits exactly on
+    does not shadow the points it lights (issue 9: "a light exactly on a
+    surface")."""
+    return 1.0 - 32 * unit_roundoff(double)
+
 
 # The slab test widens the far distance of every box by this relative amount
 # (pbrt-v4: 1 + 2*gamma(3) for float32) so that rounding in the box test never
@@ -25,10 +48,6 @@ TINY_DIRECTION = 1e-30
 # their contribution is invisible in an 8-bit image (< 1/2500 of full scale),
 # and skipping them keeps deep glass/mirror stacks from tracing noise.
 MIN_RAY_WEIGHT = 1e-4
-
-# Shadow rays stop this fraction short of the light so that a light placed
-# exactly on a surface still lights it (the surface does not occlude itself).
-SHADOW_T_SCALE = 1.0 - 1e-5
 
 # Scene validation: values beyond these are rejected as user errors.
 MAX_RESOLUTION = 16384        # pixels along one image axis

@@ -14,10 +14,9 @@ carries gradients; it returns only the preliminary hit (t, prim_ref, b1, b2).
 import drjit as dr
 
 from .. import tolerances as tol
-from ..geometry import CYLINDER, INDEX_MASK, INVALID_REF, SPHERE, TRIANGLE, TYPE_SHIFT
-from ..geometry.cylinder import intersect_cylinder
-from ..geometry.sphere import intersect_sphere
-from ..geometry.triangle import RayShear, intersect_triangle
+from ..geometry import CYLINDER, INDEX_MASK, INVALID_REF, SPHERE, TRIANGLE, TYPE_SHIFT, gather_row
+from ..geometry import cylinder, sphere, triangle
+from ..geometry.triangle import RayShear
 from ..types import T
 from .bvh import LEAF_BIT, LEAF_SHIFT, MAX_DEPTH, NODE_WORDS
 
@@ -43,42 +42,6 @@ class PrelimHit:
                    dr.zeros(t.Float, n), dr.zeros(t.Float, n))
 
 
-def gather_row(table, idx, stride, count, active=True, dtype=None):
-    """Words 0..count-1 of row `idx` of a flat table with `stride` words per
-    row, as `count` separate gathers (of `dtype`, default Float).
-
-    Separate gathers, not ``dr.gather(Array4f, ...)``: Dr.Jit's packet gather
-    (16 vector loads and a transpose per 4 words) measured 5-11% slower in
-    the traversal on this AVX-512 CPU than the hardware gathers
-    (examples/bench_traversal.py, 100k dragon), and it is used or not
-    depending on the source buffer's alignment, which made the kernel (and
-    its hash) depend on where numpy happened to allocate the scene arrays.
-    """
-    t = T()
-    base = idx * stride
-    return [dr.gather(dtype or t.Float, table, base + k, active) for k in range(count)]
-
-
-def gather_triangle(scene, idx, active=True, table=None):
-    """Three Array3f of triangle `idx` from a 9-floats-per-triangle table
-    (default: vertices; scene.tri_nf: vertex normals)."""
-    t = T()
-    g = gather_row(scene.tri_f if table is None else table, idx, 9, 9, active)
-    return t.Array3f(g[0], g[1], g[2]), t.Array3f(g[3], g[4], g[5]), t.Array3f(g[6], g[7], g[8])
-
-
-def gather_sphere(scene, idx, active=True):
-    t = T()
-    g = gather_row(scene.sph_f, idx, 4, 4, active)
-    return t.Array3f(g[0], g[1], g[2]), g[3]
-
-
-def gather_cylinder(scene, idx, active=True):
-    t = T()
-    g = gather_row(scene.cyl_f, idx, 8, 8, active)
-    return t.Array3f(g[0], g[1], g[2]), t.Array3f(g[4], g[5], g[6]), g[3], g[7]
-
-
 def intersect_primitive(scene, features, ray, ref, tmax, active):
     """Test the primitive `ref` per lane. Returns (hit, t, b1, b2).
 
@@ -93,19 +56,19 @@ def intersect_primitive(scene, features, ray, ref, tmax, active):
     tests = []
     if features.triangles:
         def tri(idx, tmax, active):
-            v0, v1, v2 = gather_triangle(scene, idx, active)
-            return intersect_triangle(shear, v0, v1, v2, tmax)
+            v0, v1, v2 = triangle.gather(scene, idx, active)
+            return triangle.intersect(shear, v0, v1, v2, tmax, features.edge_fallback)
         tests.append((TRIANGLE, tri))
     if features.spheres:
         def sph(idx, tmax, active):
-            c, r = gather_sphere(scene, idx, active)
-            hit, th = intersect_sphere(o, d, c, r, tmax)
+            c, r = sphere.gather(scene, idx, active)
+            hit, th = sphere.intersect(o, d, c, r, tmax, features.precise_quadrics)
             return hit, th, dr.zeros(t.Float, dr.width(th)), dr.zeros(t.Float, dr.width(th))
         tests.append((SPHERE, sph))
     if features.cylinders:
         def cyl(idx, tmax, active):
-            c, a, r, h = gather_cylinder(scene, idx, active)
-            hit, th, part = intersect_cylinder(o, d, c, a, r, h, tmax)
+            c, a, r, h = cylinder.gather(scene, idx, active)
+            hit, th, part = cylinder.intersect(o, d, c, a, r, h, tmax, features.precise_quadrics)
             return hit, th, part, dr.zeros(t.Float, dr.width(th))
         tests.append((CYLINDER, cyl))
     if len(tests) == 1:

@@ -1,29 +1,60 @@
-"""Spawning secondary rays without self-intersection."""
+"""Spawning rays from a surface without self-intersection, at any scale.
+
+Every hit point comes with a conservative bound p_err on the absolute error
+of each coordinate (the primitive modules derive it from the rounding of
+the operations that computed p, pbrt-v4 style). A ray leaves the surface
+from p moved along the geometric normal n by d = dot(|n|, p_err), to the
+side its direction goes, then each moved coordinate is pushed one more
+float away so the rounding of the addition cannot pull it back inside the
+box (pbrt-v4 OffsetRayOrigin, ROBUST_NOTES section 2). The offset scales
+with the operands that made p, so scaling a scene scales its offsets and a
+translation far from the origin grows them exactly as much as float32
+needs; nothing absolute is left. The same code serves float64 with
+float64's bounds.
+"""
 import drjit as dr
 
 from .. import tolerances as tol
 from ..types import T
 
 
-def offset_ray_origin(p, n):
-    """Move `p` off its surface to the side `n` points to (Wächter & Binder,
-    Ray Tracing Gems ch. 6): each coordinate is nudged by a number of ULPs
-    proportional to the normal component, so the offset grows with the
-    coordinate's magnitude; near the origin, where ULPs are tiny, a small
-    absolute offset is used instead."""
+def _next_float_away(x, s):
+    """x moved one float up where s > 0, one down where s < 0 (kept where s == 0).
+
+    Dr.Jit 1.5 has no nextafter: step the integer bit pattern, mapping a
+    zero to the zero of the step's sign first (so +-0 steps to the smallest
+    subnormal of that sign)."""
     t = T()
-    if t.double:
-        I, scale = t.Int64, tol.OFFSET_INT_SCALE * 2.0**29   # 52- vs 23-bit mantissa
-    else:
-        I, scale = t.Int32, tol.OFFSET_INT_SCALE
-    out = []
-    for k in range(3):
-        pk, nk = p[k], n[k]
-        of = I(scale * nk)
-        bits = dr.reinterpret_array(I, pk)
-        moved = dr.reinterpret_array(t.Float, bits + dr.select(pk < 0, -of, of))
-        out.append(dr.select(dr.abs(pk) < tol.OFFSET_ORIGIN, pk + tol.OFFSET_FLOAT_SCALE * nk, moved))
-    out = t.Array3f(*out)
-    # Same value, but differentiable: the spawned origin moves with p (the
-    # integer nudge alone would cut the gradient).
-    return p + dr.detach(out - p)
+    I = t.Int64 if t.double else t.Int32
+    x0 = dr.select(x == 0, dr.select(s > 0, 0.0, -0.0), x)
+    bits = dr.reinterpret_array(I, x0)
+    step = dr.select((bits >= 0) == (s > 0), I(1), I(-1))
+    moved = dr.reinterpret_array(t.Float, bits + step)
+    return dr.select(s != 0, moved, x)
+
+
+def spawn_origin(p, p_err, n, w):
+    """Origin for a ray leaving the surface point p (error box p_err,
+    geometric normal n) in direction w: outside the error box on w's side.
+
+    p, p_err, n, w : Array3f. The result equals p in its derivatives (the
+    offset is detached), so a differentiable p moves the spawned origin."""
+    t = T()
+    dist = dr.dot(dr.abs(n), p_err)
+    off = dist * n
+    off = dr.select(dr.dot(w, n) < 0, -off, off)
+    po = p + off
+    po = t.Array3f(*(_next_float_away(po[k], off[k]) for k in range(3)))
+    return p + dr.detach(po - p)
+
+
+def spawn_to(p, p_err, n, target):
+    """A shadow ray from the surface point p to the point `target` (a light):
+    (origin, unit direction, tmax). tmax stops short of the target by the
+    rounding of the distance computed from the spawned origin
+    (tolerances.shadow_t_scale), so an occluder exactly at the target (a
+    light on a surface) does not count."""
+    o = spawn_origin(p, p_err, n, target - p)
+    to = target - o
+    dist = dr.norm(to)
+    return o, to / dist, dist * tol.shadow_t_scale(T().double)

@@ -1,14 +1,50 @@
-"""Watertight ray/triangle intersection (Woop, Benthin, Wald 2013).
+"""Triangles: device table, watertight intersection, surface interaction.
 
-The ray is translated to the origin, its dominant direction axis is permuted
-to z and the triangle is sheared so the ray becomes +z; the hit test is then
-three 2D edge functions that are exact in sign for shared edges, so a ray can
-never slip between two triangles that share an edge (no cracks in meshes).
+The test is Woop, Benthin and Wald's (JCGT 2013) as pbrt-v4 implements it:
+the ray is translated to the origin, its dominant direction axis is
+permuted to z and the triangle is sheared so the ray becomes +z; the hit
+test is then three 2D edge functions that are exact in sign for shared
+edges, so a ray can never slip between two triangles that share an edge.
+Two additions make it hold at every scale (issue 9):
+* where an edge function rounds to exactly 0 in float32, all three are
+  recomputed in float64 from the float32 sheared coordinates (a product of
+  two float32 values is exact in float64, so the sign is exact: a ray
+  through a vertex or along an edge is decided like its neighbours);
+* a hit is kept only where t exceeds a conservative bound on t's rounding
+  error (pbrt-v4's delta_t), so a ray starting on (or within rounding of)
+  the triangle's plane, a camera exactly on a plane for instance, never
+  hits it at a t that only rounding made positive.
+
+Tables: ``scene.tri_f`` 9 words per triangle (v0, v1, v2), ``scene.tri_nf``
+the vertex normals alike (0 where the mesh has none), ``scene.tri_uv`` 6
+words (uv0, uv1, uv2), ``scene.tri_shape`` the shape id.
 """
 import drjit as dr
 import numpy as np
 
+from .. import tolerances as tol
 from ..types import T
+from . import gather_row
+
+WORDS = 9
+
+
+def table_np(v):
+    """(n, 3, 3) vertices (or vertex normals) -> (n, 9) rows."""
+    return np.asarray(v).reshape(-1, WORDS)
+
+
+def bounds_np(v0, v1, v2):
+    """(n, 3) x3 -> lo, hi : (n, 3) boxes."""
+    return np.minimum(np.minimum(v0, v1), v2), np.maximum(np.maximum(v0, v1), v2)
+
+
+def gather(scene, idx, active=True, table=None):
+    """Three Array3f of triangles `idx` (default: vertices; scene.tri_nf:
+    vertex normals)."""
+    t = T()
+    g = gather_row(scene.tri_f if table is None else table, idx, WORDS, WORDS, active)
+    return t.Array3f(g[0], g[1], g[2]), t.Array3f(g[3], g[4], g[5]), t.Array3f(g[6], g[7], g[8])
 
 
 class RayShear:
@@ -50,13 +86,28 @@ class RayShear:
         return dr.select(k == 0, v.x, dr.select(k == 1, v.y, v.z))
 
 
-def intersect_triangle(sh, v0, v1, v2, tmax):
+def _edges_f64(ax, ay, bx, by, cx, cy):
+    """The three edge functions in float64 (exact products of float32 inputs)."""
+    W = lambda x: T().Float64(x)
+    ax, ay, bx, by, cx, cy = (W(x) for x in (ax, ay, bx, by, cx, cy))
+    return cx * by - cy * bx, ax * cy - ay * cx, bx * ay - by * ax
+
+
+def _abs_max3(a, b, c):
+    return dr.maximum(dr.maximum(dr.abs(a), dr.abs(b)), dr.abs(c))
+
+
+def intersect(sh, v0, v1, v2, tmax, fallback=True):
     """Watertight test of one triangle per lane.
 
     sh : RayShear of the rays; v0, v1, v2 : Array3f vertices; tmax : Float.
+    fallback : recompute edge functions that are exactly 0 in float64 (a
+    no-op in the float64 variant).
     Returns (hit : Bool, t : Float, b1 : Float, b2 : Float), b1/b2 being the
     barycentric weights of v1 and v2. Lanes that miss hold unspecified t/b.
     """
+    t = T()
+    dbl = t.double
     a = v0 - sh.o
     b = v1 - sh.o
     c = v2 - sh.o
@@ -72,6 +123,14 @@ def intersect_triangle(sh, v0, v1, v2, tmax):
     u = cx * by - cy * bx
     v = ax * cy - ay * cx
     w = bx * ay - by * ax
+    if fallback and not dbl:
+        # pbrt-v4: where an edge function is exactly 0, recompute all three in
+        # float64 (both sides of the select run; measured cost in README).
+        zero = (u == 0) | (v == 0) | (w == 0)
+        u64, v64, w64 = _edges_f64(ax, ay, bx, by, cx, cy)
+        u = dr.select(zero, t.Float(u64), u)
+        v = dr.select(zero, t.Float(v64), v)
+        w = dr.select(zero, t.Float(w64), w)
     # Inside when all three have one sign (zero counts for both: edges are shared).
     hit = ~(((u < 0) | (v < 0) | (w < 0)) & ((u > 0) | (v > 0) | (w > 0)))
     det = u + v + w
@@ -80,11 +139,55 @@ def intersect_triangle(sh, v0, v1, v2, tmax):
     tt = u * az + v * bz + w * cz
     # Depth test without dividing: sign of det decides the direction of the inequalities.
     pos = det > 0
-    hit &= dr.select(pos, (tt > 0) & (tt < tmax * det), (tt < 0) & (tt > tmax * det))
+    hit &= dr.select(pos, tt < tmax * det, tt > tmax * det)
+    # Conservative t > 0 (pbrt-v4 IntersectTriangle): t must exceed the
+    # bound on its own rounding error, delta_t, here scaled by |det|.
+    max_z = _abs_max3(az, bz, cz)
+    max_x = _abs_max3(ax, bx, cx)
+    max_y = _abs_max3(ay, by, cy)
+    max_e = _abs_max3(u, v, w)
+    g = lambda n: tol.gamma(n, dbl)
+    delta_z = g(3) * max_z
+    delta_x = g(5) * (max_x + max_z)
+    delta_y = g(5) * (max_y + max_z)
+    delta_e = 2 * (g(2) * max_x * max_y + delta_y * max_x + delta_x * max_y)
+    delta_t = 3 * (g(3) * max_e * max_z + delta_e * max_z + delta_z * max_e)
+    hit &= dr.select(pos, tt, -tt) > delta_t
     inv = dr.rcp(det)
     return hit, tt * inv, v * inv, w * inv
 
 
-def triangle_bounds_np(v0, v1, v2):
-    """(n, 3) x3 -> lo, hi : (n, 3) boxes."""
-    return np.minimum(np.minimum(v0, v1), v2), np.maximum(np.maximum(v0, v1), v2)
+def barycentrics(p, v0, v1, v2):
+    """Weights (b1, b2) of v1 and v2 of the point p in the triangle's plane."""
+    e1, e2, ep = v1 - v0, v2 - v0, p - v0
+    d00, d01, d11 = dr.dot(e1, e1), dr.dot(e1, e2), dr.dot(e2, e2)
+    d20, d21 = dr.dot(ep, e1), dr.dot(ep, e2)
+    inv = dr.rcp(d00 * d11 - d01 * d01)
+    return (d11 * d20 - d01 * d21) * inv, (d00 * d21 - d01 * d20) * inv
+
+
+def interaction(o, d, t_hit, b1, b2, v0, v1, v2, moving=False):
+    """Hit point, unit normal, barycentrics and error bound of triangle hits.
+
+    p = b0 v0 + b1 v1 + b2 v2 (more accurate than o + t d), with error
+    gamma(7) sum_j |b_j v_j| (pbrt-v4, Triangle::InteractionFromIntersection).
+    moving : o and d carry gradients: the hit is re-intersected with the
+    triangle's plane differentiably so p and its barycentrics follow the
+    ray; its bound then also covers o + t d, gamma(3)(|o| + |t d|).
+    Returns (p, n, t, b0, b1, b2, p_err).
+    """
+    dbl = T().double
+    n = dr.normalize(dr.cross(v1 - v0, v2 - v0))
+    th = t_hit
+    if moving:
+        th = dr.dot(v0 - o, n) / dr.dot(d, n)
+        p = o + th * d
+        b1, b2 = barycentrics(p, v0, v1, v2)
+    b0 = 1.0 - b1 - b2
+    if not moving:
+        p = b0 * v0 + b1 * v1 + b2 * v2
+    p_err = tol.gamma(7, dbl) * (dr.abs(b0 * v0) + dr.abs(b1 * v1) + dr.abs(b2 * v2))
+    if moving:
+        p_err = dr.maximum(p_err, tol.gamma(3, dbl) * (dr.abs(dr.detach(o)) +
+                                                      dr.abs(dr.detach(th * d))))
+    return p, n, th, b0, b1, b2, p_err

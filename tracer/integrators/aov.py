@@ -3,7 +3,8 @@
 depth : distance along the unit primary ray (inf on a miss)
 normal : outward geometric normal (0 on a miss)
 uv : surface uv (0 on a miss), third channel 0
-position : hit point (0 on a miss)
+position : hit point (0 on a miss); camera-relative in the kernel, world
+    coordinates (float64) from tracer.render_aov
 shape : index of the shape in the JSON ``shapes`` list (-1 on a miss)
 """
 import drjit as dr

@@ -6,9 +6,8 @@ import math
 
 import drjit as dr
 
-from .. import tolerances as tol
 from ..accel.traverse import any_hit
-from ..geometry.offset import offset_ray_origin
+from ..geometry.offset import spawn_origin, spawn_to
 from ..types import T
 
 
@@ -70,8 +69,10 @@ def refract(d, n, eta, cos_i, cos_t):
     return dr.normalize(d / eta + (cos_i / eta - cos_t) * n)
 
 
-def _one_light(scene, features, li, p, p_out, nf, v, kd_cd, ks_cs, exponent, active):
-    """Diffuse and specular terms of light `li` (UInt32 per lane), with its shadow ray."""
+def _one_light(scene, features, li, p, p_err, ng, nf, v, kd_cd, ks_cs, exponent, active):
+    """Diffuse and specular terms of light `li` (UInt32 per lane), with its
+    shadow ray (from p, error box p_err, geometric normal ng; nf is the
+    shading normal facing the viewer)."""
     t = T()
     lp = dr.gather(t.Array3f, scene.light_p, li, active)
     I = dr.gather(t.Array3f, scene.light_i, li, active)
@@ -80,7 +81,8 @@ def _one_light(scene, features, li, p, p_out, nf, v, kd_cd, ks_cs, exponent, act
     l = to_l / dist
     ndl = dr.dot(nf, l)
     lit = active & (ndl > 0)
-    lit &= ~any_hit(scene, features, p_out, l, dist * tol.SHADOW_T_SCALE, lit)
+    o_s, d_s, t_s = spawn_to(p, p_err, ng, lp)
+    lit &= ~any_hit(scene, features, o_s, d_s, t_s, lit)
     if features.mode == "physical":
         D = I * kd_cd * (ndl / (dist * dist * math.pi))
     else:
@@ -94,7 +96,7 @@ def _one_light(scene, features, li, p, p_out, nf, v, kd_cd, ks_cs, exponent, act
 
 
 @dr.syntax
-def _light_sum(scene, features, p, p_out, nf, v, kd_cd, ks_cs, exponent, active):
+def _light_sum(scene, features, p, p_err, ng, nf, v, kd_cd, ks_cs, exponent, active):
     """Sum over point lights of the diffuse and specular terms, with shadow rays."""
     t = T()
     n = dr.width(p)
@@ -102,7 +104,8 @@ def _light_sum(scene, features, p, p_out, nf, v, kd_cd, ks_cs, exponent, active)
     S = dr.zeros(t.Array3f, n)               # specular (Blinn-Phong) sum
     li = dr.zeros(t.UInt32, n)               # light index
     while dr.hint(li < scene.n_lights, label="tracer_lights"):
-        dl, sl = _one_light(scene, features, li, p, p_out, nf, v, kd_cd, ks_cs, exponent, active)
+        dl, sl = _one_light(scene, features, li, p, p_err, ng, nf, v, kd_cd, ks_cs, exponent,
+                            active)
         D += dl
         S += sl
         li += 1
@@ -132,7 +135,6 @@ def shade_hit(scene, features, si, d, active, light=None):
     else:
         ns = nf
     v = -d
-    p_out = offset_ray_origin(si.p, nf)      # origin on the viewer's side
     cd = mat.diffuse
     if features.textures:
         cd = texture_color(scene, mat.texture, si.uv, cd, active)
@@ -142,10 +144,10 @@ def shade_hit(scene, features, si, d, active, light=None):
     else:
         ambient = mat.ka * cd
     if features.shadows and light is None:
-        D, S = _light_sum(scene, features, si.p, p_out, ns, v, mat.kd * cd, mat.ks * mat.specular,
-                          mat.exponent, active)
+        D, S = _light_sum(scene, features, si.p, si.p_err, si.n, ns, v, mat.kd * cd,
+                          mat.ks * mat.specular, mat.exponent, active)
     elif features.shadows:
-        D, S = _one_light(scene, features, light, si.p, p_out, ns, v, mat.kd * cd,
+        D, S = _one_light(scene, features, light, si.p, si.p_err, si.n, ns, v, mat.kd * cd,
                           mat.ks * mat.specular, mat.exponent, active & (scene.n_lights > 0))
         D, S = D * scene.n_lights, S * scene.n_lights
     else:
@@ -154,11 +156,12 @@ def shade_hit(scene, features, si, d, active, light=None):
     zero = dr.zeros(t.Float, n)
     res.kr = zero
     res.kt = zero
-    res.o_r = res.o_t = p_out
+    res.o_r = res.o_t = si.p
     res.d_r = res.d_t = d
     contrib = local
     if features.reflection or features.refraction:
         res.d_r = reflect(d, ns)
+        res.o_r = spawn_origin(si.p, si.p_err, si.n, res.d_r)
     if features.reflection:
         r = dr.select(mat.reflective, mat.reflectivity, 0.0)
         contrib = dr.select(mat.reflective, (1.0 - r) * local, contrib)
@@ -177,7 +180,7 @@ def shade_hit(scene, features, si, d, active, light=None):
             # denser medium: Mitsuba's dielectric scales it by (eta_i/eta_t)^2.
             kt = kt / (eta * eta)
         res.kt = dr.select(refr, kt, 0.0)
-        res.o_t = offset_ray_origin(si.p, -nf)
         res.d_t = refract(d, ns, eta, cos_i, cos_t)
+        res.o_t = spawn_origin(si.p, si.p_err, si.n, res.d_t)
     res.contrib = contrib
     return res

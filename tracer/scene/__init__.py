@@ -14,11 +14,17 @@ def load_scene(path, **overrides):
     """
     from ..llvm import check_llvm
     check_llvm()
-    return Scene(build_host_scene(parse_scene_file(path, overrides)))
+    return Scene(build_host_scene(parse_scene_file(path, overrides), _double()))
 
 
 def scene_from_dict(data, file="<dict>", scene_dir=None):
     """Like load_scene, from an already-decoded JSON dict."""
     from ..llvm import check_llvm
     check_llvm()
-    return Scene(build_host_scene(parse_scene_dict(data, file=file, scene_dir=scene_dir)))
+    return Scene(build_host_scene(parse_scene_dict(data, file=file, scene_dir=scene_dir),
+                                 _double()))
+
+
+def _double():
+    from ..types import T
+    return T().double

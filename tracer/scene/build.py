@@ -11,9 +11,7 @@ import numpy as np
 
 from ..accel.bvh import BVH, build_bvh
 from ..geometry import CYLINDER, SPHERE, TRIANGLE, TYPE_SHIFT
-from ..geometry.cylinder import cylinder_bounds_np
-from ..geometry.sphere import sphere_bounds_np
-from ..geometry.triangle import triangle_bounds_np
+from ..geometry import cylinder, sphere, triangle
 from .desc import SceneDesc
 
 MATERIAL_SCALARS = ("ka", "kd", "ks", "specularexponent", "reflectivity", "refractiveindex")
@@ -25,14 +23,14 @@ MATERIAL_FLAGS = ("isreflective", "isrefractive")
 @dataclass
 class HostScene:
     desc: SceneDesc
-    tri_v: np.ndarray        # (nt, 3, 3) float64 vertices
+    tri_v: np.ndarray        # (nt, 3, 3) float64 vertices (camera-relative, see `origin`)
     tri_uv: np.ndarray       # (nt, 3, 2) float64
     tri_shape: np.ndarray    # (nt,) int64: shape id
     tri_n: np.ndarray        # (nt, 3, 3) per-vertex shading normals, 0 where the file has none
-    sph_c: np.ndarray        # (ns, 3)
+    sph_c: np.ndarray        # (ns, 3) camera-relative
     sph_r: np.ndarray        # (ns,)
     sph_shape: np.ndarray    # (ns,)
-    cyl_c: np.ndarray        # (nc, 3)
+    cyl_c: np.ndarray        # (nc, 3) camera-relative
     cyl_a: np.ndarray        # (nc, 3) unit axis
     cyl_r: np.ndarray        # (nc,)
     cyl_h: np.ndarray        # (nc,) half height
@@ -40,8 +38,9 @@ class HostScene:
     materials: dict          # name -> (n_shapes,) or (n_shapes, 3) float64
     textures: list           # texture file paths; materials["texture"] indexes it (-1: none)
     texture_images: list     # (h, w, 3) float32 per texture, values as stored in [0, 1]; bool: 8-bit
-    light_p: np.ndarray      # (nl, 3)
+    light_p: np.ndarray      # (nl, 3), camera-relative like every position
     light_i: np.ndarray      # (nl, 3)
+    origin: np.ndarray       # (3,) float64: world position of the coordinates' origin (camera)
     bvh: BVH                 # None when the scene has no primitive
     prim_refs: np.ndarray    # (n_prims,) uint32, leaf order: type << 30 | index
     bvh_seconds: float = 0.0
@@ -90,7 +89,16 @@ def load_texture_image(desc, path):
     return np.ascontiguousarray(a), eight
 
 
-def build_host_scene(desc: SceneDesc) -> HostScene:
+def _as_stored(a, double):
+    """`a` rounded to the precision the device tables hold (float32 unless
+    `double`), kept as float64: bounds and the BVH are then computed from
+    the very values the kernel intersects, so a primitive never pokes out
+    of its box by a rounding (the builder rounds boxes outward)."""
+    return a if double else np.asarray(a, np.float32).astype(np.float64)
+
+
+def build_host_scene(desc: SceneDesc, double=False) -> HostScene:
+    """Host tables and BVH of `desc`; double: the device will hold float64."""
     import time
     tri_v, tri_uv, tri_shape, tri_n = [], [], [], []
     sph_c, sph_r, sph_shape = [], [], []
@@ -126,20 +134,30 @@ def build_host_scene(desc: SceneDesc) -> HostScene:
     f3 = lambda a: np.asarray(a, dtype=np.float64).reshape(-1, 3)
     f1 = lambda a: np.asarray(a, dtype=np.float64).reshape(-1)
     i1 = lambda a: np.asarray(a, dtype=np.int64).reshape(-1)
-    hs = dict(tri_v=tv, tri_uv=tuv, tri_shape=ts, tri_n=tn,
-              sph_c=f3(sph_c), sph_r=f1(sph_r), sph_shape=i1(sph_shape),
-              cyl_c=f3(cyl_c), cyl_a=f3(cyl_a), cyl_r=f1(cyl_r), cyl_h=f1(cyl_h),
+    # Camera-relative coordinates (DESIGN.md, ROBUST_NOTES 4): every position
+    # is stored relative to the camera, subtracted here in float64 before
+    # bounds, BVH and the cast to float32, so float32 is densest where the
+    # camera looks and a scene 1e5 from the world origin renders like one
+    # at it. World positions come back out by adding `origin` (position
+    # AOV, parameters, the Mitsuba reference).
+    origin = np.asarray(desc.camera.position, dtype=np.float64)
+    hs = dict(tri_v=tv - origin, tri_uv=tuv, tri_shape=ts, tri_n=tn,
+              sph_c=f3(sph_c) - origin, sph_r=f1(sph_r), sph_shape=i1(sph_shape),
+              cyl_c=f3(cyl_c) - origin, cyl_a=f3(cyl_a), cyl_r=f1(cyl_r), cyl_h=f1(cyl_h),
               cyl_shape=i1(cyl_shape))
+    for k in ("tri_v", "sph_c", "sph_r", "cyl_c", "cyl_a", "cyl_r", "cyl_h"):
+        hs[k] = _as_stored(hs[k], double)
 
     lo, hi, refs = [], [], []
     if len(tv):
-        l, h = triangle_bounds_np(tv[:, 0], tv[:, 1], tv[:, 2]); lo.append(l); hi.append(h)
+        rv = hs["tri_v"]
+        l, h = triangle.bounds_np(rv[:, 0], rv[:, 1], rv[:, 2]); lo.append(l); hi.append(h)
         refs.append((TRIANGLE << TYPE_SHIFT) | np.arange(len(tv)))
     if len(hs["sph_r"]):
-        l, h = sphere_bounds_np(hs["sph_c"], hs["sph_r"]); lo.append(l); hi.append(h)
+        l, h = sphere.bounds_np(hs["sph_c"], hs["sph_r"]); lo.append(l); hi.append(h)
         refs.append((SPHERE << TYPE_SHIFT) | np.arange(len(hs["sph_r"])))
     if len(hs["cyl_r"]):
-        l, h = cylinder_bounds_np(hs["cyl_c"], hs["cyl_a"], hs["cyl_r"], hs["cyl_h"])
+        l, h = cylinder.bounds_np(hs["cyl_c"], hs["cyl_a"], hs["cyl_r"], hs["cyl_h"])
         lo.append(l); hi.append(h)
         refs.append((CYLINDER << TYPE_SHIFT) | np.arange(len(hs["cyl_r"])))
     bvh, prim_refs, secs, tri_leaf_order = None, np.zeros(0, np.uint32), 0.0, False
@@ -156,12 +174,12 @@ def build_host_scene(desc: SceneDesc) -> HostScene:
                 hs[k] = hs[k][perm]
             prim_refs = np.arange(len(perm), dtype=np.uint32)
             tri_leaf_order = True
-    lp = f3([l.position for l in desc.lights])
+    lp = f3([l.position for l in desc.lights]) - origin
     li = f3([l.intensity for l in desc.lights])
     mats, textures = _materials(desc)
     images = [load_texture_image(desc, p) for p in textures]
     return HostScene(desc=desc, materials=mats, textures=textures, texture_images=images,
-                     light_p=lp, light_i=li,
+                     light_p=lp, light_i=li, origin=origin,
                      bvh=bvh, prim_refs=prim_refs, bvh_seconds=secs,
                      tri_leaf_order=tri_leaf_order, **hs)
 

@@ -24,6 +24,10 @@ class Features:
         "shading_normals": False,  # interpolated per-vertex normals (meshes that have them)
         "lens": False,         # thin lens with aperture > 0
         "jitter": False,       # samples not at the pixel centre
+        # Robustness techniques that cost time (issue 9; README "Numerical
+        # robustness"): on by default, switchable to measure what they buy.
+        "precise_quadrics": True,  # sphere/cylinder tests and hit points in float64
+        "edge_fallback": True,     # triangle edge functions that are 0 redone in float64
     }
     EFFECTS = ("triangles", "spheres", "cylinders", "shadows", "specular",
                "reflection", "refraction", "textures", "shading_normals")

@@ -10,6 +10,7 @@ import drjit as dr
 
 from ..types import T
 from ..accel.bvh import NODE_WORDS, device_nodes
+from ..geometry import cylinder, sphere, triangle
 from .build import MATERIAL_COLORS, MATERIAL_FLAGS, MATERIAL_SCALARS, HostScene, camera_frame
 from .features import Features
 
@@ -63,10 +64,15 @@ def _vec3(a):
 
 
 class Camera:
-    """Camera parameters on the device (each a width-1 opaque array)."""
+    """Camera parameters on the device (each a width-1 opaque array).
 
-    def __init__(self, desc):
+    The ``*_h`` values are the host's, in world coordinates; the device
+    origin is relative to `origin` (the scene's camera-relative frame,
+    HostScene.origin), subtracted in float64."""
+
+    def __init__(self, desc, origin):
         self.desc = desc
+        self.origin_w = np.asarray(origin, dtype=np.float64)
         self.width, self.height = desc.width, desc.height
         self.set(desc.position, desc.look_at, desc.up, desc.fov, desc.exposure)
 
@@ -74,7 +80,7 @@ class Camera:
         self.position_h, self.look_at_h, self.up_h, self.fov_h, self.exposure_h = \
             tuple(position), tuple(look_at), tuple(up), float(fov), float(exposure)
         f, r, u, tan_half = camera_frame(position, look_at, up, fov)
-        self.origin = _vec3([position])
+        self.origin = _vec3([np.asarray(position, dtype=np.float64) - self.origin_w])
         self.forward, self.right, self.up = _vec3([f]), _vec3([r]), _vec3([u])
         self.tan_half = _float([tan_half])
         self.exposure = _float([exposure])
@@ -87,11 +93,11 @@ class Camera:
 class Scene:
     """A loaded scene: its description, features and device arrays.
 
-    Attributes are Dr.Jit arrays indexed by primitive, shape or light id.
-    ``tri_f`` packs each triangle as 9 floats (v0, v1, v2; ``tri_nf`` the
-    vertex normals alike), ``sph_f`` is (center, radius), ``cyl_f`` is
-    (center, radius, axis, half height), ``node_u`` the BVH's 16-word node
-    records (:func:`tracer.accel.bvh.device_nodes`).
+    Attributes are Dr.Jit arrays indexed by primitive, shape or light id;
+    each primitive module of tracer.geometry documents its table (``tri_f``,
+    ``tri_nf``, ``sph_f``, ``cyl_f``); ``node_u`` holds the BVH's 16-word node
+    records (:func:`tracer.accel.bvh.device_nodes`). Positions are relative
+    to ``origin`` (the camera's world position at load).
     """
 
     def __init__(self, host: HostScene):
@@ -100,17 +106,15 @@ class Scene:
         self.desc, self.host = d, host
         self.types = t
         self.features = self.derive_features()
-        tv = host.tri_v.reshape(-1, 9)
-        self.tri_f = _float(_pad(tv, 9))
+        self.tri_f = _float(_pad(triangle.table_np(host.tri_v), triangle.WORDS))
         self.tri_uv = _float(_pad(host.tri_uv.reshape(-1, 6), 6))
         self.tri_shape = _uint(host.tri_shape)
-        tn = host.tri_n.reshape(-1, 9)
-        self.tri_nf = _float(_pad(tn, 9))
+        self.tri_nf = _float(_pad(triangle.table_np(host.tri_n), triangle.WORDS))
         self.textures = [self._texture(img, eight) for img, eight in host.texture_images]
-        self.sph_f = _float(_pad(np.concatenate([host.sph_c, host.sph_r[:, None]], axis=1), 4))
+        self.sph_f = _float(_pad(sphere.table_np(host.sph_c, host.sph_r), sphere.WORDS))
         self.sph_shape = _uint(host.sph_shape)
-        self.cyl_f = _float(_pad(np.concatenate([host.cyl_c, host.cyl_r[:, None], host.cyl_a,
-                                                 host.cyl_h[:, None]], axis=1), 8))
+        self.cyl_f = _float(_pad(cylinder.table_np(host.cyl_c, host.cyl_a, host.cyl_r, host.cyl_h),
+                                 cylinder.WORDS))
         self.cyl_shape = _uint(host.cyl_shape)
         self.n_prims = host.n_prims
         self.tri_leaf_order = host.tri_leaf_order
@@ -129,7 +133,8 @@ class Scene:
         self.light_p = _vec3(host.light_p)
         self.light_i = _vec3(host.light_i)
         self.background = _vec3([d.background])
-        self.camera = Camera(d.camera)
+        self.origin = host.origin            # world position of the device coordinates' 0
+        self.camera = Camera(d.camera, host.origin)
 
     def _texture(self, img, eight_bit):
         """Texture2f of one image: bilinear, repeat wrap. In physical mode
@@ -140,6 +145,17 @@ class Scene:
             img = np.where(img <= 0.04045, img / 12.92, ((img + 0.055) / 1.055) ** 2.4).astype(np.float32)
         return t.Texture2f(t.TensorXf(img.astype(np.float64 if t.double else np.float32)),
                            filter_mode=dr.FilterMode.Linear, wrap_mode=dr.WrapMode.Repeat)
+
+    def device_rays(self, o, d):
+        """World-space rays as the kernels take them: o (n, 3) and d (n, 3)
+        numpy arrays -> (Array3f origins relative to ``origin``, subtracted
+        in float64, Array3f directions)."""
+        t = T()
+        dt = np.float64 if t.double else np.float32
+        o = np.asarray(o, dtype=np.float64).reshape(-1, 3) - self.origin
+        d = np.asarray(d, dtype=np.float64).reshape(-1, 3)
+        return (t.Array3f(*(t.Float(np.ascontiguousarray(o[:, k], dtype=dt)) for k in range(3))),
+                t.Array3f(*(t.Float(np.ascontiguousarray(d[:, k], dtype=dt)) for k in range(3))))
 
     def derive_features(self):
         return Features.of(self.desc, has_normals=bool(np.any(self.host.tri_n)))
