@@ -57,7 +57,8 @@ def intersect_primitive(scene, features, ray, ref, tmax, active):
     if features.triangles:
         def tri(idx, tmax, active):
             v0, v1, v2 = triangle.gather(scene, idx, active)
-            return triangle.intersect(shear, v0, v1, v2, tmax, features.edge_fallback)
+            return triangle.intersect(shear, v0, v1, v2, tmax, features.edge_fallback,
+                                     features.triangle_t_bound)
         tests.append((TRIANGLE, tri))
     if features.spheres:
         def sph(idx, tmax, active):

@@ -97,12 +97,13 @@ def _abs_max3(a, b, c):
     return dr.maximum(dr.maximum(dr.abs(a), dr.abs(b)), dr.abs(c))
 
 
-def intersect(sh, v0, v1, v2, tmax, fallback=True):
+def intersect(sh, v0, v1, v2, tmax, fallback=True, t_bound=True):
     """Watertight test of one triangle per lane.
 
     sh : RayShear of the rays; v0, v1, v2 : Array3f vertices; tmax : Float.
     fallback : recompute edge functions that are exactly 0 in float64 (a
-    no-op in the float64 variant).
+    no-op in the float64 variant); t_bound : keep only hits beyond the
+    conservative bound on t's rounding error (else t > 0).
     Returns (hit : Bool, t : Float, b1 : Float, b2 : Float), b1/b2 being the
     barycentric weights of v1 and v2. Lanes that miss hold unspecified t/b.
     """
@@ -140,6 +141,10 @@ def intersect(sh, v0, v1, v2, tmax, fallback=True):
     # Depth test without dividing: sign of det decides the direction of the inequalities.
     pos = det > 0
     hit &= dr.select(pos, tt < tmax * det, tt > tmax * det)
+    if not t_bound:
+        hit &= dr.select(pos, tt > 0, tt < 0)
+        inv = dr.rcp(det)
+        return hit, tt * inv, v * inv, w * inv
     # Conservative t > 0 (pbrt-v4 IntersectTriangle): t must exceed the
     # bound on its own rounding error, delta_t, here scaled by |det|.
     max_z = _abs_max3(az, bz, cz)

@@ -28,6 +28,7 @@ class Features:
         # robustness"): on by default, switchable to measure what they buy.
         "precise_quadrics": True,  # sphere/cylinder tests and hit points in float64
         "edge_fallback": True,     # triangle edge functions that are 0 redone in float64
+        "triangle_t_bound": True,  # triangle hits only beyond t's rounding-error bound
     }
     EFFECTS = ("triangles", "spheres", "cylinders", "shadows", "specular",
                "reflection", "refraction", "textures", "shading_normals")
