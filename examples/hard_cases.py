@@ -489,7 +489,7 @@ def _hit_sphere(o, d, c, r):
     """Both roots (t0 <= t1) of |o + t d - c| = r for unit d; nan where none."""
     oc = o - np.asarray(c, dtype=np.float64)
     b = np.sum(oc * d, axis=1)
-    f = oc + b[:, None] * d                     # closest-approach offset (no cancellation)
+    f = oc - b[:, None] * d                     # closest-approach offset (no cancellation)
     disc = r * r - np.sum(f * f, axis=1)
     sq = np.sqrt(np.where(disc >= 0, disc, np.nan))
     cc = np.sum(oc * oc, axis=1) - r * r
@@ -562,7 +562,8 @@ def analytic_image(data):
     quads with no mirror and no glass: ambient + Blinn-Phong over the point
     lights with exact shadows (the shadow segment stops 1e-5 short of the
     light, as the renderer's does; a hit closer than 1e-9 of the segment
-    length to its start is the surface itself), in float64."""
+    length to its start is the surface itself; a light in the plane of the
+    surface, n·l = 0 up to rounding, does not light it), in float64."""
     shapes = data["scene"]["shapes"]
     for sh in shapes:
         m = sh["material"]
@@ -593,7 +594,8 @@ def analytic_image(data):
                 hv /= np.linalg.norm(hv, axis=1)[:, None]
             ndl = np.sum(n[k] * l, axis=1)
             ts, _, _ = _closest(prims, p[k], np.nan_to_num(l), 1e-9 * dist, dist * (1 - 1e-5))
-            lit = (ndl > 0) & ~np.isfinite(ts)
+            # |n.l| <= 1e-9 is a light in the surface's own plane (n.l = 0 but for rounding)
+            lit = (ndl > 1e-9) & ~np.isfinite(ts)
             ndh = np.maximum(np.sum(n[k] * hv, axis=1), 0.0)
             e = float(m["specularexponent"])
             spec = np.where(ndh > 0, ndh ** e, 1.0 if e == 0 else 0.0)
