@@ -345,8 +345,9 @@ def facing_mirrors(width=160, height=120, nbounces=64):
 
 def up_near_view(width=160, height=120, sine=1e-5):
     """The up vector `sine` radians from the view direction. Its component
-    across the view is (0, 1, 0), so the picture must be that of up = (0, 1, 0)."""
-    data = big_floor_sphere(width, height)
+    across the view is (0, 1, 0), so the picture must be that of up = (0, 1, 0)
+    (:func:`one_sphere`)."""
+    data = one_sphere(width, height)
     f = np.subtract(data["camera"]["lookAt"], data["camera"]["position"])
     f /= np.linalg.norm(f)
     perp = np.array([0.0, 1.0, 0.0]) - f[1] * f
@@ -417,8 +418,7 @@ def cases(width=160, height=120):
     out["camera on plane"] = (camera_on_plane(w, ho), camera_on_plane(w, ho, False), None)
     out["eta = 1"] = (eta_one(w, h), eta_one(w, h, False), None)
     up = up_near_view(w, h)
-    ref = big_floor_sphere(w, h)
-    out["up 1e-5 from view"] = (up, ref, None)
+    out["up 1e-5 from view"] = (up, one_sphere(w, h), None)
     return out
 
 
