@@ -376,49 +376,57 @@ def wide_fov(width=160, height=120, fov=179.0):
 
 
 def cases(width=160, height=120):
-    """The image cases of the table: name -> (scene dict, reference dict, scene_dir).
-    The reference dict is rendered in float64; cases needing the coursework
-    assets are left out when they are absent."""
+    """The image cases of the table: name -> (scene dict, reference dict,
+    scene_dir, closed form). The reference dict is rendered in float64; the
+    closed form, where one exists, is a function of the scene dict giving the
+    exact (H, W, 3) image. Cases needing the coursework assets are left out
+    when they are absent."""
     out = {}
 
     def invariance(name, data, scene_dir=None):
-        out[name] = (data, data, scene_dir)
-        out[f"{name} x1e-4"] = (transform_scene(data, 1e-4), data, scene_dir)
-        out[f"{name} x1e4"] = (transform_scene(data, 1e4), data, scene_dir)
+        out[name] = (data, data, scene_dir, None)
+        out[f"{name} x1e-4"] = (transform_scene(data, 1e-4), data, scene_dir, None)
+        out[f"{name} x1e4"] = (transform_scene(data, 1e4), data, scene_dir, None)
         out[f"{name} +(1e5,-3e4,2e5)"] = (transform_scene(data, 1.0, FAR_TRANSLATION), data,
-                                          scene_dir)
+                                          scene_dir, None)
+
+    def grey(fn):
+        return lambda data: np.repeat(fn(data)[..., None], 3, axis=2)
 
     for n in ("scene.json", "simple_phong.json", "mirror_image.json"):
         if os.path.exists(os.path.join(COURSEWORK, n)):
             invariance(n, coursework(n, width, height))
     invariance("showcase.json", showcase(width, height), SCENES)
     w, h = width, height
-    out["smallpt r=1e5 walls"] = (smallpt_cornell(w, h),) * 2 + (None,)
+    out["smallpt r=1e5 walls"] = (smallpt_cornell(w, h),) * 2 + (None, None)
     tiny = tiny_spheres(w, h)
-    out["tiny spheres +2e3"] = (transform_scene(tiny, 1, (1e3, 1.5e3, 1e3)), tiny, None)
-    out["tiny spheres +1e4"] = (transform_scene(tiny, 1, (6e3, -4e3, 7e3)), tiny, None)
-    for name, data in (("floor sphere r=1e4", big_floor_sphere(w, h)),
-                       ("camera in sphere", inside_sphere(w, h)),
-                       ("camera in glass (TIR)", inside_glass(w, h)),
-                       ("critical angle nb=1", inside_glass(w, h, nbounces=1)),
-                       ("grazing silhouette", silhouette(w, h)),
-                       ("sphere on plane", sphere_on_plane(w, h)),
-                       ("light on surface", light_on_surface(w, h)),
-                       ("light inside sphere", light_inside_sphere(w, h)),
-                       ("light at hit point", light_at_hit_point(w, h)),
-                       ("eta 100", eta_sphere(w, h, 100.0)),
-                       ("specular exp 0", one_sphere(w, h, ks=0.5, specularexponent=0)),
-                       ("specular exp 1e6", one_sphere(w, h, ks=0.5, specularexponent=1e6)),
-                       ("mirrors nb=64", facing_mirrors(w, h)),
-                       ("fov 1e-3", narrow_fov(w, h)),
-                       ("fov 179", wide_fov(w, h))):
-        out[name] = (data, data, None)
+    out["tiny spheres +2e3"] = (transform_scene(tiny, 1, (1e3, 1.5e3, 1e3)), tiny, None, None)
+    out["tiny spheres +1e4"] = (transform_scene(tiny, 1, (6e3, -4e3, 7e3)), tiny, None, None)
+    for name, data, exact in (
+            ("floor sphere r=1e4", big_floor_sphere(w, h), analytic_image),
+            ("camera in sphere", inside_sphere(w, h), analytic_image),
+            ("camera in glass (TIR)", inside_glass(w, h), None),
+            ("critical angle nb=1", inside_glass(w, h, nbounces=1), grey(inside_glass_expected)),
+            ("grazing silhouette", silhouette(w, h), analytic_image),
+            ("sphere on plane", sphere_on_plane(w, h), analytic_image),
+            ("light on surface", light_on_surface(w, h), analytic_image),
+            ("light inside sphere", light_inside_sphere(w, h), analytic_image),
+            ("light at hit point", light_at_hit_point(w, h), analytic_image),
+            ("eta 100", eta_sphere(w, h, 100.0), eta_sphere_expected),
+            ("one sphere", one_sphere(w, h), analytic_image),
+            ("specular exp 0", one_sphere(w, h, ks=0.5, specularexponent=0), analytic_image),
+            ("specular exp 1e6", one_sphere(w, h, ks=0.5, specularexponent=1e6), analytic_image),
+            ("mirrors nb=64", facing_mirrors(w, h), None),
+            ("fov 1e-3", narrow_fov(w, h), analytic_image),
+            ("fov 179", wide_fov(w, h), analytic_image)):
+        out[name] = (data, data, None, exact)
     ho = h + 1 - h % 2                    # odd height: a row of rays in the plane
-    out["parallel quad"] = (parallel_quad(w, ho), parallel_quad(w, ho, False), None)
-    out["camera on plane"] = (camera_on_plane(w, ho), camera_on_plane(w, ho, False), None)
-    out["eta = 1"] = (eta_one(w, h), eta_one(w, h, False), None)
-    up = up_near_view(w, h)
-    out["up 1e-5 from view"] = (up, one_sphere(w, h), None)
+    out["parallel quad"] = (parallel_quad(w, ho), parallel_quad(w, ho, False), None,
+                            analytic_image)
+    out["camera on plane"] = (camera_on_plane(w, ho), camera_on_plane(w, ho, False), None,
+                              analytic_image)
+    out["eta = 1"] = (eta_one(w, h), eta_one(w, h, False), None, None)
+    out["up 1e-5 from view"] = (up_near_view(w, h), one_sphere(w, h), None, None)
     return out
 
 
@@ -664,9 +672,10 @@ def main():
     from PIL import Image
     print(f"tracer from {os.path.dirname(tracer.__file__)}; {args.width}x{args.height}; "
           f"share of pixels within {ATOL:g} of the float64 reference")
-    print(f"{'case':<36} {'float32':>8} {'float64':>8}")
+    print("(exact: the float64 image against the closed form, where there is one)")
+    print(f"{'case':<36} {'float32':>8} {'float64':>8} {'exact':>8}")
     refs = {}
-    for name, (data, ref, scene_dir) in cases(args.width, args.height).items():
+    for name, (data, ref, scene_dir, exact) in cases(args.width, args.height).items():
         key = json.dumps(ref, sort_keys=True)
         row = []
         try:
@@ -681,6 +690,7 @@ def main():
                     bits = "f64" if double else "f32"
                     Image.fromarray((np.clip(img, 0, 1) * 255 + 0.5).astype(np.uint8)).save(
                         os.path.join(args.out, f"{safe}_{bits}.png"))
+            row.append(f"{share_within(img, exact(data)):8.4f}" if exact else f"{'-':>8}")
         except tracer.SceneError as e:
             row = [f"SceneError: {e}"]
         except Exception as e:                  # a crash is a result of this table too
