@@ -41,3 +41,9 @@ def test04_sweep_and_fit():
     assert len(compiled) == 4 and compiled[1:] == [0, 0, 0]      # the sweep re-uses the kernel
     r = float(out.strip().splitlines()[-1].split()[3])
     assert abs(r - 0.8) < 0.05                                   # the fit recovers the reflectivity
+
+
+def test05_hard_cases():
+    out = run("hard_cases.py", "--width", "16", "--height", "12")
+    rows = [l for l in out.splitlines() if l.startswith(("smallpt", "one sphere", "eta 100"))]
+    assert len(rows) == 3 and all(len(r.split()) >= 4 for r in rows), out
