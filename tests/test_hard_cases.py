@@ -582,6 +582,10 @@ def _limit_cases():
     out["light_at_3.4e38"] = d
     d = base(); d["scene"]["lightsources"][0]["intensity"] = [3.0e38, 3.0e38, 3.0e38]
     out["intensity_3e38"] = d
+    d = base(); d["scene"]["shapes"][0]["material"]["ks"] = 1.0
+    d["scene"]["lightsources"] = [hc.light((2, 2.5, -3), (3e38,) * 3),
+                                  hc.light((-2, 2.5, -3), (3e38,) * 3)]
+    out["two_lights_3e38"] = d                       # each finite, their sum is not
     d = base(); d["scene"]["shapes"].append(hc.triangle((-3e38, -3e38, 5), (3e38, -3e38, 5),
                                                         (0, 3e38, 5)))
     out["triangle_3e38"] = d
