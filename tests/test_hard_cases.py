@@ -308,11 +308,9 @@ def _closest_t(data, o, d, double, scene_dir=None):
     """Hit distance (inf on a miss) of rays o + t d (numpy (n, 3)) in `data`,
     traced with tracer.accel.traverse.closest_hit in the given precision."""
     try:
-        tt = tracer.set_variant("llvm", double=double)
+        tracer.set_variant("llvm", double=double)
         scene = tracer.scene_from_dict(data, scene_dir=scene_dir)
-        cast = np.float64 if double else np.float32
-        O = tt.Array3f(*(tt.Float(o[:, k].astype(cast)) for k in range(3)))
-        D = tt.Array3f(*(tt.Float(d[:, k].astype(cast)) for k in range(3)))
+        O, D = scene.device_rays(o, d)           # world -> the scene's camera-relative frame
         return np.asarray(closest_hit(scene, scene.features, O, D).t.numpy(), dtype=np.float64)
     finally:
         tracer.set_variant("llvm", double=False)

@@ -114,12 +114,15 @@ def intersect(sh, v0, v1, v2, tmax, fallback=True, t_bound=True):
     c = v2 - sh.o
     pick = RayShear._pick
     az, bz, cz = pick(a, sh.kz), pick(b, sh.kz), pick(c, sh.kz)
-    ax = pick(a, sh.kx) - sh.sx * az
-    ay = pick(a, sh.ky) - sh.sy * az
-    bx = pick(b, sh.kx) - sh.sx * bz
-    by = pick(b, sh.ky) - sh.sy * bz
-    cx = pick(c, sh.kx) - sh.sx * cz
-    cy = pick(c, sh.ky) - sh.sy * cz
+    ax0, ay0 = pick(a, sh.kx), pick(a, sh.ky)       # before the shear (for the t bound)
+    bx0, by0 = pick(b, sh.kx), pick(b, sh.ky)
+    cx0, cy0 = pick(c, sh.kx), pick(c, sh.ky)
+    ax = ax0 - sh.sx * az
+    ay = ay0 - sh.sy * az
+    bx = bx0 - sh.sx * bz
+    by = by0 - sh.sy * bz
+    cx = cx0 - sh.sx * cz
+    cy = cy0 - sh.sy * cz
     # Scaled barycentrics: signed 2D edge functions.
     u = cx * by - cy * bx
     v = ax * cy - ay * cx
@@ -145,8 +148,14 @@ def intersect(sh, v0, v1, v2, tmax, fallback=True, t_bound=True):
         hit &= dr.select(pos, tt > 0, tt < 0)
         inv = dr.rcp(det)
         return hit, tt * inv, v * inv, w * inv
-    # Conservative t > 0 (pbrt-v4 IntersectTriangle): t must exceed the
-    # bound on its own rounding error, delta_t, here scaled by |det|.
+    # Conservative t > 0: t must exceed a bound on its own rounding error.
+    # pbrt-v4's delta_t (IntersectTriangle) is cheap but uses the largest
+    # coordinates for every term, which rejects true hits on needle and
+    # sliver triangles (aspect 1e6: a bound of ~1.8 at t = 1). So it is a
+    # first stage: hits beyond it are kept; the few lanes inside it get the
+    # tighter per-vertex bound of _t_error (which never exceeds pbrt's).
+    # Both are scaled by |det|, like tt.
+    tt_s = dr.select(pos, tt, -tt)
     max_z = _abs_max3(az, bz, cz)
     max_x = _abs_max3(ax, bx, cx)
     max_y = _abs_max3(ay, by, cy)
@@ -157,9 +166,43 @@ def intersect(sh, v0, v1, v2, tmax, fallback=True, t_bound=True):
     delta_y = g(5) * (max_y + max_z)
     delta_e = 2 * (g(2) * max_x * max_y + delta_y * max_x + delta_x * max_y)
     delta_t = 3 * (g(3) * max_e * max_z + delta_e * max_z + delta_z * max_e)
-    hit &= dr.select(pos, tt, -tt) > delta_t
+    far = tt_s > delta_t
+    near = hit & ~far
+    ok_near = dr.if_stmt(
+        args=(near, tt_s, (ax0, ay0, bx0, by0, cx0, cy0), (ax, ay, bx, by, cx, cy),
+              (az, bz, cz), sh.sx, sh.sy, u, v, w),
+        cond=near,
+        true_fn=lambda nr, tts, p0, p, z, sx, sy, u_, v_, w_:
+            tts > _t_error(p0, p, z, sx, sy, u_, v_, w_, dbl),
+        false_fn=lambda nr, *_: dr.zeros(type(nr), dr.width(nr)))
+    hit &= far | ok_near
     inv = dr.rcp(det)
     return hit, tt * inv, v * inv, w * inv
+
+
+def _t_error(p0, p, z, sx, sy, u, v, w, dbl):
+    """Bound on the rounding error of tt = u az + v bz + w cz (scaled by
+    |det|, like tt) from the magnitudes of each vertex's own terms: sheared
+    coordinates x = x0 - sx z are off by gamma(4)(|x0| + |sx z|) (with the
+    rounding of v - o), an edge function x1 y2 - y1 x2 by gamma(2)(|x1 y2| +
+    |y1 x2|) plus its inputs' errors times their partners, and the sum by
+    gamma(6) of its terms plus the edge errors times |z|."""
+    g = lambda n: tol.gamma(n, dbl)
+    ax0, ay0, bx0, by0, cx0, cy0 = p0
+    ax, ay, bx, by, cx, cy = p
+    az, bz, cz = z
+    e = lambda x0, s, zz: g(4) * (dr.abs(x0) + dr.abs(s * zz))
+    dax, day, dbx, dby = e(ax0, sx, az), e(ay0, sy, az), e(bx0, sx, bz), e(by0, sy, bz)
+    dcx, dcy = e(cx0, sx, cz), e(cy0, sy, cz)
+
+    def edge(x1, y1, x2, y2, dx1, dy1, dx2, dy2):   # error of x1 y2 - y1 x2
+        return g(2) * (dr.abs(x1 * y2) + dr.abs(y1 * x2)) + dr.abs(y2) * dx1 + \
+            dr.abs(x1) * dy2 + dr.abs(x2) * dy1 + dr.abs(y1) * dx2
+    du = edge(cx, cy, bx, by, dcx, dcy, dbx, dby)
+    dv = edge(ax, ay, cx, cy, dax, day, dcx, dcy)
+    dw = edge(bx, by, ax, ay, dbx, dby, dax, day)
+    az, bz, cz = dr.abs(az), dr.abs(bz), dr.abs(cz)
+    return g(6) * (dr.abs(u) * az + dr.abs(v) * bz + dr.abs(w) * cz) + du * az + dv * bz + dw * cz
 
 
 def barycentrics(p, v0, v1, v2):

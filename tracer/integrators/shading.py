@@ -80,7 +80,12 @@ def _one_light(scene, features, li, p, p_err, ng, nf, v, kd_cd, ks_cs, exponent,
     dist = dr.norm(to_l)
     l = to_l / dist
     ndl = dr.dot(nf, l)
-    lit = active & (ndl > 0)
+    # n.l is known only to within the hit point's error over the distance: a
+    # light that close to the tangent plane (a light on the surface itself)
+    # is in the plane, n.l = 0, not lit; otherwise the sign of a rounding
+    # error would switch the specular lobe on and off (issue 9, "a light
+    # exactly on a surface").
+    lit = active & (ndl * dist > dr.dot(dr.abs(nf), p_err))
     o_s, d_s, t_s = spawn_to(p, p_err, ng, lp)
     lit &= ~any_hit(scene, features, o_s, d_s, t_s, lit)
     if features.mode == "physical":
