@@ -432,9 +432,15 @@ def cases(width=160, height=120):
 
 # --- rendering and the metric -------------------------------------------------------
 
+# Robustness techniques `main(--off ...)` can switch off, to show what each buys.
+TECHNIQUES = ("camera_relative", "precise_quadrics", "edge_fallback", "triangle_t_bound")
+OFF = set()       # set by main() only; the tests always render with everything on
+
+
 def load(data, scene_dir=None):
     import tracer
-    return tracer.scene_from_dict(data, scene_dir=scene_dir)
+    return tracer.scene_from_dict(data, scene_dir=scene_dir,
+                                  camera_relative="camera_relative" not in OFF)
 
 
 def render_image(data, double, scene_dir=None, aov=None):
@@ -450,7 +456,8 @@ def render_image(data, double, scene_dir=None, aov=None):
         s = load(data, scene_dir)
         if aov is not None:
             return np.asarray(tracer.render_aov(s, aov))
-        return np.array(tracer.render(s).numpy())
+        feats = s.features.replace(**{k: False for k in OFF if k != "camera_relative"})
+        return np.array(tracer.render(s, features=feats).numpy())
     finally:
         tracer.set_variant("llvm", double=False)
 
@@ -667,6 +674,8 @@ def main():
     ap.add_argument("--width", type=int, default=160)
     ap.add_argument("--height", type=int, default=120)
     ap.add_argument("--out", default=None, help="folder for PNGs of every render (optional)")
+    ap.add_argument("--off", action="append", default=[], choices=TECHNIQUES,
+                    help="render the cases (not the references) with this technique off")
     args = ap.parse_args()
     import tracer
     from PIL import Image
@@ -675,12 +684,17 @@ def main():
     print("(exact: the float64 image against the closed form, where there is one)")
     print(f"{'case':<36} {'float32':>8} {'float64':>8} {'exact':>8}")
     refs = {}
+    OFF.update(args.off)
+    if args.off:
+        print(f"switched off in the cases: {', '.join(args.off)}")
     for name, (data, ref, scene_dir, exact) in cases(args.width, args.height).items():
         key = json.dumps(ref, sort_keys=True)
         row = []
         try:
             if key not in refs:
+                OFF.clear()                      # references: everything on
                 refs[key] = render_image(ref, True, scene_dir)
+                OFF.update(args.off)
             for double in (False, True):
                 img = render_image(data, double, scene_dir)
                 row.append(f"{share_within(img, refs[key]):8.4f}")

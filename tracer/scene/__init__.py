@@ -6,23 +6,26 @@ from .build import build_host_scene
 from .upload import Scene
 
 
-def load_scene(path, **overrides):
+def load_scene(path, camera_relative=True, **overrides):
     """Load, validate and upload a scene file. Raises tracer.SceneError on bad input.
 
     overrides : width, height (camera), rendermode, nbounces, validated like
     the file's own values (e.g. ``load_scene(p, width=64, height=48)``).
+    camera_relative : store positions relative to the camera (the default;
+    False keeps world coordinates, to measure what it buys: README,
+    "Numerical robustness").
     """
     from ..llvm import check_llvm
     check_llvm()
-    return Scene(build_host_scene(parse_scene_file(path, overrides), _double()))
+    return Scene(build_host_scene(parse_scene_file(path, overrides), _double(), camera_relative))
 
 
-def scene_from_dict(data, file="<dict>", scene_dir=None):
+def scene_from_dict(data, file="<dict>", scene_dir=None, camera_relative=True):
     """Like load_scene, from an already-decoded JSON dict."""
     from ..llvm import check_llvm
     check_llvm()
     return Scene(build_host_scene(parse_scene_dict(data, file=file, scene_dir=scene_dir),
-                                 _double()))
+                                 _double(), camera_relative))
 
 
 def _double():

@@ -97,8 +97,9 @@ def _as_stored(a, double):
     return a if double else np.asarray(a, np.float32).astype(np.float64)
 
 
-def build_host_scene(desc: SceneDesc, double=False) -> HostScene:
-    """Host tables and BVH of `desc`; double: the device will hold float64."""
+def build_host_scene(desc: SceneDesc, double=False, camera_relative=True) -> HostScene:
+    """Host tables and BVH of `desc`; double: the device will hold float64;
+    camera_relative: positions relative to the camera (else to the world origin)."""
     import time
     tri_v, tri_uv, tri_shape, tri_n = [], [], [], []
     sph_c, sph_r, sph_shape = [], [], []
@@ -140,7 +141,7 @@ def build_host_scene(desc: SceneDesc, double=False) -> HostScene:
     # camera looks and a scene 1e5 from the world origin renders like one
     # at it. World positions come back out by adding `origin` (position
     # AOV, parameters, the Mitsuba reference).
-    origin = np.asarray(desc.camera.position, dtype=np.float64)
+    origin = np.asarray(desc.camera.position if camera_relative else (0, 0, 0), dtype=np.float64)
     hs = dict(tri_v=tv - origin, tri_uv=tuv, tri_shape=ts, tri_n=tn,
               sph_c=f3(sph_c) - origin, sph_r=f1(sph_r), sph_shape=i1(sph_shape),
               cyl_c=f3(cyl_c) - origin, cyl_a=f3(cyl_a), cyl_r=f1(cyl_r), cyl_h=f1(cyl_h),
