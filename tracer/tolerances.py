@@ -34,6 +34,18 @@ def shadow_t_scale(double):
     return 1.0 - 32 * unit_roundoff(double)
 
 
+# Spheres and cylinders are tested in float64 inside float32 kernels only where
+# float32 cannot resolve them (Features.precise_quadrics; measured +13% render
+# time on the showcase when every sphere took the float64 path). A float32
+# test and its re-projected hit point are off by about gamma(8)(|c| + r), c the
+# centre relative to the camera, so relative to the distance D from the camera
+# to the surface (D = | |c| - r |) the error is gamma(8) (|c| + r) / D. Above
+# this ratio (gamma(8) * 256 ~ 1.2e-4, an eighth of a pixel of a 1920-wide
+# image at 60 degrees) the primitive is flagged precise: smallpt's radius-1e5
+# walls (ratio ~4000) are; the coursework floor sphere (r = 25.1, ratio ~80)
+# and ordinary spheres (ratio < 10) are not.
+PRECISE_QUADRIC_RATIO = 256.0
+
 # The slab test widens the far distance of every box by this relative amount
 # (pbrt-v4: 1 + 2*gamma(3) for float32) so that rounding in the box test never
 # culls a primitive that the exact box test would keep (cracks between nodes).

@@ -62,14 +62,15 @@ def intersect_primitive(scene, features, ray, ref, tmax, active):
         tests.append((TRIANGLE, tri))
     if features.spheres:
         def sph(idx, tmax, active):
-            c, r = sphere.gather(scene, idx, active)
-            hit, th = sphere.intersect(o, d, c, r, tmax, features.precise_quadrics)
+            c, r, flagged = sphere.gather(scene, idx, active)
+            hit, th = sphere.intersect(o, d, c, r, tmax, flagged, features.precise_quadrics)
             return hit, th, dr.zeros(t.Float, dr.width(th)), dr.zeros(t.Float, dr.width(th))
         tests.append((SPHERE, sph))
     if features.cylinders:
         def cyl(idx, tmax, active):
-            c, a, r, h = cylinder.gather(scene, idx, active)
-            hit, th, part = cylinder.intersect(o, d, c, a, r, h, tmax, features.precise_quadrics)
+            c, a, r, h, flagged = cylinder.gather(scene, idx, active)
+            hit, th, part = cylinder.intersect(o, d, c, a, r, h, tmax, flagged,
+                                               features.precise_quadrics)
             return hit, th, part, dr.zeros(t.Float, dr.width(th))
         tests.append((CYLINDER, cyl))
     if len(tests) == 1:

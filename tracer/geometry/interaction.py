@@ -70,15 +70,16 @@ def surface_interaction(scene, features, o, d, hit, moving=False):
             shading = (m & has, dr.normalize(ni))     # applied once every normal is known
     if features.spheres:
         m = valid & (kind == SPHERE)
-        c, r = sphere.gather(scene, idx, m)
-        ps, ns_, uvs, th, es = sphere.interaction(o, d, tt, c, r, features.precise_quadrics, moving)
+        c, r, flagged = sphere.gather(scene, idx, m)
+        ps, ns_, uvs, th, es = sphere.interaction(o, d, tt, c, r, flagged,
+                                                  features.precise_quadrics, moving)
         p, nrm, uv, err, tt = dr.select(m, ps, p), dr.select(m, ns_, nrm), dr.select(m, uvs, uv), \
             dr.select(m, es, err), dr.select(m, th, tt)
         shape = dr.select(m, t.Int32(dr.gather(t.UInt32, scene.sph_shape, idx, m)), shape)
     if features.cylinders:
         m = valid & (kind == CYLINDER)
-        c, a, r, h = cylinder.gather(scene, idx, m)
-        pc, nc, uvc, ec = cylinder.interaction(o, d, tt, hit.b1, c, a, r, h,
+        c, a, r, h, flagged = cylinder.gather(scene, idx, m)
+        pc, nc, uvc, ec = cylinder.interaction(o, d, tt, hit.b1, c, a, r, h, flagged,
                                                features.precise_quadrics)
         p, nrm, uv, err = dr.select(m, pc, p), dr.select(m, nc, nrm), dr.select(m, uvc, uv), \
             dr.select(m, ec, err)
