@@ -117,11 +117,17 @@ def interaction(o, d, t_hit, part, c, a, r, h, flagged=None, precise=True):
     args = (o, d, t_hit, part, c, a, r, h)
     p, n, uv, p_err = _record(*args, t.double)
     if precise and flagged is not None and not t.double:
-        p64, n64, uv64, e64 = _record(*(wide(x) for x in args), True)
-        p64, e64 = narrow(p64), narrow(e64) + tol.unit_roundoff(False) * dr.abs(narrow(p64))
-        p, n, uv, p_err = (dr.select(flagged, x64, x) for x64, x in
-                           ((p64, p), (narrow(n64), n), (narrow(uv64), uv), (e64, p_err)))
+        # a symbolic branch: every hit of any type runs this function's code
+        p, n, uv, p_err = dr.if_stmt(args=args + (p, n, uv, p_err), cond=flagged,
+                                     true_fn=_record_wide, false_fn=lambda *a: a[8:])
     return p, n, t.Array2f(uv.x, uv.y), p_err
+
+
+def _record_wide(*args):
+    """_record in float64, rounded once to float32 (its bound gains u|p|)."""
+    p, n, uv, e = _record(*(wide(x) for x in args[:8]), True)
+    p = narrow(p)
+    return p, narrow(n), narrow(uv), narrow(e) + tol.unit_roundoff(False) * dr.abs(p)
 
 
 def _record(o, d, t_hit, part, c, a, r, h, dbl):

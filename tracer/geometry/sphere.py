@@ -92,6 +92,16 @@ def _root_near(o, d, c, r, t_ref):
     return dr.select(dr.abs(t0 - t_ref) < dr.abs(t1 - t_ref), t0, t1)
 
 
+def _record_wide(o, d, t_hit, c, r, *_):
+    """(p, n, p_err) of a hit computed in float64, rounded once to float32."""
+    o64, d64, c64, r64 = wide(o), wide(d), wide(c), wide(r)
+    n64 = dr.normalize(o64 + wide(t_hit) * d64 - c64)
+    p = narrow(c64 + r64 * n64)
+    err = narrow(tol.gamma(8, True) * (dr.abs(c64) + r64 * dr.abs(n64))) + \
+        tol.unit_roundoff(False) * dr.abs(p)
+    return p, narrow(n64), err
+
+
 def interaction(o, d, t_hit, c, r, flagged=None, precise=True, moving=False):
     """Surface record of hits at distance t_hit of rays (o, d) on spheres (c, r).
 
@@ -111,14 +121,9 @@ def interaction(o, d, t_hit, c, r, flagged=None, precise=True, moving=False):
     p = c + r * n
     p_err = tol.gamma(8, dbl) * (dr.abs(c) + r * dr.abs(n))
     if precise and flagged is not None and not dbl:
-        # once per hit, so a select (both computed) costs little
-        o64, d64, c64, r64 = wide(o), wide(d), wide(c), wide(r)
-        n64 = dr.normalize(o64 + wide(t_hit) * d64 - c64)
-        p64 = narrow(c64 + r64 * n64)
-        err64 = narrow(tol.gamma(8, True) * (dr.abs(c64) + r64 * dr.abs(n64))) + \
-            tol.unit_roundoff(dbl) * dr.abs(p64)
-        p, n, p_err = dr.select(flagged, p64, p), dr.select(flagged, narrow(n64), n), \
-            dr.select(flagged, err64, p_err)
+        # a symbolic branch: every hit of any type runs this function's code
+        p, n, p_err = dr.if_stmt(args=(o, d, t_hit, c, r, p, n, p_err), cond=flagged,
+                                 true_fn=_record_wide, false_fn=lambda *a: a[5:])
     th = t_hit
     if moving:
         th = _root_near(o, d, c, r, dr.detach(t_hit))
