@@ -9,7 +9,7 @@ import pytest
 
 import tracer
 
-from conftest import REAL, SCENES, real_asset
+from conftest import REAL, SCENES, real_asset, scene_dict
 
 SCENE_FILES = sorted(glob.glob(os.path.join(SCENES, "*.json")))
 
@@ -149,3 +149,38 @@ def test08_float64_variant_renders_the_same_image(tmp_path):
     assert r.returncode == 0, r.stderr
     frac, worst = map(float, r.stdout.split())
     assert frac >= 0.99                     # edge pixels may flip between precisions
+
+
+def test09_camera_relative_frame_is_invisible_to_the_user():
+    """The device scene is stored relative to the camera (issue 9). World
+    coordinates must still come out everywhere a user sees positions: the
+    position AOV, light positions read from and written to the parameters,
+    and the rays primary_rays returns. Catches a missing `+ origin` (or a
+    double one) in any of them."""
+    off = np.array([1e5, -3e4, 2e5])
+    shapes = [{"type": "sphere", "center": (off + [0, 0, 0]).tolist(), "radius": 1.0,
+               "material": {"diffusecolor": [0.8, 0.5, 0.5]}}]
+    light = [{"type": "pointlight", "position": (off + [1, 2, -2]).tolist(), "intensity": [1, 1, 1]}]
+    s = tracer.scene_from_dict(scene_dict(shapes, light, position=tuple(off + [0, 0, -3]),
+                                          look_at=tuple(off)))
+    assert np.allclose(s.origin, off + [0, 0, -3])
+    pos = tracer.render_aov(s, "position")
+    assert pos.dtype == np.float64
+    np.testing.assert_allclose(pos[15, 15], off + [0, 0, -1], atol=1e-6 * 2e5)
+    hit = tracer.render_aov(s, "shape")[..., 0] == 0
+    np.testing.assert_allclose(np.linalg.norm(pos[hit] - off, axis=1), 1.0, atol=1e-5)
+    o, _ = tracer.primary_rays(s)
+    np.testing.assert_allclose(o[0], off + [0, 0, -3], rtol=1e-7)
+    p = tracer.traverse(s)
+    key = "scene.lightsources[0].position"
+    np.testing.assert_allclose(p[key], off + [1, 2, -2])
+    a = tracer.render(s).numpy()
+    p[key] = (off + [-1, 2, -2]).tolist()
+    p.update()
+    np.testing.assert_allclose(p[key], off + [-1, 2, -2])
+    b = tracer.render(s).numpy()
+    light[0]["position"] = (off + [-1, 2, -2]).tolist()
+    c = tracer.render(tracer.scene_from_dict(scene_dict(shapes, light, position=tuple(off + [0, 0, -3]),
+                                                        look_at=tuple(off)))).numpy()
+    assert np.abs(a - b).max() > 0.1                 # the light did move
+    np.testing.assert_array_equal(b, c)              # to where a fresh load puts it

@@ -49,7 +49,7 @@ PRECISE_QUADRIC_RATIO = 256.0
 # The slab test widens the far distance of every box by this relative amount
 # (pbrt-v4: 1 + 2*gamma(3) for float32) so that rounding in the box test never
 # culls a primitive that the exact box test would keep (cracks between nodes).
-BOX_WIDEN = 1.0 + 2.0 * (3 * 2.0**-24) / (1 - 3 * 2.0**-24)
+BOX_WIDEN = 1.0 + 2.0 * gamma(3, False)
 
 # Direction components that are exactly 0 are replaced by this (with their
 # sign) in the box test, so 1/d stays finite and (lo - o)/d is never 0*inf = NaN
