@@ -37,3 +37,77 @@ MAX_NBOUNCES = 64             # depth of the ray tree (stack lives in local memo
 MIN_DIRECTION_NORM = 1e-12    # a direction vector shorter than this has no direction
 MIN_PARALLEL_SINE = 1e-6      # |sin| between up vector and view direction below this: parallel
 MIN_TRIANGLE_AREA_REL = 1e-12 # |e1 x e2| / (|e1||e2|) below this: degenerate triangle
+
+# Files a scene names are regular files read with a size limit: a FIFO would
+# block forever and /dev/zero would be read without end (tracer.scene.files).
+MAX_SCENE_BYTES = 64 << 20      # a scene JSON: 64 MiB is ~100x the largest hand-written scene
+MAX_MESH_BYTES = 2 << 30        # a PLY/OBJ: 2 GiB holds ~50M binary triangles
+MAX_TEXTURE_BYTES = 512 << 20   # an image file (compressed)
+MAX_TEXTURE_PIXELS = 1 << 26    # 8192x8192 texels: 768 MiB as float32 RGB on the host,
+                                # checked from the header before decoding (a 178M-pixel
+                                # PNG "bomb" is a few KiB on disk)
+MAX_INT_DIGITS = 400            # integer literals longer than this are read as non-finite
+                                # (int() refuses > 4300 digits with a bare ValueError)
+
+# Memory of one render (tracer.render), estimated from its arrays (not
+# measured): the accumulation buffer, its copy in row-major order, the output
+# tensor and its host copy (3 floats per pixel each), the tile order and its
+# inverse on the device and on the host (4 uint32 per pixel), plus one pass
+# of at most PASS_LANES lanes holding about 32 float-sized words each (ray,
+# pixel and sample indices, radiance; the Whitted stack is local memory per
+# SIMD packet, not per lane). A 16384x16384 image needs ~17 GiB: rejected at
+# load time with that figure instead of running out of memory mid-render.
+MAX_RENDER_BYTES = 8 << 30
+RENDER_PIXEL_FLOATS = 4 * 3     # float-sized words per pixel, besides the 4 uint32 of tile order
+RENDER_PASS_LANES = 1 << 22     # = tracer.render.PASS_LANES
+RENDER_LANE_WORDS = 32          # float-sized words per lane of one pass
+
+
+def render_bytes(width, height, double):
+    """Estimated peak bytes of render() for a width x height image (any spp:
+    a pass never exceeds RENDER_PASS_LANES lanes); see MAX_RENDER_BYTES."""
+    fb = 8 if double else 4
+    n_pix = width * height
+    return n_pix * (RENDER_PIXEL_FLOATS * fb + 4 * 4) + RENDER_PASS_LANES * RENDER_LANE_WORDS * fb
+
+
+class ValidationLimits:
+    """Bounds on scene values in one precision (see validation_limits)."""
+
+    def __init__(self, name, max_coord, min_length, max_radiometric):
+        self.name = name                        # "float32" / "float64"
+        self.max_coord = max_coord              # |coordinate|, |uv|, lengths
+        self.min_length = min_length            # radius, height, edges, distances
+        self.max_radiometric = max_radiometric  # intensities, colours, k*, texels, exposure
+
+
+def validation_limits(double):
+    """Per-precision bounds that keep the kernel's own arithmetic finite.
+
+    Coordinates: the triangle test (watertight, translate-permute-shear) forms
+    edge functions as differences of products of coordinate differences, and
+    the determinant of three of them, i.e. sums of products of three
+    differences: |d| <= 2 max|x| and 24 (2 max|x|)^3... must stay below the
+    float max, giving max|x| < (float_max / 24)^(1/3) / 2 = 1.2e12 in float32
+    (float_max 3.4e38) and 9e101 in float64 (1.8e308): round limits 1e12 and
+    1e100. Past them coordinates overflow to inf, and inf * 0 = NaN.
+    Lengths: their cubes (and the squared distances the sphere and cylinder
+    tests and 1/dist^2 form) must not underflow to 0 (float32's smallest
+    normal is 1.2e-38, float64's 2.2e-308): (1e-12)^3 = 1e-36 and
+    (1e-100)^3 = 1e-300 stay normal. A shorter length reads as 0: the
+    sphere is invisible or the direction NaN.
+    Radiometric values: a pixel sums over at most MAX_NBOUNCES + 1 hits
+    (ray weights <= 1 outside refraction), each ambient + sum over lights of
+    I * k * colour (ks * specular alike), times exposure: a product of four
+    bounded factors, R^4 * 65 hits * 2 terms * n_lights. R = 1e6 gives 1e24 *
+    130 * n_lights < 3.4e38 for up to 1e12 lights in float32; R = 1e60 gives
+    1e240 * 130 * n_lights < 1.8e308 in float64. (Physical mode's 1/dist^2
+    for a light on a surface is not bounded by these.)
+    """
+    if double:
+        return ValidationLimits("float64", 1e100, 1e-100, 1e60)
+    return ValidationLimits("float32", 1e12, 1e-12, 1e6)
+
+
+def precision_name(double):
+    return "float64" if double else "float32"

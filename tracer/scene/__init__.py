@@ -13,12 +13,15 @@ def load_scene(path, **overrides):
     the file's own values (e.g. ``load_scene(p, width=64, height=48)``).
     """
     from ..llvm import check_llvm
+    from ..types import T
     check_llvm()
-    return Scene(build_host_scene(parse_scene_file(path, overrides)))
+    return Scene(build_host_scene(parse_scene_file(path, overrides, double=T().double)))
 
 
 def scene_from_dict(data, file="<dict>", scene_dir=None):
     """Like load_scene, from an already-decoded JSON dict."""
     from ..llvm import check_llvm
+    from ..types import T
     check_llvm()
-    return Scene(build_host_scene(parse_scene_dict(data, file=file, scene_dir=scene_dir)))
+    return Scene(build_host_scene(parse_scene_dict(data, file=file, scene_dir=scene_dir,
+                                                   double=T().double)))

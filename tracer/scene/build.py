@@ -15,6 +15,7 @@ from ..geometry.cylinder import cylinder_bounds_np
 from ..geometry.sphere import sphere_bounds_np
 from ..geometry.triangle import triangle_bounds_np
 from .desc import SceneDesc
+from .texture import load_texture_image
 
 MATERIAL_SCALARS = ("ka", "kd", "ks", "specularexponent", "reflectivity", "refractiveindex")
 MATERIAL_COLORS = ("diffusecolor", "specularcolor")
@@ -62,32 +63,6 @@ def _materials(desc):
     m["texture"] = np.array([textures.index(s.material.texture) if s.material.texture else -1
                              for s in desc.shapes], dtype=np.float64)
     return m, textures
-
-
-def load_texture_image(desc, path):
-    """Read a texture with Pillow. Returns (pixels (h, w, 3) float32 in [0, 1]
-    with row 0 at the top, is_8bit). Raises SceneError naming the shape and path."""
-    from PIL import Image, UnidentifiedImageError
-    from ..errors import SceneError
-    where = next(f"{s.path}.material.texture" for s in desc.shapes if s.material.texture == path)
-    try:
-        with Image.open(path) as im:
-            im.load()
-            eight = im.mode in ("RGB", "RGBA", "L", "LA", "P", "1")
-            if im.mode in ("I;16", "I;16B", "I"):
-                a = np.asarray(im, dtype=np.float32) / 65535.0
-                a = np.repeat(a[..., None], 3, axis=2)
-            elif im.mode == "F":
-                a = np.repeat(np.asarray(im, dtype=np.float32)[..., None], 3, axis=2)
-            else:
-                a = np.asarray(im.convert("RGB"), dtype=np.float32) / 255.0
-    except (OSError, UnidentifiedImageError, ValueError) as e:
-        raise SceneError(desc.file, where, f"cannot read texture {path}: {e}") from None
-    if a.ndim != 3 or a.shape[0] == 0 or a.shape[1] == 0:
-        raise SceneError(desc.file, where, f"texture {path} is empty")
-    if not np.all(np.isfinite(a)):
-        raise SceneError(desc.file, where, f"texture {path} has non-finite texels")
-    return np.ascontiguousarray(a), eight
 
 
 def build_host_scene(desc: SceneDesc) -> HostScene:

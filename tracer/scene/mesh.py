@@ -5,7 +5,15 @@ reorder (``process=False``), so UV seams (vertices duplicated with other UVs)
 survive. UV property names ``u/v``, ``s/t`` and ``texture_u/texture_v``,
 float or double, faces as ``list uchar int`` or ``uint``, extra properties,
 and quads/polygons (triangulated) are all handled by trimesh's readers.
+
+The file is read here (a regular file, at most MAX_MESH_BYTES) and handed to
+trimesh as bytes, so that nothing else is opened: an OBJ's ``mtllib`` is not
+followed (materials come from the scene file). OBJ text that is not UTF-8 is
+decoded as Latin-1 (trimesh would need charset_normalizer to guess). After
+the transform, vertices must lie within the precision's coordinate limit, and
+triangles with an edge shorter than its shortest length count as degenerate.
 """
+import io
 import math
 import os
 import warnings
@@ -14,6 +22,7 @@ import numpy as np
 
 from ..errors import SceneError
 from .. import tolerances as tol
+from .files import read_bounded, shorten
 
 
 def _rotation(deg):
@@ -56,51 +65,115 @@ def _ply_uv(mesh, n):
     return None
 
 
-def load_mesh(scene_file, shape):
+def _read(path, fail):
+    """The file's bytes and its trimesh file type (from the extension)."""
+    data, why = read_bounded(path, tol.MAX_MESH_BYTES, "mesh")
+    if data is None:
+        fail(why)
+    if not data:
+        fail("the file is empty")
+    ext = os.path.splitext(path)[1].lower().lstrip(".")
+    if ext == "obj":
+        try:
+            data.decode("utf-8")
+        except UnicodeDecodeError:
+            # Latin-1 maps every byte to a character: comments and names in
+            # another 8-bit encoding only change how those read.
+            data = data.decode("latin-1").encode("utf-8")
+    return data, ext
+
+
+def load_mesh(scene_file, shape, double=None):
     """Load shape.params["file"]. Returns (v (n,3,3), uv (n,3,2), normals (n,3,3) or None),
-    degenerate triangles dropped (with a warning giving their count)."""
+    degenerate triangles dropped (with a warning giving their count).
+
+    double : validate against float64's limits (default: the current variant's)."""
     import trimesh
+    if double is None:
+        from ..types import T
+        double = T().double
+    lim = tol.validation_limits(double)
     path = shape.params["file"]
     where = f"{shape.path}.file"
-    if os.path.getsize(path) == 0:
-        raise SceneError(scene_file, where, f"mesh file is empty: {path}")
+    shown = shorten(path)
+
+    def fail(reason):
+        raise SceneError(scene_file, where, f"cannot read mesh {shown}: {reason}")
+
+    data, ext = _read(path, fail)
     try:
         with warnings.catch_warnings():
             warnings.simplefilter("ignore")
             # not force="mesh": that rebuilds the mesh and drops the file's normals
-            m = trimesh.load(path, process=False)
+            kw = {"skip_materials": True} if ext == "obj" else {}
+            m = trimesh.load(io.BytesIO(data), file_type=ext, process=False, **kw)
             if isinstance(m, trimesh.Scene):     # several objects (OBJ groups): one mesh
                 geoms = [g for g in m.geometry.values() if isinstance(g, trimesh.Trimesh)]
                 m = trimesh.util.concatenate(geoms) if geoms else None
     except Exception as e:     # trimesh raises many types on corrupt input
-        raise SceneError(scene_file, where, f"cannot read mesh {path}: {type(e).__name__}: {e}") from None
+        fail(f"{type(e).__name__}: {shorten(e)}")
     if not isinstance(m, trimesh.Trimesh) or len(m.faces) == 0 or len(m.vertices) == 0:
-        raise SceneError(scene_file, where, f"mesh {path} has no triangles")
-    V = np.asarray(m.vertices, dtype=np.float64)
-    F = np.asarray(m.faces, dtype=np.int64)
+        raise SceneError(scene_file, where, f"mesh {shown} has no triangles")
+    try:
+        V = np.asarray(m.vertices, dtype=np.float64)
+        F = np.asarray(m.faces, dtype=np.int64)
+    except (TypeError, ValueError, OverflowError) as e:
+        fail(f"{type(e).__name__}: {shorten(e)}")
+    if V.ndim != 2 or V.shape[1] != 3:
+        raise SceneError(scene_file, where, f"mesh {shown} has vertices of shape {V.shape}, expected (n, 3)")
+    if F.ndim != 2 or F.shape[1] != 3:
+        raise SceneError(scene_file, where, f"mesh {shown} has faces of shape {F.shape}, expected (n, 3)")
+    path = shown
     if not np.all(np.isfinite(V)):
         raise SceneError(scene_file, where, f"mesh {path} has non-finite vertex coordinates")
     if F.min() < 0 or F.max() >= len(V):
         raise SceneError(scene_file, where, f"mesh {path} has face indices outside its {len(V)} vertices")
     uv = getattr(m.visual, "uv", None)
-    UV = np.asarray(uv, dtype=np.float64) if uv is not None and len(uv) == len(V) else _ply_uv(m, len(V))
-    N = np.asarray(m.vertex_normals, dtype=np.float64) if _has_file_normals(m) else None
+    try:
+        UV = np.asarray(uv, dtype=np.float64) if uv is not None and len(uv) == len(V) else _ply_uv(m, len(V))
+        N = np.asarray(m.vertex_normals, dtype=np.float64) if _has_file_normals(m) else None
+    except (TypeError, ValueError, IndexError, KeyError) as e:
+        fail(f"{type(e).__name__}: {shorten(e)}")
+    if UV is not None and (UV.ndim != 2 or UV.shape != (len(V), 2)):
+        UV = None                            # not one (u, v) per vertex: use the default
+    if N is not None and N.shape != V.shape:
+        N = None                             # not one normal per vertex: use the geometric one
     if UV is not None and not np.all(np.isfinite(UV)):
         raise SceneError(scene_file, where, f"mesh {path} has non-finite texture coordinates")
+    if UV is not None and np.abs(UV).max() > lim.max_coord:
+        raise SceneError(scene_file, where, f"mesh {path} has texture coordinates beyond "
+                                            f"{lim.max_coord:g} ({lim.name} limit)")
+    if N is not None and not np.all(np.isfinite(N)):
+        N = None
 
     M, tr = world_from_object(shape.params["transform"])
-    V = V @ M.T + tr
+    with np.errstate(over="ignore", invalid="ignore"):
+        V = V @ M.T + tr
+    big = np.abs(V).max() if np.all(np.isfinite(V)) else np.inf
+    if big > lim.max_coord:
+        hint = "" if double else "; use tracer.set_variant('llvm', double=True) for larger scenes"
+        raise SceneError(scene_file, where,
+                         f"mesh {path} after its transform has a vertex coordinate of {big:.3g}; "
+                         f"expected |x| <= {lim.max_coord:g} ({lim.name} coordinates){hint}")
     if N is not None:
-        N = N @ np.linalg.inv(M)            # normals transform by the inverse transpose
-        ln = np.linalg.norm(N, axis=1, keepdims=True)
-        N = np.where(ln > 0, N / np.where(ln > 0, ln, 1), 0.0)
+        with np.errstate(over="ignore", invalid="ignore", divide="ignore", under="ignore"):
+            N = N @ np.linalg.inv(M)        # normals transform by the inverse transpose
+            # normalise scaled by the largest component, so that neither the
+            # squares overflow nor tiny normals underflow to 0
+            mx = np.abs(N).max(axis=1, keepdims=True)
+            Ns = N / np.where(mx > 0, mx, 1)
+            ln = np.linalg.norm(Ns, axis=1, keepdims=True)
+            N = np.where((ln > 0) & np.isfinite(ln), Ns / np.where(ln > 0, ln, 1), 0.0)
 
     tv = V[F]                                # (n, 3, 3)
     e1, e2 = tv[:, 1] - tv[:, 0], tv[:, 2] - tv[:, 0]
     l1, l2 = np.linalg.norm(e1, axis=1), np.linalg.norm(e2, axis=1)
+    l3 = np.linalg.norm(tv[:, 2] - tv[:, 1], axis=1)
     area = np.linalg.norm(np.cross(e1, e2), axis=1)
-    with np.errstate(invalid="ignore", divide="ignore"):
-        keep = (l1 > 0) & (l2 > 0) & (area / (l1 * l2) >= tol.MIN_TRIANGLE_AREA_REL)
+    with np.errstate(invalid="ignore", divide="ignore", under="ignore"):
+        # an edge shorter than the precision's shortest length underflows when cubed
+        keep = ((np.minimum(np.minimum(l1, l2), l3) > lim.min_length) &
+                (area / (l1 * l2) >= tol.MIN_TRIANGLE_AREA_REL))
     dropped = int((~keep).sum())
     if dropped:
         warnings.warn(f"{scene_file}: {shape.path}: dropped {dropped} degenerate triangle(s) of {path}")

@@ -2,7 +2,14 @@
 
 Every problem raises :class:`tracer.SceneError` naming the file, the JSON path
 of the field and what would be valid. Unknown keys are errors too: a typo such
-as ``"diffusecolour"`` would otherwise silently render the default colour.
+as ``"diffusecolour"`` would otherwise silently render the default colour; so
+are duplicate keys (JSON keeps the last one silently).
+
+Numbers are checked against the precision the scene will be rendered in
+(``double``): coordinates, lengths and radiometric values each have bounds
+(:func:`tracer.tolerances.validation_limits`) that keep the kernel's own
+arithmetic from overflowing or underflowing. Messages quote at most a few
+hundred characters of what they reject (:func:`tracer.scene.files.shorten`).
 """
 import json
 import math
@@ -12,6 +19,7 @@ from .. import tolerances as tol
 from ..errors import SceneError
 from .desc import (CameraDesc, LightDesc, MaterialDesc, SamplingDesc,
                    SceneDesc, ShapeDesc)
+from .files import file_problem, read_bounded, shorten
 
 RENDER_MODES = ("binary", "phong", "physical")
 SHAPE_TYPES = ("sphere", "cylinder", "triangle", "plane", "trianglemesh")
@@ -30,18 +38,84 @@ class _NonFinite:
         return self.text
 
 
-def _show(v):
+class _Object(dict):
+    """A decoded JSON object; `duplicates` lists the keys it had more than once."""
+    duplicates = ()
+
+
+def _object_pairs(pairs):
+    d = _Object(pairs)
+    if len(d) != len(pairs):
+        seen, dups = set(), []
+        for k, _ in pairs:
+            if k in seen and k not in dups:
+                dups.append(k)
+            seen.add(k)
+        d.duplicates = dups
+    return d
+
+
+def _parse_int(text):
+    # int() refuses more than 4300 digits with a ValueError that has no JSON
+    # path; such a literal is far outside every valid range anyway.
+    if len(text) > tol.MAX_INT_DIGITS:
+        return _NonFinite(shorten(text, 40))
+    return int(text)
+
+
+SHOW_CHARS = 60      # a rejected value is quoted with at most this many characters
+SHOW_DEPTH = 4       # and this many levels of nested lists/objects
+
+
+def _show(v, depth=0):
+    """`v` as JSON, cut short: bounded in length and in nesting (a value nested
+    1000 deep would exhaust the stack of json.dumps)."""
     if isinstance(v, _NonFinite):
         return v.text
-    s = json.dumps(v, default=repr) if not isinstance(v, str) else json.dumps(v)
-    return s if len(s) <= 60 else s[:57] + "..."
+    if depth > SHOW_DEPTH and isinstance(v, (list, dict)):
+        return "[...]" if isinstance(v, list) else "{...}"
+    if isinstance(v, list):
+        parts, n = [], 0
+        for x in v:
+            parts.append(_show(x, depth + 1))
+            n += len(parts[-1]) + 2
+            if n > SHOW_CHARS:
+                parts.append("...")
+                break
+        s = "[" + ", ".join(parts) + "]"
+    elif isinstance(v, dict):
+        parts, n = [], 0
+        for k, x in v.items():
+            parts.append(f"{_show(str(k), depth + 1)}: {_show(x, depth + 1)}")
+            n += len(parts[-1]) + 2
+            if n > SHOW_CHARS:
+                parts.append("...")
+                break
+        s = "{" + ", ".join(parts) + "}"
+    elif isinstance(v, str):
+        s = json.dumps(v[:SHOW_CHARS + 1])
+    elif isinstance(v, int) and not isinstance(v, bool) and abs(v) >= 10 ** tol.MAX_INT_DIGITS:
+        s = f"an integer of more than {tol.MAX_INT_DIGITS} digits"
+    else:
+        try:
+            s = json.dumps(v)
+        except (TypeError, ValueError):
+            s = repr(v)
+    return s if len(s) <= SHOW_CHARS else s[:SHOW_CHARS - 3] + "..."
+
+
+def _key(path, k):
+    k = shorten(k, 100)
+    return f"{path}.{k}" if path else k
 
 
 class _Reader:
     """Typed accessors that raise SceneError with the JSON path."""
 
-    def __init__(self, file):
+    def __init__(self, file, double=False):
         self.file = file
+        self.double = bool(double)
+        self.lim = tol.validation_limits(double)
 
     def fail(self, path, msg):
         raise SceneError(self.file, path, msg)
@@ -52,15 +126,41 @@ class _Reader:
         return v
 
     def keys(self, d, path, allowed, required=()):
+        for k in getattr(d, "duplicates", ()):
+            self.fail(_key(path, k), "duplicate key (JSON would silently keep the last one)")
         for k in required:
             if k not in d:
-                self.fail(f"{path}.{k}" if path else k, "missing required key")
+                self.fail(_key(path, k), "missing required key")
         for k in d:
             if k not in allowed:
-                self.fail(f"{path}.{k}" if path else k,
+                self.fail(_key(path, k),
                           f"unknown key; valid keys here: {', '.join(sorted(allowed))}")
 
-    def number(self, v, path, lo=None, hi=None, lo_open=False, hi_open=False, integer=False):
+    def _limit(self, what):
+        hint = "" if self.double else "; use tracer.set_variant('llvm', double=True) for larger scenes"
+        return f" ({self.lim.name} {what}){hint}"
+
+    def kind(self, v, path, kind):
+        """Check the precision's bound of a kind of value: "coord" (|x| <=
+        max_coord), "length" (min_length <= x <= max_coord) or "radiometric"
+        (x <= max_radiometric)."""
+        L = self.lim
+        if kind == "coord" and abs(v) > L.max_coord:
+            self.fail(path, f"expected |x| <= {L.max_coord:g}{self._limit('coordinates')}, got {_show(v)}")
+        if kind == "length":
+            if v > L.max_coord:
+                self.fail(path, f"expected a length <= {L.max_coord:g}{self._limit('coordinates')}, "
+                                f"got {_show(v)}")
+            if v < L.min_length:
+                self.fail(path, f"expected a length >= {L.min_length:g} ({L.name} lengths: a "
+                                f"shorter one underflows when cubed), got {_show(v)}")
+        if kind == "radiometric" and v > L.max_radiometric:
+            self.fail(path, f"expected a value <= {L.max_radiometric:g}"
+                            f"{self._limit('radiometric values')}, got {_show(v)}")
+        return v
+
+    def number(self, v, path, lo=None, hi=None, lo_open=False, hi_open=False, integer=False,
+               kind=None):
         what = "an integer" if integer else "a number"
         rng = ""
         if lo is not None:
@@ -83,18 +183,25 @@ class _Reader:
                (hi is not None and (v >= hi if hi_open else v > hi)))
         if bad:
             self.fail(path, f"expected {what}{rng}, got {_show(v)}")
-        return int(v) if integer else float(v)
+        v = int(v) if integer else float(v)
+        if not integer and not math.isfinite(v):     # an int beyond the float range
+            self.fail(path, f"expected a finite number{rng}, got {_show(v)}")
+        return self.kind(v, path, kind) if kind else v
 
-    def vec(self, v, path, n=3, lo=None):
+    def vec(self, v, path, n=3, lo=None, kind=None):
         if not isinstance(v, list) or len(v) != n:
             self.fail(path, f"expected a list of {n} numbers, got {_show(v)}")
-        return tuple(self.number(x, f"{path}[{i}]", lo=lo) for i, x in enumerate(v))
+        return tuple(self.number(x, f"{path}[{i}]", lo=lo, kind=kind) for i, x in enumerate(v))
 
     def direction(self, v, path):
+        """A unit vector from a non-zero 3-vector, normalised without overflow
+        or underflow: scaled by its largest component first (|1e300| squared
+        is inf; |1e-200| squared is 0)."""
         d = self.vec(v, path)
-        if math.sqrt(sum(x * x for x in d)) < tol.MIN_DIRECTION_NORM:
+        u = unit(d)
+        if u is None or norm(d) < tol.MIN_DIRECTION_NORM:
             self.fail(path, f"expected a non-zero vector, got {_show(v)}")
-        return d
+        return u
 
     def boolean(self, v, path):
         # The coursework writes true/false; 0/1 are accepted as the same.
@@ -123,30 +230,58 @@ def _cross(a, b):
     return (a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0])
 
 
-def _norm(a):
-    return math.sqrt(sum(x * x for x in a))
+def norm(a):
+    """|a| without overflow or underflow (math.hypot scales internally)."""
+    return math.hypot(*a)
 
 
-def triangle_is_degenerate(v0, v1, v2):
-    """True if the triangle has (numerically) no area: collinear or repeated vertices."""
+_norm = norm
+
+
+def unit(a):
+    """a / |a| computed safely (scaled by the largest |component| first), or
+    None for the zero vector."""
+    m = max(abs(x) for x in a)
+    if m == 0:
+        return None
+    s = tuple(x / m for x in a)
+    n = math.sqrt(sum(x * x for x in s))     # in [1, sqrt(3)]
+    return tuple(x / n for x in s)
+
+
+def triangle_is_degenerate(v0, v1, v2, min_length=0.0):
+    """True if the triangle has (numerically) no area: collinear or repeated
+    vertices, or an edge shorter than `min_length` (the precision's shortest
+    length, whose cube still does not underflow)."""
     e1, e2 = _sub(v1, v0), _sub(v2, v0)
     l1, l2 = _norm(e1), _norm(e2)
-    if l1 == 0 or l2 == 0:
+    if min(l1, l2, _norm(_sub(v2, v1))) <= min_length or l1 == 0 or l2 == 0:
         return True
     return _norm(_cross(e1, e2)) / (l1 * l2) < tol.MIN_TRIANGLE_AREA_REL
 
 
 def resolve_path(rel, scene_dir, root=PROJECT_ROOT):
     """A path from a scene file: absolute as is; relative against the scene
-    file's folder first, then the project root. Returns the candidates tried
-    when none exists (first = the one reported)."""
+    file's folder first, then the project root. Only regular files count
+    (symlinks followed). Returns (found or None, [(candidate, reason why not
+    usable), ...] of the candidates tried)."""
     if os.path.isabs(rel):
-        return rel, [rel]
-    tried = [os.path.normpath(os.path.join(scene_dir, rel)), os.path.normpath(os.path.join(root, rel))]
-    for p in tried:
-        if os.path.exists(p):
+        cands = [rel]
+    else:
+        cands = [os.path.normpath(os.path.join(scene_dir, rel)), os.path.normpath(os.path.join(root, rel))]
+    tried = []
+    for p in cands:
+        why = file_problem(p)
+        if why is None:
             return p, tried
+        tried.append((p, why))
     return None, tried
+
+
+def _not_found(r, path, what, tried):
+    missing = all(why.startswith("no such file") for _, why in tried)
+    listed = "; ".join(f"{shorten(p)} ({why})" for p, why in tried)
+    r.fail(path, f"{what} file {'not found' if missing else 'not usable'}: tried {listed}")
 
 
 def _material(r, m, path, scene_dir):
@@ -158,12 +293,12 @@ def _material(r, m, path, scene_dir):
     kw = {}
     for k in ("ka", "kd", "ks"):
         if k in m:
-            kw[k] = r.number(m[k], f"{path}.{k}", lo=0)
+            kw[k] = r.number(m[k], f"{path}.{k}", lo=0, kind="radiometric")
     if "specularexponent" in m:
         kw["specularexponent"] = r.number(m["specularexponent"], f"{path}.specularexponent", lo=0, hi=1e6)
     for k in ("diffusecolor", "specularcolor"):
         if k in m:
-            kw[k] = r.vec(m[k], f"{path}.{k}", lo=0)
+            kw[k] = r.vec(m[k], f"{path}.{k}", lo=0, kind="radiometric")
     for k in ("isreflective", "isrefractive"):
         if k in m:
             kw[k] = r.boolean(m[k], f"{path}.{k}")
@@ -176,7 +311,7 @@ def _material(r, m, path, scene_dir):
         rel = r.string(m["texture"], f"{path}.texture")
         found, tried = resolve_path(rel, scene_dir)
         if found is None:
-            r.fail(f"{path}.texture", f"texture file not found: tried {', '.join(tried)}")
+            _not_found(r, f"{path}.texture", "texture", tried)
         kw["texture"] = found
     return MaterialDesc(**{**d.__dict__, **kw})
 
@@ -195,22 +330,21 @@ def _shape(r, s, path, scene_dir):
     r.keys(s, path, ("type", "material") + geo + optional, required=geo + ("material",))
     p = {}
     if typ == "sphere":
-        p["center"] = r.vec(s["center"], f"{path}.center")
-        p["radius"] = r.number(s["radius"], f"{path}.radius", lo=0, lo_open=True)
+        p["center"] = r.vec(s["center"], f"{path}.center", kind="coord")
+        p["radius"] = r.number(s["radius"], f"{path}.radius", lo=0, lo_open=True, kind="length")
     elif typ == "cylinder":
-        p["center"] = r.vec(s["center"], f"{path}.center")
-        a = r.direction(s["axis"], f"{path}.axis")
-        n = _norm(a)
-        p["axis"] = tuple(x / n for x in a)
-        p["radius"] = r.number(s["radius"], f"{path}.radius", lo=0, lo_open=True)
-        p["height"] = r.number(s["height"], f"{path}.height", lo=0, lo_open=True)
+        p["center"] = r.vec(s["center"], f"{path}.center", kind="coord")
+        p["axis"] = r.direction(s["axis"], f"{path}.axis")
+        p["radius"] = r.number(s["radius"], f"{path}.radius", lo=0, lo_open=True, kind="length")
+        p["height"] = r.number(s["height"], f"{path}.height", lo=0, lo_open=True, kind="length")
     elif typ in ("triangle", "plane"):
         for k in geo:
-            p[k] = r.vec(s[k], f"{path}.{k}")
+            p[k] = r.vec(s[k], f"{path}.{k}", kind="coord")
         tris = [("v0", "v1", "v2")] if typ == "triangle" else [("v0", "v1", "v2"), ("v0", "v2", "v3")]
         for t in tris:
-            if triangle_is_degenerate(*(p[k] for k in t)):
-                r.fail(path, f"degenerate {typ}: vertices {', '.join(t)} are collinear or repeated")
+            if triangle_is_degenerate(*(p[k] for k in t), min_length=r.lim.min_length):
+                r.fail(path, f"degenerate {typ}: vertices {', '.join(t)} are collinear or repeated "
+                             f"(or an edge is shorter than {r.lim.min_length:g}, the {r.lim.name} limit)")
         if typ == "plane":
             nrm = _cross(_sub(p["v1"], p["v0"]), _sub(p["v2"], p["v0"]))
             size = max(_norm(_sub(p[k], p["v0"])) for k in ("v1", "v2", "v3"))
@@ -224,12 +358,12 @@ def _shape(r, s, path, scene_dir):
                              "counter-clockwise seen from the front); this quad folds over")
         for k, dflt in (("uv0", (0.0, 0.0)), ("uv1", (1.0, 0.0)), ("uv2", (0.0, 1.0))):
             if typ == "triangle":
-                p[k] = r.vec(s[k], f"{path}.{k}", n=2) if k in s else dflt
+                p[k] = r.vec(s[k], f"{path}.{k}", n=2, kind="coord") if k in s else dflt
     elif typ == "trianglemesh":
         rel = r.string(s["file"], f"{path}.file")
         found, tried = resolve_path(rel, scene_dir)
         if found is None:
-            r.fail(f"{path}.file", f"mesh file not found: tried {', '.join(tried)}")
+            _not_found(r, f"{path}.file", "mesh", tried)
         p["file"] = found
         p["transform"] = _transform(r, s.get("transform", {}), f"{path}.transform")
     mat = _material(r, s["material"], f"{path}.material", scene_dir)
@@ -243,16 +377,16 @@ def _transform(r, t, path):
     if "scale" in t:
         s = t["scale"]
         if isinstance(s, list):
-            out["scale"] = r.vec(s, f"{path}.scale")
+            out["scale"] = r.vec(s, f"{path}.scale", kind="coord")
         else:
-            v = r.number(s, f"{path}.scale")
+            v = r.number(s, f"{path}.scale", kind="coord")
             out["scale"] = (v, v, v)
         if any(abs(x) < tol.MIN_DIRECTION_NORM for x in out["scale"]):
             r.fail(f"{path}.scale", f"scale must be non-zero, got {_show(t['scale'])}")
     if "rotate" in t:
-        out["rotate"] = r.vec(t["rotate"], f"{path}.rotate")
+        out["rotate"] = r.vec(t["rotate"], f"{path}.rotate", kind="coord")
     if "translate" in t:
-        out["translate"] = r.vec(t["translate"], f"{path}.translate")
+        out["translate"] = r.vec(t["translate"], f"{path}.translate", kind="coord")
     return out
 
 
@@ -266,23 +400,32 @@ def _camera(r, c):
     h = r.number(c["height"], "camera.height", lo=1, hi=tol.MAX_RESOLUTION, integer=True)
     if w * h > tol.MAX_PIXELS:
         r.fail("camera.width", f"{w}x{h} pixels is more than the {tol.MAX_PIXELS} tracer accepts")
-    pos = r.vec(c["position"], "camera.position")
-    look = r.vec(c["lookAt"], "camera.lookAt")
+    need = tol.render_bytes(w, h, r.double)
+    if need > tol.MAX_RENDER_BYTES:
+        r.fail("camera.width", f"a {w}x{h} image needs about {need / 2**30:.1f} GiB to render "
+                               f"({r.lim.name}: accumulation buffer, output and one pass), more than "
+                               f"the {tol.MAX_RENDER_BYTES / 2**30:g} GiB tracer allows; render it smaller")
+    pos = r.vec(c["position"], "camera.position", kind="coord")
+    look = r.vec(c["lookAt"], "camera.lookAt", kind="coord")
     fwd = _sub(look, pos)
     if _norm(fwd) < tol.MIN_DIRECTION_NORM * max(1.0, _norm(pos)):
         r.fail("camera.lookAt", "lookAt is a point to look at and must differ from camera.position")
-    up = r.direction(c["upVector"], "camera.upVector")
-    sine = _norm(_cross(fwd, up)) / (_norm(fwd) * _norm(up))
+    if _norm(fwd) < r.lim.min_length:
+        r.fail("camera.lookAt", f"|lookAt - position| must be >= {r.lim.min_length:g} "
+                                f"({r.lim.name} lengths), got {_norm(fwd):.3g}")
+    up = r.direction(c["upVector"], "camera.upVector")      # unit
+    sine = _norm(_cross(unit(fwd), up))
     if sine < tol.MIN_PARALLEL_SINE:
         r.fail("camera.upVector", "upVector is parallel to the view direction (lookAt - position)")
     fov = r.number(c["fov"], "camera.fov", lo=0, hi=180, lo_open=True, hi_open=True)
     kw = dict(type=typ, width=w, height=h, position=pos, look_at=look, up=up, fov=fov)
     if "exposure" in c:
-        kw["exposure"] = r.number(c["exposure"], "camera.exposure", lo=0, lo_open=True)
+        kw["exposure"] = r.number(c["exposure"], "camera.exposure", lo=0, lo_open=True,
+                                  kind="radiometric")
     if typ == "thinlens":
-        kw["aperture"] = r.number(c.get("aperture", 0.0), "camera.aperture", lo=0)
+        kw["aperture"] = r.number(c.get("aperture", 0.0), "camera.aperture", lo=0, kind="coord")
         kw["focus_distance"] = r.number(c.get("focusdistance", _norm(fwd)), "camera.focusdistance",
-                                        lo=0, lo_open=True)
+                                        lo=0, lo_open=True, kind="length")
     else:
         for k in ("aperture", "focusdistance"):
             if k in c:
@@ -303,9 +446,10 @@ def _sampling(r, s):
     return SamplingDesc(spp=spp, pattern=pattern, seed=seed, pixel_jitter=jitter)
 
 
-def parse_scene_dict(data, file="<dict>", scene_dir=None):
-    """Validate an already-decoded scene (a dict as json.load returns it)."""
-    r = _Reader(file)
+def parse_scene_dict(data, file="<dict>", scene_dir=None, double=False):
+    """Validate an already-decoded scene (a dict as json.load returns it) for
+    rendering in float64 (`double`) or float32."""
+    r = _Reader(file, double)
     scene_dir = scene_dir or os.getcwd()
     r.obj(data, "")
     r.keys(data, "", ("nbounces", "rendermode", "camera", "scene", "sampling"),
@@ -316,7 +460,8 @@ def parse_scene_dict(data, file="<dict>", scene_dir=None):
     samp = _sampling(r, data.get("sampling", {}))
     sc = r.obj(data["scene"], "scene")
     r.keys(sc, "scene", ("backgroundcolor", "lightsources", "shapes"))
-    bg = r.vec(sc.get("backgroundcolor", [0.0, 0.0, 0.0]), "scene.backgroundcolor", lo=0)
+    bg = r.vec(sc.get("backgroundcolor", [0.0, 0.0, 0.0]), "scene.backgroundcolor", lo=0,
+               kind="radiometric")
     lights_js = sc.get("lightsources", [])
     if not isinstance(lights_js, list):
         r.fail("scene.lightsources", f"expected a list, got {_show(lights_js)}")
@@ -326,8 +471,9 @@ def parse_scene_dict(data, file="<dict>", scene_dir=None):
         r.obj(l, p)
         r.keys(l, p, ("type", "position", "intensity"), required=("position", "intensity"))
         r.choice(l.get("type", "pointlight"), f"{p}.type", ("pointlight",))
-        lights.append(LightDesc(position=r.vec(l["position"], f"{p}.position"),
-                                intensity=r.vec(l["intensity"], f"{p}.intensity", lo=0)))
+        lights.append(LightDesc(position=r.vec(l["position"], f"{p}.position", kind="coord"),
+                                intensity=r.vec(l["intensity"], f"{p}.intensity", lo=0,
+                                                kind="radiometric")))
     shapes_js = sc.get("shapes", [])
     if not isinstance(shapes_js, list):
         r.fail("scene.shapes", f"expected a list, got {_show(shapes_js)}")
@@ -351,24 +497,33 @@ def apply_overrides(data, overrides, file):
     return data
 
 
-def parse_scene_file(path, overrides=None):
-    """Read and validate a scene file. Raises SceneError on any problem."""
+def decode_json(text):
+    """json.loads as the parser needs it: NaN/Infinity and integer literals of
+    more than MAX_INT_DIGITS digits kept for validation to report, objects as
+    _Object (which remembers duplicate keys)."""
+    return json.loads(text, parse_constant=_NonFinite, parse_int=_parse_int,
+                      object_pairs_hook=_object_pairs)
+
+
+def parse_scene_file(path, overrides=None, double=False):
+    """Read and validate a scene file (a regular file of at most
+    MAX_SCENE_BYTES) for float64 (`double`) or float32. Raises SceneError on
+    any problem."""
     path = os.fspath(path)
-    try:
-        with open(path, "rb") as f:
-            raw = f.read()
-    except OSError as e:
-        raise SceneError(path, "", f"cannot read scene file: {e.strerror}") from None
+    raw, why = read_bounded(path, tol.MAX_SCENE_BYTES, "scene file")
+    if raw is None:
+        raise SceneError(shorten(path), "", f"cannot read scene file: {why}")
     try:
         text = raw.decode("utf-8")
     except UnicodeDecodeError as e:
         raise SceneError(path, "", f"not UTF-8 text (byte {e.start})") from None
     try:
-        data = json.loads(text, parse_constant=_NonFinite)
+        data = decode_json(text)
     except json.JSONDecodeError as e:
         raise SceneError(path, "", f"invalid JSON at line {e.lineno}, column {e.colno}: {e.msg}") from None
     except RecursionError:
         raise SceneError(path, "", "invalid JSON: nested too deeply") from None
     if overrides and isinstance(data, dict):
         apply_overrides(data, overrides, path)
-    return parse_scene_dict(data, file=path, scene_dir=os.path.dirname(os.path.abspath(path)))
+    return parse_scene_dict(data, file=path, scene_dir=os.path.dirname(os.path.abspath(path)),
+                            double=double)
