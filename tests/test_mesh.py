@@ -157,3 +157,48 @@ def test08_dragon_bvh_equals_brute_force():
         ta = closest_hit(s, s.features, O, D, schedule=schedule).t.numpy()
         np.testing.assert_array_equal(np.isfinite(ta), hit)
         np.testing.assert_allclose(ta[hit], tb[hit], rtol=1e-6)
+
+
+# --- regressions found by tests/test_fuzz.py (and the item 6) ---
+
+def _mesh_error(path, **kw):
+    with pytest.raises(tracer.SceneError) as e:
+        mesh_scene(path, **kw)
+    assert e.value.path == "scene.shapes[0].file", str(e.value)
+    assert len(str(e.value)) < 1000
+    return str(e.value)
+
+
+def test20_obj_with_2d_vertices_is_a_scene_error(tmp_path):
+    p = tmp_path / "flat.obj"
+    p.write_text("v 0 0\nv 1 0\nv 0 1\nf 1 2 3\n")
+    assert "shape" in _mesh_error(p) or "cannot read" in _mesh_error(p)
+
+
+def test21_obj_with_a_latin1_comment_loads(tmp_path):
+    p = tmp_path / "latin1.obj"
+    p.write_bytes(b"# caf\xe9 cr\xe8me\nv -1 -1 0\nv 1 -1 0\nv 0 1 0\nf 1 2 3\n")
+    s = mesh_scene(p)
+    assert s.host.tri_v.shape == (1, 3, 3)
+
+
+def test22_mesh_beyond_float32_coordinates_after_transform(tmp_path):
+    p = tmp_path / "tri.obj"
+    p.write_text("v -1 -1 0\nv 1 -1 0\nv 0 1 0\nf 1 2 3\n")
+    msg = _mesh_error(p, transform={"scale": 9e11, "translate": [9e11, 0, 0]})
+    assert "float32" in msg and "double=True" in msg
+    # triangles whose edges are shorter than the float32 length limit are degenerate
+    p.write_text("v 0 0 0\nv 1e-13 0 0\nv 0 1e-13 0\nv 1 1 1\nv 2 0 0\nf 1 2 3\nf 1 5 4\n")
+    with pytest.warns(UserWarning, match="dropped 1 degenerate"):
+        assert mesh_scene(p).host.tri_v.shape == (1, 3, 3)
+
+
+def test23_mtllib_is_not_followed_and_empty_or_special_files_are_errors(tmp_path):
+    os.mkfifo(tmp_path / "m.mtl")          # reading it would block forever
+    p = tmp_path / "m.obj"
+    p.write_text("mtllib m.mtl\nv -1 -1 0\nv 1 -1 0\nv 0 1 0\nusemtl a\nf 1 2 3\n")
+    assert mesh_scene(p).host.tri_v.shape == (1, 3, 3)
+    (tmp_path / "empty.ply").write_bytes(b"")
+    assert "empty" in _mesh_error(tmp_path / "empty.ply")
+    os.mkfifo(tmp_path / "fifo.ply")
+    assert "FIFO" in _mesh_error(tmp_path / "fifo.ply")

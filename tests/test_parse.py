@@ -4,6 +4,7 @@ import copy
 import json
 import os
 
+import numpy as np
 import pytest
 
 import tracer
@@ -169,3 +170,137 @@ def test07_defaults_and_overrides():
     assert s.desc.nbounces == 8 and s.desc.rendermode == "phong"
     assert s.desc.shapes[0].material.ka == 0.1   # SCENE_FORMAT.md default
     assert s.host.cyl_a.shape == (1, 3)
+
+
+# --- regressions found by tests/test_fuzz.py (and the issue's item 6) ---
+
+def _fails(d, path, *words, double=False):
+    with pytest.raises(SceneError) as e:
+        tracer.scene.parse_scene_dict(d, double=double)
+    assert e.value.path == path, str(e.value)
+    for w in words:
+        assert w in str(e.value), str(e.value)
+    assert len(str(e.value)) < 1000
+    str(e.value).encode("utf-8")          # printable: no lone surrogate left in it
+    return e.value
+
+
+F32_CASES = [   # finite in float64, overflowing (or underflowing) in float32's kernel
+    ("ks", setp("scene/shapes/0/material/ks", 1e39), "scene.shapes[0].material.ks", "<= 1e+06"),
+    ("colour", setp("scene/shapes/0/material/diffusecolor", [1, 1e39, 1]),
+     "scene.shapes[0].material.diffusecolor[1]", "<= 1e+06"),
+    ("uv", setp("scene/shapes/2/uv0", [1e39, 0]), "scene.shapes[2].uv0[0]", "|x| <= 1e+12"),
+    ("intensity", setp("scene/lightsources/0/intensity", [1e39, 1, 1]),
+     "scene.lightsources[0].intensity[0]", "<= 1e+06"),
+    ("background", setp("scene/backgroundcolor", [0, 0, 4e38]), "scene.backgroundcolor[2]", "<= 1e+06"),
+    ("light position", setp("scene/lightsources/0/position", [0, 1e13, 0]),
+     "scene.lightsources[0].position[1]", "|x| <= 1e+12"),
+    ("camera position", setp("camera/position", [0, 0, -1e20]), "camera.position[2]", "|x| <= 1e+12"),
+    ("huge sphere", setp("scene/shapes/0/radius", 1e20), "scene.shapes[0].radius", "<= 1e+12"),
+    ("tiny sphere", setp("scene/shapes/0/radius", 1e-20), "scene.shapes[0].radius", ">= 1e-12"),
+    ("tiny cylinder", setp("scene/shapes/1/height", 1e-30), "scene.shapes[1].height", ">= 1e-12"),
+    ("exposure", setp("camera/exposure", 1e30), "camera.exposure", "<= 1e+06"),
+    ("tiny triangle", setp("scene/shapes/2", {"type": "triangle", "v0": [0, 0, 0], "v1": [1e-13, 0, 0],
+                                               "v2": [0, 1e-13, 0], "material": mat()}),
+     "scene.shapes[2]", "degenerate"),
+]
+
+
+@pytest.mark.parametrize("name,fn,path,word", F32_CASES, ids=[c[0] for c in F32_CASES])
+def test08_values_beyond_float32_limits_are_rejected(name, fn, path, word):
+    e = _fails(edit(fn), path, word, "float32")
+    if "<=" in word:
+        assert "double=True" in str(e)
+    # float64 has room for all of them except the degenerate ones
+    if name not in ("tiny triangle", "tiny sphere", "tiny cylinder"):
+        tracer.scene.parse_scene_dict(edit(fn), double=True)
+
+
+def test09_vectors_normalise_without_overflow_or_underflow():
+    d = edit(setp("camera/upVector", [0, 1e300, 0]))
+    d["scene"]["shapes"][1]["axis"] = [0, 1e200, 0]
+    desc = tracer.scene.parse_scene_dict(d)
+    assert desc.camera.up == (0.0, 1.0, 0.0)
+    assert desc.shapes[1].params["axis"] == (0.0, 1.0, 0.0)
+    d["scene"]["shapes"][1]["axis"] = [3e-200, 4e-200, 0]
+    desc = tracer.scene.parse_scene_dict(d)
+    assert desc.shapes[1].params["axis"][0] == pytest.approx(0.6)    # tiny but not zero
+    img1 = tracer.render(tracer.scene_from_dict(edit(setp("camera/upVector", [0, 1e300, 0])))).numpy()
+    img2 = tracer.render(tracer.scene_from_dict(base())).numpy()
+    np.testing.assert_array_equal(img1, img2)
+
+
+def _tex_scene(p):
+    return edit(setp("scene/shapes/0/material/texture", str(p)))
+
+
+def _mesh_scene(p):
+    return edit(setp("scene/shapes/2", {"type": "trianglemesh", "file": str(p), "material": mat()}))
+
+
+def _bad_names(tmp_path):
+    (tmp_path / "dangling").symlink_to(tmp_path / "absent.png")
+    (tmp_path / "loop").symlink_to(tmp_path / "loop")
+    os.mkfifo(tmp_path / "fifo")
+    os.mkdir(tmp_path / "dir")
+    return [(str(tmp_path / "absent.ply"), "no such file"), (str(tmp_path / "dangling"), "no such file"),
+            (str(tmp_path / "loop"), "loop"), (str(tmp_path / "a\0b"), "NUL"),
+            (str(tmp_path) + "/\ud800.png", "surrogate"),
+            (str(tmp_path) + "/\udcff.png", "no such file"), ("/" + "x" * 5000, "too long"),
+            (str(tmp_path / "fifo"), "FIFO"), (str(tmp_path / "dir"), "directory"),
+            ("/dev/zero", "character device")]
+
+
+def test10_unusable_files_are_scene_errors_not_oserrors_or_hangs(tmp_path):
+    for name, word in _bad_names(tmp_path):
+        _fails(_tex_scene(name), "scene.shapes[0].material.texture", word)
+        _fails(_mesh_scene(name), "scene.shapes[2].file", word)
+        with pytest.raises(SceneError, match="cannot read scene file") as e:
+            tracer.load_scene(name)
+        assert len(str(e.value)) < 1000
+    # also relative names, resolved against the scene's folder
+    f = tmp_path / "s.json"
+    f.write_text(json.dumps(_tex_scene("fifo")))
+    with pytest.raises(SceneError, match="FIFO"):
+        tracer.load_scene(f)
+
+
+def test11_reads_are_bounded(tmp_path):
+    from tracer.scene.files import read_bounded
+    p = tmp_path / "big.json"
+    p.write_bytes(b" " * 1000)
+    assert read_bounded(str(p), 999, "scene file")[0] is None
+    assert read_bounded(str(p), 1000, "scene file")[0] == b" " * 1000
+    assert "more than the 10 bytes" in read_bounded("/dev/zero", 10, "x")[1] or \
+        "not a regular file" in read_bounded("/dev/zero", 10, "x")[1]
+
+
+def test12_image_too_large_to_render_is_rejected_up_front():
+    d = edit(setp("camera/width", 16384))
+    d["camera"]["height"] = 16384
+    e = _fails(d, "camera.width", "GiB", "render it smaller")
+    assert "needs about" in str(e)
+    tracer.scene.parse_scene_dict(edit(setp("camera/width", 4096)))     # 4096x31 is fine
+
+
+def test13_json_oddities_name_their_path(tmp_path):
+    f = tmp_path / "s.json"
+    text = json.dumps(base())
+    cases = [
+        (text.replace('"radius": 0.5', '"radius": 1' + "0" * 5000), "scene.shapes[0].radius", "finite"),
+        (text.replace('"kd": 0.9', '"kd": 0.9, "kd": 0.1', 1), "scene.shapes[0].material.kd", "duplicate"),
+        (text.replace('"nbounces": 8', '"nbounces": 8, "nbounces": 2'), "nbounces", "duplicate"),
+        (text.replace('"radius": 0.5', '"radius": ' + "[" * 900 + "]" * 900), "scene.shapes[0].radius",
+         "number"),
+        (text.replace('"kd": 0.9', '"' + "k" * 10**6 + '": 0.9', 1), None, "unknown key"),
+        (text.replace('"kd": 0.9', '"kd": "' + "k" * 10**6 + '"', 1), "scene.shapes[0].material.kd",
+         "number"),
+    ]
+    for t, path, word in cases:
+        f.write_text(t)
+        with pytest.raises(SceneError) as e:
+            tracer.load_scene(f)
+        assert len(str(e.value)) < 1000, len(str(e.value))
+        assert word in str(e.value)
+        if path:
+            assert e.value.path == path

@@ -110,3 +110,70 @@ def test06_corrupt_texture_names_the_field(tmp_path):
     with pytest.raises(tracer.SceneError) as e:
         tracer.scene_from_dict(d)
     assert e.value.path == "scene.shapes[0].material.texture" and "bad.png" in str(e.value)
+
+
+# --- regressions found by tests/test_fuzz.py (and the item 6) ---
+
+def _sphere(tex):
+    return scene_dict([{"type": "sphere", "center": [0, 0, 0], "radius": 1, "material": flat(tex)}])
+
+
+def _texture_error(tex):
+    with pytest.raises(tracer.SceneError) as e:
+        tracer.scene_from_dict(_sphere(tex))
+    assert e.value.path == "scene.shapes[0].material.texture", str(e.value)
+    assert len(str(e.value)) < 1000
+    return str(e.value)
+
+
+def _table(tex):
+    return np.asarray(tracer.scene_from_dict(_sphere(tex)).host.texture_images[0][0])
+
+
+def test07_integer_modes_are_scaled_by_their_own_range(tmp_path):
+    p16, p32 = tmp_path / "a16.tif", tmp_path / "a32.tif"
+    PILImage.fromarray(np.array([[0, 65535], [32768, 1]], np.uint16)).save(p16)
+    PILImage.fromarray(np.array([[0, 2**31 - 1], [2**30, 9600 * 65535]], np.int32)).save(p32)
+    png16 = tmp_path / "a16.png"
+    PILImage.fromarray(np.array([[0, 65535]], np.uint16)).save(png16)
+    np.testing.assert_allclose(_table(p16)[..., 0], [[0, 1], [32768 / 65535, 1 / 65535]], rtol=1e-6)
+    np.testing.assert_allclose(_table(p32)[..., 0], [[0, 1], [0.5, 9600 * 65535 / (2**31 - 1)]], rtol=1e-6)
+    np.testing.assert_allclose(_table(png16)[..., 0], [[0, 1]], rtol=1e-6)
+
+
+def test08_negative_and_non_finite_float_texels_are_rejected(tmp_path):
+    for name, a, word in (("neg.tif", [[0.5, -1.0]], "negative"), ("nan.tif", [[0.5, np.nan]], "non-finite"),
+                          ("big.tif", [[0.5, 1e30]], "float32")):
+        p = tmp_path / name
+        PILImage.fromarray(np.array(a, np.float32)).save(p)
+        assert word in _texture_error(p)
+
+
+def test09_exr_textures_are_read_as_linear_values(tmp_path):
+    import OpenEXR
+    rgb = np.array([[[0.25, 0.5, 2.0], [0.0, 1.0, 0.125]]], np.float32)
+    p = tmp_path / "t.exr"
+    hdr = {"compression": OpenEXR.ZIP_COMPRESSION, "type": OpenEXR.scanlineimage}
+    with OpenEXR.File(hdr, {"RGB": rgb}) as f:
+        f.write(str(p))
+    np.testing.assert_array_equal(_table(p), rgb)
+    d = _sphere(p)
+    d["rendermode"] = "physical"
+    s = tracer.scene_from_dict(d)                       # no sRGB decode of linear EXR values
+    np.testing.assert_array_equal(np.asarray(s.textures[0].tensor().numpy()), rgb)
+    (tmp_path / "bad.exr").write_bytes(b"\x76\x2f\x31\x01garbage")
+    assert "cannot read texture" in _texture_error(tmp_path / "bad.exr")
+
+
+def test10_decompression_bomb_header_is_rejected_before_decoding(tmp_path):
+    import struct
+    import zlib
+    p = tmp_path / "bomb.png"
+    PILImage.fromarray(np.zeros((1, 1, 3), np.uint8)).save(p)
+    b = bytearray(p.read_bytes())
+    ihdr = b[12:29]                                     # type + 13 data bytes
+    ihdr[4:12] = struct.pack(">II", 13400, 13400)       # claims 178M pixels
+    b[12:29] = ihdr
+    b[29:33] = struct.pack(">I", zlib.crc32(bytes(ihdr)))
+    p.write_bytes(bytes(b))
+    assert "13400x13400" in _texture_error(p)

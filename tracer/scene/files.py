@@ -19,7 +19,8 @@ def shorten(text, limit=QUOTE_CHARS):
 
     Every message that quotes user input (a value, a key, a file name) goes
     through this, so that a 1e6-character key gives a short message."""
-    text = str(text)
+    # lone surrogates (from file names) would make the message unprintable
+    text = str(text).encode("utf-8", "backslashreplace").decode("utf-8")
     if len(text) <= limit:
         return text
     return f"{text[:limit]}... ({len(text)} characters)"

@@ -199,7 +199,7 @@ class _Reader:
         is inf; |1e-200| squared is 0)."""
         d = self.vec(v, path)
         u = unit(d)
-        if u is None or norm(d) < tol.MIN_DIRECTION_NORM:
+        if u is None:          # any other length has a direction
             self.fail(path, f"expected a non-zero vector, got {_show(v)}")
         return u
 
@@ -382,7 +382,8 @@ def _transform(r, t, path):
             v = r.number(s, f"{path}.scale", kind="coord")
             out["scale"] = (v, v, v)
         if any(abs(x) < tol.MIN_DIRECTION_NORM for x in out["scale"]):
-            r.fail(f"{path}.scale", f"scale must be non-zero, got {_show(t['scale'])}")
+            r.fail(f"{path}.scale", f"scale must be non-zero (|s| >= {tol.MIN_DIRECTION_NORM:g}), "
+                                   f"got {_show(t['scale'])}")
     if "rotate" in t:
         out["rotate"] = r.vec(t["rotate"], f"{path}.rotate", kind="coord")
     if "translate" in t:
@@ -410,9 +411,6 @@ def _camera(r, c):
     fwd = _sub(look, pos)
     if _norm(fwd) < tol.MIN_DIRECTION_NORM * max(1.0, _norm(pos)):
         r.fail("camera.lookAt", "lookAt is a point to look at and must differ from camera.position")
-    if _norm(fwd) < r.lim.min_length:
-        r.fail("camera.lookAt", f"|lookAt - position| must be >= {r.lim.min_length:g} "
-                                f"({r.lim.name} lengths), got {_norm(fwd):.3g}")
     up = r.direction(c["upVector"], "camera.upVector")      # unit
     sine = _norm(_cross(unit(fwd), up))
     if sine < tol.MIN_PARALLEL_SINE:
