@@ -161,3 +161,18 @@ def test09_peak_memory_does_not_grow_with_spp(tmp_path, spp_lo, spp_hi):
         rss[spp] = int(r.stdout.split()[-1])
     print(f"\npeak RSS: {spp_lo} spp {rss[spp_lo] / 1024:.0f} MiB, {spp_hi} spp {rss[spp_hi] / 1024:.0f} MiB")
     assert rss[spp_hi] < 1.5 * rss[spp_lo]
+
+
+def test09_pass_layout_changes_the_image_only_through_the_grouping_of_sums(edges):
+    """sampling.py's claim: bit for bit with the same samples per pass; within an
+    ULP or so (float32) otherwise."""
+    a = tracer.render(edges, spp=16, seed=4, pass_lanes=1000)          # chunks of 1000 pixels
+    b = tracer.render(edges, spp=16, seed=4, pass_lanes=512)           # chunks of 512 pixels
+    assert a.stats["samples_per_pass"] == b.stats["samples_per_pass"] == 1
+    assert a.stats["passes"] != b.stats["passes"]
+    np.testing.assert_array_equal(a.numpy(), b.numpy())
+    one = tracer.render(edges, spp=16, seed=4)                         # 1 pass of 16 samples
+    again = tracer.render(edges, spp=16, seed=4, pass_lanes=1 << 30)
+    assert one.stats["samples_per_pass"] == 16
+    np.testing.assert_array_equal(one.numpy(), again.numpy())
+    np.testing.assert_allclose(a.numpy(), one.numpy(), rtol=4e-7 * 16, atol=1e-7)

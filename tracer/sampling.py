@@ -11,8 +11,17 @@ Patterns (SCENE_FORMAT.md "sampling"):
   resolve both the pixel and the lens instead of pairing them up.
 
 Random numbers come from a PCG32 per lane seeded by (pixel, seed) with the
-sample index as its stream: the same seed gives the same image on any thread
-count and pass layout, and the seed is an opaque value (no recompilation).
+sample index as its stream, so the same seed gives the same *samples* on any
+thread count and pass layout, and the seed is an opaque value (no
+recompilation). The same seed gives the same *image*, bit for bit, on any
+thread count, and on any pass layout with the same number of samples per
+pass (render's stats["samples_per_pass"]). A layout with another number of
+samples per pass (a smaller `pass_lanes`) groups a pixel's float sum
+differently, ((a + b) + c vs a + (b + c)), which can change a pixel by an
+ULP or so. That is left as it is, and said here, rather than fixed: a sum
+that is the same for every grouping would need a fixed summation tree over
+all spp samples (or exact accumulation), costing a pass per sample or extra
+precision on every pass for a difference far below what an 8-bit image shows.
 """
 import math
 
