@@ -29,13 +29,15 @@ from contextlib import contextmanager
 import drjit as dr
 import numpy as np
 import pytest
-from hypothesis import HealthCheck, event, given, settings
+from hypothesis import HealthCheck, given, settings
+from hypothesis import event as _event
 from hypothesis import strategies as st
 from PIL import Image as PILImage
 
 import tracer
 from tracer import SceneError
 from tracer.scene import parse_scene_dict
+from tracer.scene.files import shorten
 
 from conftest import mat, scene_dict
 
@@ -47,6 +49,14 @@ HANG_SECONDS = 120            # one load + render of an 8x6 image takes < 1 s on
 MAX_MESSAGE = 1000            # characters: messages quote at most a few hundred
 RENDER_W, RENDER_H = 8, 6
 FILE_LEVEL = ("invalid JSON", "cannot read scene file", "not UTF-8")
+
+
+def event(name):
+    """hypothesis.event, also usable from the plain regression tests below."""
+    try:
+        _event(name)
+    except Exception:      # hypothesis.errors.InvalidArgument outside @given
+        pass
 
 
 @contextmanager
@@ -221,7 +231,7 @@ def mutated(draw):
             elif op == "add_key" and isinstance(parent, dict):
                 k = draw(st.sampled_from(["typo", "Radius", "k" * 10**5]))
                 parent[k] = 1
-                done[-1] = json_path(p[:-1] + (k,))
+                done[-1] = json_path(p[:-1] + (shorten(k, 100),))   # as messages quote it
             elif op == "scale" and isinstance(parent[p[-1]], (int, float)) and \
                     not isinstance(parent[p[-1]], bool):
                 parent[p[-1]] = parent[p[-1]] * draw(st.sampled_from([1e-30, 1e-13, 1e13, 1e30, 1e200]))
@@ -494,4 +504,96 @@ test04_images_are_identical_on_1_2_4_threads = _threads_test(12)
 test04_images_are_identical_on_1_2_4_threads_slow = pytest.mark.slow(_threads_test(150))
 
 
+# --- values at the limits ------------------------------------------------------
+
+def scaled(d, s, shift, gain):
+    """Scene `d` with every position and length times `s`, translated by
+    `shift`, and every radiometric value times `gain`."""
+    d = copy.deepcopy(d)
+    c = d["camera"]
+    c["position"] = [x * s + shift for x in c["position"]]
+    c["lookAt"] = [x * s + shift for x in c["lookAt"]]
+    if "focusdistance" in c:
+        c["focusdistance"] *= s
+        c["aperture"] *= s
+    for l in d["scene"]["lightsources"]:
+        l["position"] = [x * s + shift for x in l["position"]]
+        l["intensity"] = [x * gain for x in l["intensity"]]
+    d["scene"]["backgroundcolor"] = [x * gain for x in d["scene"]["backgroundcolor"]]
+    for sh in d["scene"]["shapes"]:
+        for k in ("center", "v0", "v1", "v2", "v3"):
+            if k in sh:
+                sh[k] = [x * s + shift for x in sh[k]]
+        for k in ("radius", "height"):
+            if k in sh:
+                sh[k] *= s
+        m = sh["material"]
+        for k in ("ka", "kd", "ks"):
+            m[k] *= gain
+        m["diffusecolor"] = [x * gain for x in m["diffusecolor"]]
+        m["specularcolor"] = [x * gain for x in m["specularcolor"]]
+    return d
+
+
+def _limits_test(n):
+    @settings(PROFILE, max_examples=n)
+    @given(scenes(), st.sampled_from([1e-8, 1e-6, 1e-3, 1.0, 1e3, 1e6, 1e9, 1e11]),
+           st.sampled_from([0.0, 1.0, 1e5]), st.sampled_from([1.0, 100.0, 9999.0]))
+    def run(d, s, shift, gain):
+        d = scaled(d, s, shift * s, gain)
+        try:
+            with warnings.catch_warnings():
+                warnings.simplefilter("ignore")
+                tracer.scene_from_dict(d)
+        except SceneError as e:
+            expect_scene_error(e, file_level_ok=False)
+            event("SceneError")
+            return
+        with watchdog():
+            render_small(d)                 # finite and >= 0 at any accepted scale and gain
+    return run
+
+
+test05_values_at_the_limits_render_finite = _limits_test(60)
+test05_values_at_the_limits_render_finite_slow = pytest.mark.slow(_limits_test(600))
+
+
 # --- regressions the fuzzer found (kept as plain tests) -------------------------
+
+def test10_pass_size_of_the_memory_estimate_is_renders():
+    from tracer import tolerances as tol
+    from tracer.render import PASS_LANES
+    assert tol.RENDER_PASS_LANES == PASS_LANES
+
+
+def test11_tiny_bright_physical_scene_at_the_limits_is_finite():
+    # Found at the limits: with float32 lengths down to 1e-12 and radiometric
+    # values up to 1e6, I kd cd / (pi d^2) = 1e18 / 3e-23 overflowed to inf.
+    # The limits are now 1e-9 and 1e4 (tolerances.validation_limits).
+    big = mat((1e4, 1e4, 1e4), ka=1e4, kd=1e4, ks=1e4)
+    r = 1.01e-9
+    d = scene_dict([{"type": "sphere", "center": [0, 0, 0], "radius": r, "material": big}],
+                   lights=[{"position": [0, r, -3 * r], "intensity": [1e4] * 3}], mode="physical",
+                   width=RENDER_W, height=RENDER_H, position=(0, 0, -3 * r), background=(1e4,) * 3)
+    img = render_small(d)
+    assert img.max() > 1e20                 # lit, bright, and finite
+
+
+def test12_generated_text_mutations_cover_the_parser_paths(tmp_path):
+    # One of each text mutation the fuzzer applies, named, so that a failure
+    # reads as a test name rather than a hypothesis blob.
+    text = json.dumps(scene_dict([{"type": "sphere", "center": [0, 0, 0], "radius": 1, "material": mat()}]))
+    for name, t, path in [
+            ("duplicate key", text.replace('"fov": ', '"fov": 0, "fov": ', 1), "camera.fov"),
+            ("4301-digit integer", text.replace('"fov": 40.0', '"fov": 1' + "0" * 4301, 1), "camera.fov"),
+            ("nested 900 deep", text.replace('"fov": 40.0', '"fov": ' + "[" * 900 + "]" * 900, 1),
+             "camera.fov"),
+            ("nested 100000 deep", text.replace('"fov": 40.0', '"fov": ' + "[" * 10**5 + "]" * 10**5, 1), ""),
+            ("float32 overflow", text.replace('"fov": 40.0', '"fov": 40.0, "exposure": 1e39', 1), None)]:
+        f = tmp_path / "s.json"
+        f.write_text(t)
+        with pytest.raises(SceneError) as e:
+            tracer.load_scene(f)
+        expect_scene_error(e.value)
+        if path is not None:
+            assert e.value.path == path, (name, str(e.value))

@@ -85,28 +85,30 @@ def validation_limits(double):
     """Per-precision bounds that keep the kernel's own arithmetic finite.
 
     Coordinates: the triangle test (watertight, translate-permute-shear) forms
-    edge functions as differences of products of coordinate differences, and
-    the determinant of three of them, i.e. sums of products of three
-    differences: |d| <= 2 max|x| and 24 (2 max|x|)^3... must stay below the
-    float max, giving max|x| < (float_max / 24)^(1/3) / 2 = 1.2e12 in float32
-    (float_max 3.4e38) and 9e101 in float64 (1.8e308): round limits 1e12 and
-    1e100. Past them coordinates overflow to inf, and inf * 0 = NaN.
-    Lengths: their cubes (and the squared distances the sphere and cylinder
-    tests and 1/dist^2 form) must not underflow to 0 (float32's smallest
-    normal is 1.2e-38, float64's 2.2e-308): (1e-12)^3 = 1e-36 and
-    (1e-100)^3 = 1e-300 stay normal. A shorter length reads as 0: the
-    sphere is invisible or the direction NaN.
-    Radiometric values: a pixel sums over at most MAX_NBOUNCES + 1 hits
-    (ray weights <= 1 outside refraction), each ambient + sum over lights of
-    I * k * colour (ks * specular alike), times exposure: a product of four
-    bounded factors, R^4 * 65 hits * 2 terms * n_lights. R = 1e6 gives 1e24 *
-    130 * n_lights < 3.4e38 for up to 1e12 lights in float32; R = 1e60 gives
-    1e240 * 130 * n_lights < 1.8e308 in float64. (Physical mode's 1/dist^2
-    for a light on a surface is not bounded by these.)
+    edge functions and a determinant that are sums of products of three
+    coordinate differences, |difference| <= 2 max|x|, up to 24 such terms:
+    24 (2 max|x|)^3 must stay below the float max, so max|x| < (float_max /
+    24)^(1/3) / 2 = 1.2e12 in float32 (float_max 3.4e38) and 9e101 in float64
+    (1.8e308): round limits 1e12 and 1e100. Past them a coordinate product
+    overflows to inf and inf * 0 = NaN, and a 1e20 sphere is invisible.
+    Lengths (radius, height, triangle edges, mesh extents): their cubes must
+    not underflow (float32's smallest normal is 1.2e-38, float64's 2.2e-308)
+    and, for physical mode's 1/dist^2 below, their squares must stay large:
+    float32 1e-9 (cube 1e-27, square 1e-18), float64 1e-100 (cube 1e-300).
+    Radiometric values (intensities, colours, ka/kd/ks, background, float
+    texels, exposure) R: one light at one hit adds I * k * colour = R^3
+    (phong) or R^3 / (pi dist^2) (physical), a pixel sums at most
+    MAX_NBOUNCES + 1 = 65 hits (ray weights <= 1 outside refraction) over
+    n lights. With dist >= min_length: float32 R = 1e4 gives 1e12 / 1e-18 =
+    1e30 per light and hit, finite for n < 3.4e38 / (65e30) = 5e6 lights;
+    float64 R = 1e30 gives 1e90 / 1e-200 = 1e290, finite for n < 2e16.
+    Not covered: a light closer to a surface than min_length (a light on a
+    surface), and physical-mode refraction into a medium of lower index,
+    whose weight grows by 1/eta^2 per entry.
     """
     if double:
-        return ValidationLimits("float64", 1e100, 1e-100, 1e60)
-    return ValidationLimits("float32", 1e12, 1e-12, 1e6)
+        return ValidationLimits("float64", 1e100, 1e-100, 1e30)
+    return ValidationLimits("float32", 1e12, 1e-9, 1e4)
 
 
 def precision_name(double):

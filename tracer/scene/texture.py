@@ -36,7 +36,8 @@ def _int_scale(im):
 
 def _pillow(data, fail):
     from PIL import Image, UnidentifiedImageError
-    Image.MAX_IMAGE_PIXELS = None          # the size is checked below, before decoding
+    bomb_limit = Image.MAX_IMAGE_PIXELS
+    Image.MAX_IMAGE_PIXELS = None      # the size is checked below, with the reason, before decoding
     try:
         with Image.open(io.BytesIO(data)) as im:
             w, h = im.size
@@ -59,6 +60,8 @@ def _pillow(data, fail):
             Image.DecompressionBombError, MemoryError, IndexError, TypeError, KeyError,
             struct.error) as e:     # Pillow raises all of these on corrupt files
         fail(f"{type(e).__name__}: {shorten(e)}")
+    finally:
+        Image.MAX_IMAGE_PIXELS = bomb_limit
     return a, eight
 
 
