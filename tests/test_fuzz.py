@@ -20,7 +20,6 @@ import faulthandler
 import io
 import json
 import math
-import os
 import struct
 import warnings
 import zlib
@@ -182,6 +181,9 @@ nasty_scalar = st.one_of(
     st.sampled_from(["", "k" * 5000, "\ud800", "a\0b", "/dev/zero", "/nonexistent/x.ply", "../" * 40]),
 )
 nasty_value = st.one_of(
+    st.sampled_from(NASTY_FLOATS),           # (listed thrice: drawn most often)
+    st.sampled_from(NASTY_FLOATS),
+    st.lists(st.sampled_from(NASTY_FLOATS), min_size=3, max_size=3),
     nasty_scalar,
     st.lists(nasty_scalar, max_size=5),
     st.lists(st.sampled_from(NASTY_FLOATS), min_size=2, max_size=3),
@@ -222,7 +224,8 @@ def mutated(draw):
         try:
             for k in p[:-1]:
                 parent = parent[k]
-            op = draw(st.sampled_from(("replace", "replace", "replace", "delete", "add_key", "scale")))
+            op = draw(st.sampled_from(("replace", "replace", "replace", "delete", "add_key", "scale",
+                                       "scale")))
             done.append(json_path(p))
             if op == "replace":
                 parent[p[-1]] = draw(nasty_value)

@@ -235,7 +235,6 @@ def norm(a):
     return math.hypot(*a)
 
 
-_norm = norm
 
 
 def unit(a):
@@ -254,10 +253,10 @@ def triangle_is_degenerate(v0, v1, v2, min_length=0.0):
     vertices, or an edge shorter than `min_length` (the precision's shortest
     length, whose cube still does not underflow)."""
     e1, e2 = _sub(v1, v0), _sub(v2, v0)
-    l1, l2 = _norm(e1), _norm(e2)
-    if min(l1, l2, _norm(_sub(v2, v1))) <= min_length or l1 == 0 or l2 == 0:
+    l1, l2 = norm(e1), norm(e2)
+    if min(l1, l2, norm(_sub(v2, v1))) <= min_length or l1 == 0 or l2 == 0:
         return True
-    return _norm(_cross(e1, e2)) / (l1 * l2) < tol.MIN_TRIANGLE_AREA_REL
+    return norm(_cross(e1, e2)) / (l1 * l2) < tol.MIN_TRIANGLE_AREA_REL
 
 
 def resolve_path(rel, scene_dir, root=PROJECT_ROOT):
@@ -347,8 +346,8 @@ def _shape(r, s, path, scene_dir):
                              f"(or an edge is shorter than {r.lim.min_length:g}, the {r.lim.name} limit)")
         if typ == "plane":
             nrm = _cross(_sub(p["v1"], p["v0"]), _sub(p["v2"], p["v0"]))
-            size = max(_norm(_sub(p[k], p["v0"])) for k in ("v1", "v2", "v3"))
-            dist = abs(sum(a * b for a, b in zip(nrm, _sub(p["v3"], p["v0"])))) / _norm(nrm)
+            size = max(norm(_sub(p[k], p["v0"])) for k in ("v1", "v2", "v3"))
+            dist = abs(sum(a * b for a, b in zip(nrm, _sub(p["v3"], p["v0"])))) / norm(nrm)
             if dist > 1e-6 * size:
                 r.fail(f"{path}.v3", f"plane vertices are not coplanar (v3 is {dist:.3g} off "
                                      f"the plane of v0, v1, v2)")
@@ -409,10 +408,10 @@ def _camera(r, c):
     pos = r.vec(c["position"], "camera.position", kind="coord")
     look = r.vec(c["lookAt"], "camera.lookAt", kind="coord")
     fwd = _sub(look, pos)
-    if _norm(fwd) < tol.MIN_DIRECTION_NORM * max(1.0, _norm(pos)):
+    if norm(fwd) < tol.MIN_DIRECTION_NORM * max(1.0, norm(pos)):
         r.fail("camera.lookAt", "lookAt is a point to look at and must differ from camera.position")
     up = r.direction(c["upVector"], "camera.upVector")      # unit
-    sine = _norm(_cross(unit(fwd), up))
+    sine = norm(_cross(unit(fwd), up))
     if sine < tol.MIN_PARALLEL_SINE:
         r.fail("camera.upVector", "upVector is parallel to the view direction (lookAt - position)")
     fov = r.number(c["fov"], "camera.fov", lo=0, hi=180, lo_open=True, hi_open=True)
@@ -422,7 +421,7 @@ def _camera(r, c):
                                   kind="radiometric")
     if typ == "thinlens":
         kw["aperture"] = r.number(c.get("aperture", 0.0), "camera.aperture", lo=0, kind="coord")
-        kw["focus_distance"] = r.number(c.get("focusdistance", _norm(fwd)), "camera.focusdistance",
+        kw["focus_distance"] = r.number(c.get("focusdistance", norm(fwd)), "camera.focusdistance",
                                         lo=0, lo_open=True, kind="length")
     else:
         for k in ("aperture", "focusdistance"):
