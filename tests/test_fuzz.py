@@ -20,7 +20,9 @@ import faulthandler
 import io
 import json
 import math
+import os
 import struct
+import sys
 import warnings
 import zlib
 from contextlib import contextmanager
@@ -61,7 +63,7 @@ def event(name):
 @contextmanager
 def watchdog(seconds=HANG_SECONDS):
     """Kill the process with a stack dump if the block takes longer (a hang)."""
-    faulthandler.dump_traceback_later(seconds, exit=True)
+    faulthandler.dump_traceback_later(seconds, exit=True, file=sys.__stderr__)
     try:
         yield
     finally:
@@ -600,3 +602,13 @@ def test12_generated_text_mutations_cover_the_parser_paths(tmp_path):
         expect_scene_error(e.value)
         if path is not None:
             assert e.value.path == path, (name, str(e.value))
+
+
+def test13_cli_reports_special_files_and_bad_names_with_status_2(tmp_path, capsys):
+    from tracer.cli import main
+    os.mkfifo(tmp_path / "fifo.json")
+    for name in ("/dev/zero", str(tmp_path / "fifo.json"), str(tmp_path / "\udcff.json")):
+        with watchdog(60):
+            assert main(["render", name, "-o", str(tmp_path / "out.png"), "-q"]) == 2
+        err = capsys.readouterr().err
+        assert "cannot read scene file" in err and len(err) < MAX_MESSAGE
