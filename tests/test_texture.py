@@ -177,3 +177,15 @@ def test10_decompression_bomb_header_is_rejected_before_decoding(tmp_path):
     b[29:33] = struct.pack(">I", zlib.crc32(bytes(ihdr)))
     p.write_bytes(bytes(b))
     assert "13400x13400" in _texture_error(p)
+
+
+def test11_png_with_a_garbage_chunk_header_is_a_scene_error(tmp_path):
+    # Pillow raises SyntaxError ("broken PNG file") on some garbage chunks (the
+    # fuzzer found one), which the old loader did not catch; this one must be
+    # a SceneError whichever error Pillow raises.
+    p = tmp_path / "broken.png"
+    PILImage.fromarray(TEX).save(p)
+    b = bytearray(p.read_bytes())
+    b[33:41] = b"\x00\x00\x00\x04U\xb8\xa0\x01"       # the chunk after IHDR: length 4, type garbage
+    p.write_bytes(bytes(b))
+    assert "cannot read texture" in _texture_error(p)
