@@ -189,3 +189,17 @@ def test11_png_with_a_garbage_chunk_header_is_a_scene_error(tmp_path):
     b[33:41] = b"\x00\x00\x00\x04U\xb8\xa0\x01"       # the chunk after IHDR: length 4, type garbage
     p.write_bytes(bytes(b))
     assert "cannot read texture" in _texture_error(p)
+
+
+def test12_exr_header_claiming_a_huge_image_is_rejected_before_decoding(tmp_path):
+    import OpenEXR
+    import struct
+    p = tmp_path / "t.exr"
+    hdr = {"compression": OpenEXR.ZIP_COMPRESSION, "type": OpenEXR.scanlineimage}
+    with OpenEXR.File(hdr, {"RGB": np.ones((2, 2, 3), np.float32)}) as f:
+        f.write(str(p))
+    b = bytearray(p.read_bytes())
+    i = b.index(b"dataWindow\0box2i\0") + len(b"dataWindow\0box2i\0") + 4
+    b[i:i + 16] = struct.pack("<4i", 0, 0, 2**30, 2**30)
+    p.write_bytes(bytes(b))
+    assert "1073741825x1073741825 texels" in _texture_error(p)

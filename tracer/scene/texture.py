@@ -65,17 +65,39 @@ def _pillow(data, fail):
     return a, eight
 
 
+def _exr_size(data):
+    """(width, height) from the dataWindow attribute of an EXR header, or None.
+
+    Read here because OpenEXR.File decodes every pixel as it opens the file:
+    a corrupt header claiming 2^31 x 2^31 pixels must be refused before."""
+    i = 8                                    # magic, version
+    while i < len(data) and data[i] != 0:   # attributes: name\0 type\0 size value
+        j = data.find(b"\0", i)
+        k = data.find(b"\0", j + 1)
+        if j < 0 or k < 0 or k + 5 > len(data):
+            return None
+        name, size = data[i:j], struct.unpack("<i", data[k + 1:k + 5])[0]
+        if size < 0:
+            return None
+        if name == b"dataWindow" and size == 16 and k + 21 <= len(data):
+            x0, y0, x1, y1 = struct.unpack("<4i", data[k + 5:k + 21])
+            return x1 - x0 + 1, y1 - y0 + 1
+        i = k + 5 + size
+    return None
+
+
 def _exr(data, fail):
     import OpenEXR
+    size = _exr_size(data)
+    if size is None:
+        fail("not a valid EXR header (no dataWindow)")
+    w, h = size
+    if w <= 0 or h <= 0:
+        fail(f"EXR data window of {w}x{h} texels is empty")
+    if w * h > tol.MAX_TEXTURE_PIXELS:
+        fail(f"{w}x{h} texels is more than the {tol.MAX_TEXTURE_PIXELS} tracer loads")
     try:
         with OpenEXR.File(io.BytesIO(data), separate_channels=True) as f:
-            hdr = f.header()
-            dw = hdr.get("dataWindow")
-            if dw is not None:
-                (x0, y0), (x1, y1) = np.asarray(dw[0]).tolist(), np.asarray(dw[1]).tolist()
-                if (x1 - x0 + 1) * (y1 - y0 + 1) > tol.MAX_TEXTURE_PIXELS:
-                    fail(f"{x1 - x0 + 1}x{y1 - y0 + 1} texels is more than the "
-                         f"{tol.MAX_TEXTURE_PIXELS} tracer loads")
             ch = {k: np.asarray(v.pixels) for k, v in f.channels().items()}
     except SceneError:
         raise
