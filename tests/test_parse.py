@@ -199,7 +199,7 @@ F32_CASES = [   # finite in float64, overflowing (or underflowing) in float32's 
     ("huge sphere", setp("scene/shapes/0/radius", 1e20), "scene.shapes[0].radius", "<= 1e+12"),
     ("tiny sphere", setp("scene/shapes/0/radius", 1e-20), "scene.shapes[0].radius", ">= 1e-09"),
     ("tiny cylinder", setp("scene/shapes/1/height", 1e-30), "scene.shapes[1].height", ">= 1e-09"),
-    ("exposure", setp("camera/exposure", 1e30), "camera.exposure", "<= 10000"),
+    ("exposure", setp("camera/exposure", 1e35), "camera.exposure", "<= 10000"),
     ("tiny triangle", setp("scene/shapes/2", {"type": "triangle", "v0": [0, 0, 0], "v1": [1e-13, 0, 0],
                                                "v2": [0, 1e-13, 0], "material": mat()}),
      "scene.shapes[2]", "degenerate"),
@@ -211,8 +211,11 @@ def test08_values_beyond_float32_limits_are_rejected(name, fn, path, word):
     e = _fails(edit(fn), path, word, "float32")
     if "<=" in word:
         assert "double=True" in str(e)
-    # float64 has room for all of them except the degenerate ones
-    if name not in ("tiny triangle", "tiny sphere", "tiny cylinder"):
+    # float64 has room for the coordinates and lengths; radiometric values of
+    # 1e39 exceed its limit (1e30) too
+    if "10000" in word:
+        _fails(edit(fn), path, "<= 1e+30", "float64", double=True)
+    elif name not in ("tiny triangle", "tiny sphere", "tiny cylinder"):
         tracer.scene.parse_scene_dict(edit(fn), double=True)
 
 
