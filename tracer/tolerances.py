@@ -40,8 +40,8 @@ MIN_TRIANGLE_AREA_REL = 1e-12 # |e1 x e2| / (|e1||e2|) below this: degenerate tr
 
 # Files a scene names are regular files read with a size limit: a FIFO would
 # block forever and /dev/zero would be read without end (tracer.scene.files).
-MAX_SCENE_BYTES = 64 << 20      # a scene JSON: 64 MiB is ~100x the largest hand-written scene
-MAX_MESH_BYTES = 2 << 30        # a PLY/OBJ: 2 GiB holds ~50M binary triangles
+MAX_SCENE_BYTES = 64 << 20      # a scene JSON: far above any hand-written scene
+MAX_MESH_BYTES = 2 << 30        # a PLY/OBJ: ~100M triangles in binary PLY (~19 bytes a face)
 MAX_TEXTURE_BYTES = 512 << 20   # an image file (compressed)
 MAX_TEXTURE_PIXELS = 1 << 26    # 8192x8192 texels: 768 MiB as float32 RGB on the host,
                                 # checked from the header before decoding (a 178M-pixel
