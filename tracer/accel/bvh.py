@@ -158,6 +158,9 @@ def build_bvh(lo, hi, max_leaf=MAX_LEAF, n_bins=N_BINS, sah_min=SAH_MIN, threads
     left = np.full(cap, -1, dtype=np.int64)    # interior node -> first child id (second = +1)
     leaf_start = np.full(cap, -1, dtype=np.int64)
     leaf_count = np.zeros(cap, dtype=np.int64)
+    # float64 scenes may exceed float32's range (|x| <= 1e100): such boxes
+    # become infinite, which is conservative (they contain everything)
+    np_err = np.seterr(over="ignore")
     box_lo[0], box_hi[0] = lo.min(0), hi.max(0)
     out_order = np.empty(n, dtype=np.int64)
     out_len = 0
@@ -169,6 +172,7 @@ def build_bvh(lo, hi, max_leaf=MAX_LEAF, n_bins=N_BINS, sah_min=SAH_MIN, threads
     w_c = cen[prims].astype(np.float32)
     w_lo = lo[prims].astype(np.float32)
     w_hi = hi[prims].astype(np.float32)
+    np.seterr(**np_err)
     seg_node = np.array([0])
     seg_count = np.array([n])
     if n == 1:

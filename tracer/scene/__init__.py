@@ -16,18 +16,17 @@ def load_scene(path, camera_relative=True, **overrides):
     "Numerical robustness").
     """
     from ..llvm import check_llvm
+    from ..types import T
     check_llvm()
-    return Scene(build_host_scene(parse_scene_file(path, overrides), _double(), camera_relative))
+    d = T().double
+    return Scene(build_host_scene(parse_scene_file(path, overrides, double=d), d, camera_relative))
 
 
 def scene_from_dict(data, file="<dict>", scene_dir=None, camera_relative=True):
     """Like load_scene, from an already-decoded JSON dict."""
     from ..llvm import check_llvm
-    check_llvm()
-    return Scene(build_host_scene(parse_scene_dict(data, file=file, scene_dir=scene_dir),
-                                 _double(), camera_relative))
-
-
-def _double():
     from ..types import T
-    return T().double
+    check_llvm()
+    d = T().double
+    return Scene(build_host_scene(parse_scene_dict(data, file=file, scene_dir=scene_dir, double=d),
+                                  d, camera_relative))
