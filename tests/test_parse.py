@@ -307,3 +307,20 @@ def test13_json_oddities_name_their_path(tmp_path):
         assert word in str(e.value)
         if path:
             assert e.value.path == path
+
+
+def test14_parameters_are_checked_against_the_loaders_limits():
+    """tracer.traverse values reach the kernel too: the same precision-aware
+    limits as the scene file apply (a float32 intensity of 1e30 overflowed to
+    inf in the image; a light at 1e13 overflows the triangle test)."""
+    import tracer
+    from conftest import mat, scene_dict
+    s = tracer.scene_from_dict(scene_dict([{"type": "sphere", "center": [0, 0, 0], "radius": 1,
+                                            "material": mat()}]))
+    for key, value, what in (("scene.lightsources[0].intensity", [1e30, 1, 1], "radiometric"),
+                             ("scene.lightsources[0].position", [1e13, 0, 0], "coordinates"),
+                             ("scene.shapes[0].material.ks", 1e6, "radiometric")):
+        p = tracer.traverse(s)
+        p[key] = value
+        with pytest.raises(tracer.SceneError, match=f"float32 {what}"):
+            p.update()

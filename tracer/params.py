@@ -93,22 +93,23 @@ class SceneParameters:
             if "camera." in key:
                 raise TypeError(f"{key}: camera parameters take plain numbers, not Dr.Jit arrays")
             return value
-        r = _Reader("<parameters>")
+        r = _Reader("<parameters>", double=T().double)     # the loader's limits
         leaf = key.split(".")[-1]
         if leaf in ("position", "lookAt"):
-            return r.vec(_list(value), key)
+            return r.vec(_list(value), key, kind="coord")
         if leaf == "upVector":
             return r.direction(_list(value), key)
         if leaf == "fov":
             return r.number(value, key, lo=0, hi=180, lo_open=True, hi_open=True)
         if leaf == "exposure":
-            return r.number(value, key, lo=0, lo_open=True)
+            return r.number(value, key, lo=0, lo_open=True, kind="radiometric")
         if leaf in ("intensity", "backgroundcolor") or leaf in MATERIAL_COLORS:
-            return r.vec(_list(value), key, lo=0)
+            return r.vec(_list(value), key, lo=0, kind="radiometric")
         if leaf in MATERIAL_FLAGS:
             return r.boolean(value, key)
         lo, hi = _MAT_RANGES[leaf]
-        return r.number(value, key, lo=lo, hi=hi)
+        return r.number(value, key, lo=lo, hi=hi,
+                        kind="radiometric" if leaf in ("ka", "kd", "ks") else None)
 
     def update(self):
         """Apply the values set since the last update. Raises SceneError on bad values
