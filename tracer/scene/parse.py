@@ -74,24 +74,17 @@ def _show(v, depth=0):
         return v.text
     if depth > SHOW_DEPTH and isinstance(v, (list, dict)):
         return "[...]" if isinstance(v, list) else "{...}"
-    if isinstance(v, list):
+    if isinstance(v, (list, dict)):
+        items = (f"{_show(str(k), depth + 1)}: {_show(x, depth + 1)}" for k, x in v.items()) \
+            if isinstance(v, dict) else (_show(x, depth + 1) for x in v)
         parts, n = [], 0
-        for x in v:
-            parts.append(_show(x, depth + 1))
-            n += len(parts[-1]) + 2
+        for part in items:
+            parts.append(part)
+            n += len(part) + 2
             if n > SHOW_CHARS:
                 parts.append("...")
                 break
-        s = "[" + ", ".join(parts) + "]"
-    elif isinstance(v, dict):
-        parts, n = [], 0
-        for k, x in v.items():
-            parts.append(f"{_show(str(k), depth + 1)}: {_show(x, depth + 1)}")
-            n += len(parts[-1]) + 2
-            if n > SHOW_CHARS:
-                parts.append("...")
-                break
-        s = "{" + ", ".join(parts) + "}"
+        s = ("{%s}" if isinstance(v, dict) else "[%s]") % ", ".join(parts)
     elif isinstance(v, str):
         s = json.dumps(v[:SHOW_CHARS + 1])
     elif isinstance(v, int) and not isinstance(v, bool) and abs(v) >= 10 ** tol.MAX_INT_DIGITS:
