@@ -65,7 +65,6 @@ MIN_RAY_WEIGHT = 1e-4
 MAX_RESOLUTION = 16384        # pixels along one image axis
 MAX_PIXELS = 2**28            # total pixels of one image
 MAX_NBOUNCES = 64             # depth of the ray tree (stack lives in local memory)
-MIN_DIRECTION_NORM = 1e-12    # a direction vector shorter than this has no direction
 MIN_PARALLEL_SINE = 1e-6      # |sin| between up vector and view direction below this: parallel
 MIN_TRIANGLE_AREA_REL = 1e-12 # |e1 x e2| / (|e1||e2|) below this: degenerate triangle
 

@@ -373,9 +373,10 @@ def _transform(r, t, path):
         else:
             v = r.number(s, f"{path}.scale", kind="coord")
             out["scale"] = (v, v, v)
-        if any(abs(x) < tol.MIN_DIRECTION_NORM for x in out["scale"]):
-            r.fail(f"{path}.scale", f"scale must be non-zero (|s| >= {tol.MIN_DIRECTION_NORM:g}), "
-                                   f"got {_show(t['scale'])}")
+        # (the mesh's extent after the transform is checked against the
+        # length limit when it is loaded)
+        if any(x == 0 for x in out["scale"]):
+            r.fail(f"{path}.scale", f"scale must be non-zero, got {_show(t['scale'])}")
     if "rotate" in t:
         out["rotate"] = r.vec(t["rotate"], f"{path}.rotate", kind="coord")
     if "translate" in t:
@@ -401,8 +402,11 @@ def _camera(r, c):
     pos = r.vec(c["position"], "camera.position", kind="coord")
     look = r.vec(c["lookAt"], "camera.lookAt", kind="coord")
     fwd = _sub(look, pos)
-    if norm(fwd) < tol.MIN_DIRECTION_NORM * max(1.0, norm(pos)):
-        r.fail("camera.lookAt", "lookAt is a point to look at and must differ from camera.position")
+    # The view direction must be resolvable: at least the length limit, and
+    # more than the rounding of the camera's own coordinates (gamma(4)|pos|).
+    if norm(fwd) < max(r.lim.min_length, tol.gamma(4, r.double) * norm(pos)):
+        r.fail("camera.lookAt", "lookAt is a point to look at and must differ from camera.position "
+                                f"(by at least {r.lim.min_length:g}, {r.lim.name})")
     up = r.direction(c["upVector"], "camera.upVector")      # unit
     sine = norm(_cross(unit(fwd), up))
     if sine < tol.MIN_PARALLEL_SINE:
