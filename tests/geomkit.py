@@ -3,19 +3,24 @@ test_triangle, test_offset): the scale/translation cases, the precision
 switch, one-call tracing of world-space numpy rays, and the pbrt-v4 /
 Mitsuba 3 re-intersection checks (ROBUST_NOTES 6.2, 6.3).
 
-Tolerance of the analytic checks (`tol_abs`): every reference value is
-computed exactly (float64 / longdouble, from the world-space description);
-the device value differs by
-* the rounding of the inputs to the device precision: o, the centre (or
-  vertices) and the radius, u each relative to their magnitude (3 u);
+Tolerance of the analytic checks, |error| <= ANALYTIC_K * u * M: every
+reference value is computed exactly (float64 / longdouble, from the
+world-space description); the device value differs by
+* the rounding of the inputs to the device precision: the ray origin, the
+  centre (or vertices) and the radius, u each relative to its magnitude
+  (3 u; in float64 only the camera-frame subtraction, u);
 * the test itself: the quadratic (|f|^2 - r^2, q, c/q: gamma(6)) or the
-  sheared edge functions and their sum (gamma(7), pbrt-v4's bounds);
-* the surface record (re-projection c + r n, normalisation: gamma(8)).
-All are relative to the magnitude of the operands, M = |o| + |c| + r + |t d|
-(camera-relative), so |error| <= gamma(18) M ~ 18 u M; ANALYTIC_K = 32 leaves
-a margin below 2 and still fails on any formula that is off by more than
-~32 ulps of the operands (a wrong root, the naive quadratic far away, a
-normal or uv convention error).
+  sheared edge functions and their sum (gamma(7), pbrt-v4's bounds); the
+  float32 kernel's precise quadrics run in float64, adding only the final
+  rounding (u);
+* the surface record (re-projection c + r n: gamma(8), or u when precise).
+One chain applies to each value, all relative to the operands' magnitude
+M = |o| + |c| + r + t (Euclidean norms, camera-relative frame): <= 4 u M
+in float32 (precise quadrics), <= ~10 u M in float64. ANALYTIC_K = 16
+covers that and still fails on a formula off by more than 16 ulps of the
+operands (a wrong root, a lost small root, a normal or uv convention
+error). Directions (n, uv) are positions divided by the radius / size:
+K u M / size.
 """
 import drjit as dr
 import numpy as np
@@ -29,15 +34,25 @@ from tracer.tolerances import unit_roundoff
 
 from conftest import mat, scene_dict
 
-ANALYTIC_K = 32
+ANALYTIC_K = 16
 
-# (scale, translation of the shapes; the camera stays at scale * (0, 0, -3),
-# so translated shapes sit far from the camera-relative frame's origin)
-CASES = [(1e-4, (0.0, 0.0, 0.0)), (1.0, (0.0, 0.0, 0.0)), (1e4, (0.0, 0.0, 0.0)),
-         (1.0, (1e3, -2e3, 1.5e3)), (1.0, (1e5, -3e4, 2e5))]
-CASE_IDS = ["x1e-4", "x1", "x1e4", "t1e3", "t1e5"]
+# (scale, translation, camera moves along). Translated scenes come twice:
+# with the camera moved along (the camera-relative frame makes them the
+# untranslated scene, up to the float64 subtraction of Scene.device_rays)
+# and with the camera left at scale * (0, 0, -3), so the shapes sit 1e5 from
+# the frame's origin (float32 resolution there: ~0.01).
+CASES = [(1e-4, (0.0, 0.0, 0.0), True), (1.0, (0.0, 0.0, 0.0), True),
+         (1e4, (0.0, 0.0, 0.0), True), (1.0, (1e3, -2e3, 1.5e3), True),
+         (1.0, (1e5, -3e4, 2e5), True), (1.0, (1e5, -3e4, 2e5), False)]
+CASE_IDS = ["x1e-4", "x1", "x1e4", "t1e3", "t1e5", "far1e5"]
 PRECISIONS = [False, True]
 PREC_IDS = ["f32", "f64"]
+
+
+def camera_of(scale, trans, along):
+    """World position of the camera of a case."""
+    c = np.array([0.0, 0.0, -3.0 * scale])
+    return c + np.asarray(trans, dtype=np.float64) if along else c
 
 
 class variant:
@@ -63,12 +78,22 @@ def world(x, scale, trans):
     return scale * np.asarray(x, dtype=np.float64) + np.asarray(trans, dtype=np.float64)
 
 
-def load(shapes, scale=1.0, camera=None):
-    """Scene of `shapes` (list of shape dicts) with the camera at `camera`
-    (default scale * (0, 0, -3)) looking along +z."""
-    cam = np.asarray(camera if camera is not None else (0.0, 0.0, -3.0 * scale), dtype=np.float64)
+def load(shapes, camera):
+    """Scene of `shapes` (list of shape dicts) with the camera at world
+    position `camera` (the origin of the device frame), looking along +z."""
+    cam = np.asarray(camera, dtype=np.float64)
     return tracer.scene_from_dict(scene_dict(shapes, position=tuple(cam),
                                              look_at=tuple(cam + (0, 0, 1.0)), lights=[]))
+
+
+def analytic_tol(M, size=1.0, world=0.0):
+    """ANALYTIC_K u M / size of the current precision (see the module
+    docstring), plus the float64 rounding of the test's own world-space
+    construction: rays and shapes built as scale * x + translation carry
+    u64 |x_world| each (4 such roundings), which the camera-relative frame
+    cannot undo (it dominates the float64 variant 1e5 away)."""
+    u64 = unit_roundoff(True)
+    return (ANALYTIC_K * u_of(tracer.T().double) * np.asarray(M) + 4 * u64 * np.asarray(world)) / size
 
 
 def np3(a):
