@@ -83,7 +83,8 @@ def test01_root_near_zero_few_ulps_where_naive_loses_it(radius, double):
     """Origins just outside spheres of radius 2^-14, 1 and 2^17, at
     r (1 + eps) with eps = 2^-11 (float32) / 2^-26 (float64) (so |f|^2 - r^2
     is exact), rays entering at random angles: the near root (~eps r / cos)
-    from c/q is within its derived bound (q_form_ulps: 6 ulps at normal incidence, 102 at cos 0.2), while the naive (-b - sqrt(b^2 - 4ac)) / 2a
+    from c/q is within its derived bound (q_form_ulps: 6 ulps at normal
+    incidence, 102 at cos 0.2), while the naive (-b - sqrt(b^2 - 4ac)) / 2a
     on the same inputs is off by > 100 ulps: catches a return to the
     textbook formula (acne on huge spheres, lost contact shadows)."""
     rng = np.random.default_rng(51)
