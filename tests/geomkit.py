@@ -22,7 +22,6 @@ operands (a wrong root, a lost small root, a normal or uv convention
 error). Directions (n, uv) are positions divided by the radius / size:
 K u M / size.
 """
-import drjit as dr
 import numpy as np
 
 import tracer
@@ -32,7 +31,7 @@ from tracer.geometry.interaction import surface_interaction
 from tracer.geometry.offset import spawn_origin, spawn_to
 from tracer.tolerances import unit_roundoff
 
-from conftest import mat, scene_dict
+from conftest import scene_dict
 
 ANALYTIC_K = 16
 

@@ -2,7 +2,6 @@
 the camera-relative frame, translation-invariant; `_next_float_away` moves
 exactly one float; spawned origins leave the error box on the side of the
 ray's direction, in float32 and float64."""
-import drjit as dr
 import numpy as np
 import pytest
 

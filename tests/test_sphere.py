@@ -6,7 +6,6 @@ import math
 import numpy as np
 import pytest
 
-import tracer
 from tracer.accel.traverse import closest_hit
 from tracer.geometry.offset import spawn_origin
 

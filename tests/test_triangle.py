@@ -6,8 +6,6 @@ conservative t bound (origins on the plane, needles and slivers), at scales
 import numpy as np
 import pytest
 
-import tracer
-from tracer.accel.traverse import closest_hit
 
 import geomkit as gk
 from conftest import mat
