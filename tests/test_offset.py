@@ -153,19 +153,14 @@ def test04_spawned_origin_leaves_the_box_on_the_side_of_w(double):
         assert np.all(tm < dist) and np.all(tm > dist * (1 - 1e-3)), "shadow tmax not just short of the target"
 
 
-@pytest.mark.xfail(strict=True, reason="bug: subnormal x is treated as 0 in multi-threaded LLVM "
-                   "kernels (denormals-are-zero), so it steps to +-smallest subnormal instead of "
-                   "its neighbour (report of branch geom-tests)")
 @pytest.mark.parametrize("double", gk.PRECISIONS, ids=gk.PREC_IDS)
 def test05_next_float_away_steps_subnormals_by_one_float(double):
     """Subnormal x (the smallest, twice it, the largest, either sign) also
-    move exactly one float. Fails today: in kernels wider than 16 lanes the
-    LLVM backend's worker threads flush subnormal inputs to zero (x == 0
-    holds; a quick try of an integer zero test on the reinterpreted bits
-    failed the same way), so 2 * smallest
-    stepped up lands on the smallest (a step down) and -smallest stepped
-    down lands on -smallest (no move). Only coordinates below 1.2e-38
-    (float32) / 2.2e-308 (float64) are affected."""
+    move exactly one float. In kernels wider than 16 lanes the LLVM
+    backend's worker threads flush subnormals to zero: float compares saw
+    them as 0 and a float select flushed the stepped result, so 2 * smallest
+    stepped up landed on the smallest and -smallest stepped down did not
+    move (fixed by working on the bit patterns only)."""
     fi = np.finfo(np.float64 if double else np.float32)
     sub = fi.smallest_subnormal
     check_next_float_away([sub, -sub, 2 * sub, -2 * sub, fi.tiny - sub, -(fi.tiny - sub)], double)

@@ -23,14 +23,21 @@ def _next_float_away(x, s):
 
     Dr.Jit 1.5 has no nextafter: step the integer bit pattern, mapping a
     zero to the zero of the step's sign first (so +-0 steps to the smallest
-    subnormal of that sign)."""
+    subnormal of that sign). Every test is on the bit patterns: Dr.Jit's
+    LLVM worker threads treat subnormal floats as zero (flush-to-zero), so
+    a float compare saw a subnormal x or step as 0 (found by
+    tests/test_offset.py)."""
     t = T()
     I = t.Int64 if t.double else t.Int32
-    x0 = dr.select(x == 0, dr.select(s > 0, 0.0, -0.0), x)
-    bits = dr.reinterpret_array(I, x0)
-    step = dr.select((bits >= 0) == (s > 0), I(1), I(-1))
-    moved = dr.reinterpret_array(t.Float, bits + step)
-    return dr.select(s != 0, moved, x)
+    sign = I(-(1 << 63)) if t.double else I(-(1 << 31))     # the sign bit
+    xb = dr.reinterpret_array(I, x)
+    sb = dr.reinterpret_array(I, s)
+    moves = (sb & ~sign) != 0                                # s is not +-0
+    up = sb >= 0
+    zero = (xb & ~sign) == 0
+    bits = dr.select(zero, dr.select(up, I(0), sign), xb)
+    step = dr.select((bits >= 0) == up, I(1), I(-1))
+    return dr.reinterpret_array(t.Float, dr.select(moves, bits + step, xb))
 
 
 def spawn_origin(p, p_err, n, w):

@@ -11,9 +11,12 @@ Two additions make it hold at every scale (issue 9):
   two float32 values is exact in float64, so the sign is exact: a ray
   through a vertex or along an edge is decided like its neighbours);
 * a hit is kept only where t exceeds a conservative bound on t's rounding
-  error (pbrt-v4's delta_t), so a ray starting on (or within rounding of)
-  the triangle's plane, a camera exactly on a plane for instance, never
-  hits it at a t that only rounding made positive.
+  error (pbrt-v4's delta_t, then a tighter per-vertex bound), so a ray
+  starting exactly on the stored triangle's plane, a camera exactly on a
+  plane for instance, never hits it at a t that only rounding made
+  positive. (An origin that is merely rounded near the plane lies in front
+  of or behind it for real; rays spawned from hits are pushed out of the
+  error box instead, tracer.geometry.offset.)
 
 Tables: ``scene.tri_f`` 9 words per triangle (v0, v1, v2), ``scene.tri_nf``
 the vertex normals alike (0 where the mesh has none), ``scene.tri_uv`` 6
