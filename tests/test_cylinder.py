@@ -131,7 +131,7 @@ def test03_precise_quadrics_huge_cylinder_within_p_err(double):
     with gk.variant(double):
         scene = gk.load([cylinder(c_w, a, r, h)], cam)
         row = np.asarray(scene.cyl_f.numpy(), np.float64)
-        c_dev, r_dev, a_dev = row[:3], row[3], row[4:7]
+        c_dev, r_dev, a_dev = row[:3], abs(row[3]), row[4:7]     # radius < 0: flagged precise
         for precise in (True, False):
             rec = gk.trace(scene, o, d, features=scene.features.replace(precise_quadrics=precise))
             assert rec["hit"].all()

@@ -184,7 +184,7 @@ def test04_precise_quadrics_smallpt_wall_within_p_err(double):
     with gk.variant(double):
         scene = gk.load([sphere(c_w, r)], cam)
         c_dev = np.asarray([scene.sph_f.numpy()[k] for k in range(3)], np.float64)
-        r_dev = float(scene.sph_f.numpy()[3])
+        r_dev = abs(float(scene.sph_f.numpy()[3]))     # < 0: flagged for the float64 test
         for precise in (True, False):
             f = scene.features.replace(precise_quadrics=precise)
             rec = gk.trace(scene, o, d, features=f)

@@ -21,6 +21,7 @@ import warnings
 import numpy as np
 
 from ..errors import SceneError
+from .parse import triangle_is_degenerate_np
 from .. import tolerances as tol
 from .files import read_bounded, shorten
 
@@ -171,9 +172,7 @@ def load_mesh(scene_file, shape, double=None):
     l3 = np.linalg.norm(tv[:, 2] - tv[:, 1], axis=1)
     area = np.linalg.norm(np.cross(e1, e2), axis=1)
     with np.errstate(invalid="ignore", divide="ignore", under="ignore"):
-        # an edge shorter than the precision's shortest length underflows when cubed
-        keep = ((np.minimum(np.minimum(l1, l2), l3) > lim.min_length) &
-                (area / (l1 * l2) >= tol.MIN_TRIANGLE_AREA_REL))
+        keep = ~triangle_is_degenerate_np(l1, l2, l3, area, lim.min_length)
     dropped = int((~keep).sum())
     if dropped:
         warnings.warn(f"{scene_file}: {shape.path}: dropped {dropped} degenerate triangle(s) of {path}")

@@ -15,6 +15,8 @@ import json
 import math
 import os
 
+import numpy as np
+
 from .. import tolerances as tol
 from ..errors import SceneError
 from .desc import (CameraDesc, LightDesc, MaterialDesc, SamplingDesc,
@@ -241,15 +243,29 @@ def unit(a):
     return tuple(x / n for x in s)
 
 
+def triangle_is_degenerate_np(l1, l2, l3, area2, min_length):
+    """(n,) bool from edge lengths l1 = |v1 - v0|, l2 = |v2 - v0|, l3 = |v2 - v1|
+    and area2 = |e1 x e2| (twice the area): True where the triangle has
+    (numerically) no area: collinear or repeated vertices (the sine of the
+    angle at v0 below MIN_TRIANGLE_AREA_REL), or a size the triangle test
+    cannot resolve in this precision: the longest edge below min_length, or
+    twice the area below min_length^2 (the edge functions are products of
+    two such lengths and t multiplies them by a third; their cube must not
+    underflow). A needle of aspect 1e6 has one edge far below min_length
+    and is still fine."""
+    l1, l2, l3, area2 = (np.asarray(x, dtype=np.float64) for x in (l1, l2, l3, area2))
+    with np.errstate(invalid="ignore", divide="ignore", under="ignore"):
+        longest = np.maximum(np.maximum(l1, l2), l3)
+        sine = area2 / (l1 * l2)
+        return ~((longest > min_length) & (area2 > min_length * min_length) & (l1 > 0) & (l2 > 0)
+                 & (sine >= tol.MIN_TRIANGLE_AREA_REL))
+
+
 def triangle_is_degenerate(v0, v1, v2, min_length=0.0):
-    """True if the triangle has (numerically) no area: collinear or repeated
-    vertices, or an edge shorter than `min_length` (the precision's shortest
-    length, whose cube still does not underflow)."""
+    """True if one triangle is degenerate (see triangle_is_degenerate_np)."""
     e1, e2 = _sub(v1, v0), _sub(v2, v0)
-    l1, l2 = norm(e1), norm(e2)
-    if min(l1, l2, norm(_sub(v2, v1))) <= min_length or l1 == 0 or l2 == 0:
-        return True
-    return norm(_cross(e1, e2)) / (l1 * l2) < tol.MIN_TRIANGLE_AREA_REL
+    return bool(triangle_is_degenerate_np(norm(e1), norm(e2), norm(_sub(v2, v1)),
+                                          norm(_cross(e1, e2)), min_length))
 
 
 def resolve_path(rel, scene_dir, root=PROJECT_ROOT):
@@ -336,7 +352,8 @@ def _shape(r, s, path, scene_dir):
         for t in tris:
             if triangle_is_degenerate(*(p[k] for k in t), min_length=r.lim.min_length):
                 r.fail(path, f"degenerate {typ}: vertices {', '.join(t)} are collinear or repeated "
-                             f"(or an edge is shorter than {r.lim.min_length:g}, the {r.lim.name} limit)")
+                             f"(or smaller than the {r.lim.name} limit: longest edge "
+                             f"{r.lim.min_length:g}, area {r.lim.min_length ** 2 / 2:g})")
         if typ == "plane":
             nrm = _cross(_sub(p["v1"], p["v0"]), _sub(p["v2"], p["v0"]))
             size = max(norm(_sub(p[k], p["v0"])) for k in ("v1", "v2", "v3"))
