@@ -137,8 +137,7 @@ def main():
         ms_scene = mi.load_dict({"type": "scene", "m": mesh})
         for coherent in (True, False):
             o, d = rays(V, coherent, side)
-            O = t.Array3f(*(t.Float(o[:, k]) for k in range(3)))
-            D = t.Array3f(*(t.Float(d[:, k]) for k in range(3)))
+            O, D = scene.device_rays(o, d)      # world -> the scene's camera-relative frame
             mray = mi.Ray3f(o=mi.Point3f(*(o[:, k] for k in range(3))),
                             d=mi.Vector3f(*(d[:, k] for k in range(3))))
             dr.eval(O, D, mray)
@@ -164,6 +163,12 @@ def main():
                 dr.eval(si.t, si.p, si.n, si.sh_frame.n, si.uv, si.prim_index)
                 dr.sync_thread()
 
+            # Both must find the same hits, or the timing compares different work
+            # (a frame mix-up once made ours "4x faster" by missing everything).
+            ours_hits = np.isfinite(closest_hit(scene, scene.features, O, D).t.numpy()).sum()
+            emb_hits = np.isfinite(ms_scene.ray_intersect_preliminary(mray).t.numpy()).sum()
+            if abs(int(ours_hits) - int(emb_hits)) > 1e-3 * len(o):
+                raise SystemExit(f"{label}: ours hit {ours_hits} rays, Embree {emb_hits}: not the same work")
             fns = (ours, embree) + ((ours_full, embree_full) if args.full else ())
             times = [[] for _ in fns]
             for fn in fns:                       # compile / warm up

@@ -132,12 +132,11 @@ def intersect(sh, v0, v1, v2, tmax, fallback=True, t_bound=True):
     w = bx * ay - by * ax
     if fallback and not dbl:
         # pbrt-v4: where an edge function is exactly 0, recompute all three in
-        # float64 (both sides of the select run; measured cost in README).
+        # float64, in a symbolic branch that packets without such a lane skip.
         zero = (u == 0) | (v == 0) | (w == 0)
-        u64, v64, w64 = _edges_f64(ax, ay, bx, by, cx, cy)
-        u = dr.select(zero, t.Float(u64), u)
-        v = dr.select(zero, t.Float(v64), v)
-        w = dr.select(zero, t.Float(w64), w)
+        u, v, w = dr.if_stmt(args=(ax, ay, bx, by, cx, cy, u, v, w), cond=zero,
+                             true_fn=lambda *a: tuple(t.Float(e) for e in _edges_f64(*a[:6])),
+                             false_fn=lambda *a: a[6:])
     # Inside when all three have one sign (zero counts for both: edges are shared).
     hit = ~(((u < 0) | (v < 0) | (w < 0)) & ((u > 0) | (v > 0) | (w > 0)))
     det = u + v + w
@@ -157,8 +156,23 @@ def intersect(sh, v0, v1, v2, tmax, fallback=True, t_bound=True):
     # sliver triangles (aspect 1e6: a bound of ~1.8 at t = 1). So it is a
     # first stage: hits beyond it are kept; the few lanes inside it get the
     # tighter per-vertex bound of _t_error (which never exceeds pbrt's).
-    # Both are scaled by |det|, like tt.
+    # Both are scaled by |det|, like tt, and run in symbolic branches: only
+    # for packets with a candidate hit (most tests in a traversal miss).
     tt_s = dr.select(pos, tt, -tt)
+    ok = dr.if_stmt(args=(hit, tt_s, (ax0, ay0, bx0, by0, cx0, cy0), (ax, ay, bx, by, cx, cy),
+                          (az, bz, cz), sh.sx, sh.sy, u, v, w),
+                    cond=hit,
+                    true_fn=lambda *a: _t_beyond_error(*a[1:], dbl=dbl),
+                    false_fn=lambda h, *_: dr.zeros(type(h), dr.width(h)))
+    hit &= ok
+    inv = dr.rcp(det)
+    return hit, tt * inv, v * inv, w * inv
+
+
+def _t_beyond_error(tt_s, p0, p, z, sx, sy, u, v, w, dbl):
+    """tt_s (= |det| t) beyond the rounding bound: pbrt-v4's, else _t_error's."""
+    ax, ay, bx, by, cx, cy = p
+    az, bz, cz = z
     max_z = _abs_max3(az, bz, cz)
     max_x = _abs_max3(ax, bx, cx)
     max_y = _abs_max3(ay, by, cy)
@@ -170,17 +184,12 @@ def intersect(sh, v0, v1, v2, tmax, fallback=True, t_bound=True):
     delta_e = 2 * (g(2) * max_x * max_y + delta_y * max_x + delta_x * max_y)
     delta_t = 3 * (g(3) * max_e * max_z + delta_e * max_z + delta_z * max_e)
     far = tt_s > delta_t
-    near = hit & ~far
+    near = ~far & (tt_s > 0)
     ok_near = dr.if_stmt(
-        args=(near, tt_s, (ax0, ay0, bx0, by0, cx0, cy0), (ax, ay, bx, by, cx, cy),
-              (az, bz, cz), sh.sx, sh.sy, u, v, w),
-        cond=near,
-        true_fn=lambda nr, tts, p0, p, z, sx, sy, u_, v_, w_:
-            tts > _t_error(p0, p, z, sx, sy, u_, v_, w_, dbl),
+        args=(near, tt_s, p0, p, z, sx, sy, u, v, w), cond=near,
+        true_fn=lambda nr, tts, *a: tts > _t_error(*a, dbl),
         false_fn=lambda nr, *_: dr.zeros(type(nr), dr.width(nr)))
-    hit &= far | ok_near
-    inv = dr.rcp(det)
-    return hit, tt * inv, v * inv, w * inv
+    return far | ok_near
 
 
 def _t_error(p0, p, z, sx, sy, u, v, w, dbl):
