@@ -9,9 +9,18 @@ are not in the table: camera-relative coordinates are applied once at load,
 and spawning outside the error bound replaced an offset of similar cost.
 
     python examples/bench_robustness.py [--scene scenes/showcase.json] [--runs 7]
+
+With --baseline DIR (a checkout of another version, e.g. `git worktree add
+/tmp/base 24538be`, the commit before issue 9), it instead times the scene's
+own render (its sampling block) in DIR and in this tree, each in its own
+process, alternating, and prints both medians and their ratio.
 """
 import argparse
+import json
+import os
 import statistics
+import subprocess
+import sys
 
 import tracer
 
@@ -25,7 +34,10 @@ def main():
     ap.add_argument("--height", type=int, default=640)
     ap.add_argument("--spp", type=int, default=1)
     ap.add_argument("--runs", type=int, default=7)
+    ap.add_argument("--baseline", default=None, help="a checkout of another version to compare with")
     a = ap.parse_args()
+    if a.baseline:
+        return compare_trees(a)
     scene = tracer.load_scene(a.scene, width=a.width, height=a.height)
     on = scene.features
     variants = {"all on": on, **{f"{k} off": on.replace(**{k: False}) for k in TECHNIQUES},
@@ -43,6 +55,34 @@ def main():
     for k, ts in times.items():
         ratio = statistics.median(t / b for t, b in zip(ts, base))
         print(f"{k:24s} {statistics.median(ts):9.4f} {ratio:7.3f}")
+
+
+_TIME_ONE = r"""
+import json, sys, tracer
+s = tracer.load_scene(sys.argv[1], width=int(sys.argv[2]), height=int(sys.argv[3]))
+tracer.render(s)
+ts = sorted(tracer.render(s).stats["execute_seconds"] for _ in range(5))
+print(json.dumps(ts[2]))
+"""
+
+
+def compare_trees(a):
+    """Median execution seconds of the scene's own render in two trees."""
+    here = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+    scene = os.path.abspath(a.scene)
+    trees = {"baseline": os.path.abspath(a.baseline), "this tree": here}
+    times = {k: [] for k in trees}
+    for _ in range(a.runs):
+        for k, cwd in trees.items():       # each imports its own tracer (cwd first on sys.path)
+            out = subprocess.run([sys.executable, "-c", _TIME_ONE, scene, str(a.width), str(a.height)],
+                                 cwd=cwd, capture_output=True, text=True, check=True)
+            times[k].append(json.loads(out.stdout.strip().splitlines()[-1]))
+    print(f"{a.scene} {a.width}x{a.height}, its own sampling; {a.runs} alternating runs, "
+          f"each the median of 5 renders")
+    for k, ts in times.items():
+        print(f"{k:10s} {statistics.median(ts):8.4f} s")
+    ratio = statistics.median(n / b for n, b in zip(times["this tree"], times["baseline"]))
+    print(f"this tree / baseline: {ratio:.3f}")
 
 
 if __name__ == "__main__":
