@@ -47,3 +47,12 @@ def test05_hard_cases():
     out = run("hard_cases.py", "--width", "16", "--height", "12")
     rows = [l for l in out.splitlines() if l.startswith(("smallpt", "one sphere", "eta 100"))]
     assert len(rows) == 3 and all(len(r.split()) >= 4 for r in rows), out
+
+
+def test06_bench_robustness():
+    out = run("bench_robustness.py", "--width", "32", "--height", "24", "--runs", "1",
+              "--scene", os.path.join(SCENES, "07_refraction.json"))
+    rows = {l.split("  ")[0].strip(): l.split() for l in out.splitlines()[2:] if l.strip()}
+    assert set(rows) == {"all on", "precise_quadrics off", "edge_fallback off",
+                         "triangle_t_bound off", "all off"}, out
+    assert float(rows["all on"][-1]) == 1.0 and all(float(r[-2]) > 0 for r in rows.values())
