@@ -15,12 +15,16 @@ def _render(args):
     t_load = time.perf_counter() - t0
     print(f"loaded {scene} in {t_load:.3f} s (BVH build {scene.host.bvh_seconds:.3f} s)")
     img = tracer.render(scene, spp=args.spp, seed=args.seed, progress=not args.quiet,
-                        integrator=args.integrator)
+                        integrator=args.integrator, min_weight=args.min_weight,
+                        time_budget=args.time_budget, target_error=args.target_error)
     out = img.save(args.output)
     s = img.stats
     print(f"rendered {s['width']}x{s['height']} at {s['spp']} spp ({s['pattern']}), "
           f"mode {s['mode']}, integrator {s['integrator']}, "
           f"features: {', '.join(s['features']) or 'none'}")
+    if s["estimated_error"] is not None:
+        print(f"estimated RMS error of the displayed image: {s['estimated_error']:.4g} "
+              f"({s['batches']} batches of {s['samples_per_pass']} samples)")
     print(f"kernels: {s['kernels_compiled']} compiled, {s['kernel_cache_hits']} cache hits; "
           f"compile {s['compile_seconds']:.3f} s, execute {s['execute_seconds']:.3f} s, "
           f"render wall {s['wall_seconds']:.3f} s")
@@ -54,6 +58,13 @@ def main(argv=None):
     r.add_argument("--nbounces", type=int, help="max depth of the ray tree")
     r.add_argument("--integrator", choices=("whitted", "singlepath"), default="whitted",
                    help="the Whitted tree (default) or its single-path estimator")
+    r.add_argument("--min-weight", type=float, help="do not trace children whose RGB weight "
+                   "is at most this (default 1e-4)")
+    r.add_argument("--time-budget", type=float, metavar="SECONDS",
+                   help="render progressively until this much time is spent (compile excluded)")
+    r.add_argument("--target-error", type=float, metavar="E",
+                   help="render progressively until the estimated RMS error of the displayed "
+                        "image is below E (--spp then caps the samples)")
     r.add_argument("-q", "--quiet", action="store_true", help="no progress bar")
     r.set_defaults(fn=_render)
     c = sub.add_parser("compare", help="render with tracer and Mitsuba 3 and compare")

@@ -140,7 +140,8 @@ INTEGRATORS = ("whitted", "singlepath")
 
 
 def render(scene, spp=None, seed=None, pattern=None, features=None, progress=False,
-           pass_lanes=PASS_LANES, integrator="whitted"):
+           pass_lanes=PASS_LANES, integrator="whitted", min_weight=None,
+           time_budget=None, target_error=None, batch_spp=4, count_rays=False):
     """Render `scene` to an :class:`Image`.
 
     spp, seed, pattern override the scene's "sampling" block (default: one
@@ -153,66 +154,225 @@ def render(scene, spp=None, seed=None, pattern=None, features=None, progress=Fal
     random child per hit and one random light: the same expectation,
     differentiable in both modes w.r.t. colours, lights, reflectivity and
     refractive index, but not visibility; noisy, use spp > 1).
+    min_weight : children of the Whitted tree whose RGB weight is at most
+    this are not traced (default tolerances.MIN_RAY_WEIGHT; opaque: a sweep
+    over it compiles nothing).
+    time_budget, target_error : render progressively (see
+    :func:`render_progressive`): batches of `batch_spp` samples until the
+    time (seconds, compile time excluded) is spent or the estimated RMS
+    error of the displayed image is below target_error; `spp` is then the
+    most samples taken (default 65536).
+    count_rays : count the rays traced (camera, reflected, refracted, shadow;
+    ``stats["rays"]``; Whitted integrator only; compiles a counting kernel).
     features : a Features record to compile instead of the scene's own (tests
     use ``scene.features.all_on()``).
     """
+    if time_budget is not None or target_error is not None:
+        return render_progressive(scene, time_budget, target_error, batch_spp=batch_spp,
+                                  max_spp=spp, seed=seed, pattern=pattern, features=features,
+                                  progress=progress, pass_lanes=pass_lanes,
+                                  integrator=integrator, min_weight=min_weight,
+                                  count_rays=count_rays)
     check_llvm()
     t = T()
     spp, seed, pattern, feats = _resolve(scene, spp, seed, pattern, features)
+    _check_options(integrator, pass_lanes, min_weight, count_rays)
+    feats = feats.replace(count_rays=bool(count_rays))
+    cam = scene.camera
+    with KernelStats() as ks:
+        bar = _progress(progress, spp * cam.width * cam.height)
+        acc, n_passes, k, rays = _sample_sum(scene, feats, pattern, spp, seed, integrator,
+                                             min_weight, pass_lanes, ks, bar)
+        if bar is not None:
+            bar.close()
+        tensor = _to_image(cam, acc * (1.0 / spp) if spp > 1 else acc)
+    stats = {"features": feats.names(), "mode": feats.mode, "integrator": integrator,
+             "spp": spp, "pattern": pattern,
+             "seed": seed, "width": cam.width, "height": cam.height, "passes": n_passes,
+             "samples_per_pass": k, "estimated_error": None, "rays": rays, **ks.as_dict()}
+    img = Image(tensor, feats.mode, cam.exposure_h, stats)
+    img.kernel_history = ks.history     # Dr.Jit's records (with IR) of this render's kernels
+    return img
+
+
+def _check_options(integrator, pass_lanes, min_weight, count_rays=False):
     if integrator not in INTEGRATORS:
         raise ValueError(f"integrator must be one of {INTEGRATORS}, got {integrator!r}")
+    if count_rays and integrator != "whitted":
+        raise ValueError("count_rays counts the Whitted tree's rays; the single-path "
+                         "integrator traces one path of nbounces + 1 rays (plus one shadow ray "
+                         "per hit) per sample")
     if not isinstance(pass_lanes, int) or pass_lanes < 1:
         raise ValueError(f"pass_lanes must be a positive integer, got {pass_lanes!r}")
+    if min_weight is not None and not (isinstance(min_weight, (int, float)) and
+                                       0 <= min_weight < 1):
+        raise ValueError(f"min_weight must be a number in [0, 1), got {min_weight!r}")
+
+
+def _sample_sum(scene, feats, pattern, spp, seed, integrator, min_weight, pass_lanes, ks, bar):
+    """Sum of `spp` samples of every pixel, in tile order (Array3f), traced
+    in passes of at most `pass_lanes` lanes. Returns (sum, passes, samples
+    per pass, rays traced or None: features.count_rays)."""
+    t = T()
     cam = scene.camera
     n_pix = cam.width * cam.height
     chunk, k = plan_passes(n_pix, spp, pass_lanes)
     passes = [(p0, s0) for s0 in range(0, spp, k) for p0 in range(0, n_pix, chunk)]
-    order, inverse = tile_order(cam)
+    order, _ = tile_order(cam)
+    acc = dr.zeros(t.Array3f, n_pix)
+    seed_o = dr.opaque(t.UInt32, seed)
+    rays = 0 if feats.count_rays else None
+    for p0, s0 in passes:
+        m = min(chunk, n_pix - p0)
+        lane = dr.arange(t.UInt32, m * k)
+        # Samples of one pixel are adjacent lanes: block_sum adds them in a
+        # fixed order (deterministic on any thread count).
+        seq = lane // k + dr.opaque(t.UInt32, p0) if k > 1 else lane + dr.opaque(t.UInt32, p0)
+        pixel = dr.gather(t.UInt32, order, seq)  # lanes walk the image in 4x4 tiles
+        sample = (lane % k if k > 1 else dr.zeros(t.UInt32, m)) + dr.opaque(t.UInt32, s0)
+        u, v, lx, ly = camera_samples(pattern, spp, pixel, sample, seed_o, feats.lens,
+                                      scene.desc.sampling.pixel_jitter)
+        o, d = camera_rays(cam, feats, pixel % cam.width, pixel // cam.width, u, v, lx, ly)
+        if integrator == "whitted":
+            L = radiance(scene, feats, o, d, min_weight=min_weight)
+            if feats.count_rays:
+                L, nr = L
+                rays += int(dr.sum(t.UInt64(nr))[0])
+        else:
+            rng = pcg(m * k, t.UInt64(pixel) * 0x2545F4914F6CDD1D + t.UInt64(seed_o),
+                      t.UInt64(sample) * 2 + 0x9E3779B9)
+            L = radiance_singlepath(scene, feats, o, d, rng)
+        if k > 1:
+            L = t.Array3f(*(dr.block_sum(L[c], k) for c in range(3)))
+        if m == n_pix:
+            acc = acc + L
+        else:
+            dr.scatter_reduce(dr.ReduceOp.Add, acc, L, dr.arange(t.UInt32, m) + p0)
+        dr.eval(acc)
+        ks.collect()
+        if bar is not None:
+            bar.update(m * k)
+    return acc, len(passes), k, rays
+
+
+def _to_image(cam, acc):
+    """Tile-order pixel values (Array3f) -> (H, W, 3) TensorXf, evaluated."""
+    t = T()
+    _, inverse = tile_order(cam)
+    acc = dr.gather(t.Array3f, acc, inverse)     # tile order -> row-major pixels
+    tensor = t.TensorXf(dr.ravel(acc), shape=(cam.height, cam.width, 3))
+    dr.eval(tensor)
+    return tensor
+
+
+def _display(x, mode, exposure):
+    """Display values (Image.display, SCENE_FORMAT.md "Display") of linear Array3f x."""
+    if mode != "physical":
+        return dr.clip(x, 0.0, 1.0)
+    y = dr.clip(x * exposure, 0.0, 1.0)
+    return dr.select(y <= 0.0031308, 12.92 * y, 1.055 * dr.power(y, 1 / 2.4) - 0.055)
+
+
+MAX_PROGRESSIVE_SPP = 1 << 16
+MIN_BATCHES = 4          # below this the batch variance is too noisy to stop on
+
+
+def render_progressive(scene, time_budget=None, target_error=None, batch_spp=4, max_spp=None,
+                       seed=None, pattern=None, features=None, progress=False,
+                       pass_lanes=PASS_LANES, integrator="whitted", min_weight=None,
+                       count_rays=False):
+    """Render in batches of `batch_spp` samples until `time_budget` seconds
+    of rendering (compile time excluded) are spent, the estimated RMS error
+    of the displayed image falls below `target_error`, or `max_spp` samples
+    (default 65536) are taken — whichever comes first.
+
+    Every batch runs the same kernel (its seed is opaque) with its own seed,
+    so batches are independent: the error estimate is the standard error of
+    each pixel's mean over batches (batch variance / number of batches) of
+    the display values, RMS over pixels and channels
+    (``image.stats["estimated_error"]``). At least MIN_BATCHES batches are
+    taken before the error can stop the render. A batch is started only if
+    the time spent so far plus the slowest batch yet fits the budget.
+    pattern : "stratified" (default; within each batch) or "random"; a
+    deterministic pattern ("center") has no variance to estimate.
+    """
+    check_llvm()
+    t = T()
+    if time_budget is None and target_error is None:
+        raise ValueError("render_progressive needs time_budget or target_error")
+    for name, v in (("time_budget", time_budget), ("target_error", target_error)):
+        if v is not None and not (isinstance(v, (int, float)) and 0 < v < float("inf")):
+            raise ValueError(f"{name} must be a positive number of "
+                             f"{'seconds' if name == 'time_budget' else 'display units'}, got {v!r}")
+    if not isinstance(batch_spp, int) or not 1 <= batch_spp <= 4096:
+        raise ValueError(f"batch_spp must be an integer in [1, 4096], got {batch_spp!r}")
+    max_spp = MAX_PROGRESSIVE_SPP if max_spp is None else int(max_spp)
+    if not batch_spp <= max_spp <= 1 << 20:
+        raise ValueError(f"spp (the most samples of a progressive render) must be in "
+                         f"[batch_spp, {1 << 20}], got {max_spp}")
+    pattern = pattern or "stratified"
+    if pattern == "center":
+        raise ValueError('a progressive render needs random samples: pattern "center" gives '
+                         'every batch the same image, so its error cannot be estimated; use '
+                         '"stratified" or "random"')
+    _, seed, pattern, feats = _resolve(scene, batch_spp, seed, pattern, features)
+    _check_options(integrator, pass_lanes, min_weight, count_rays)
+    feats = feats.replace(count_rays=bool(count_rays))
+    rays = 0 if count_rays else None
+    cam = scene.camera
+    n_pix = cam.width * cam.height
+    mode, exposure = feats.mode, cam.exposure_h
     with KernelStats() as ks:
-        acc = dr.zeros(t.Array3f, n_pix)
-        seed_o = dr.opaque(t.UInt32, seed)
-        bar = _progress(progress, spp * n_pix)
-        for p0, s0 in passes:
-            m = min(chunk, n_pix - p0)
-            lane = dr.arange(t.UInt32, m * k)
-            # Samples of one pixel are adjacent lanes: block_sum adds them in a
-            # fixed order (deterministic on any thread count).
-            seq = lane // k + dr.opaque(t.UInt32, p0) if k > 1 else lane + dr.opaque(t.UInt32, p0)
-            pixel = dr.gather(t.UInt32, order, seq)  # lanes walk the image in 4x4 tiles
-            sample = (lane % k if k > 1 else dr.zeros(t.UInt32, m)) + dr.opaque(t.UInt32, s0)
-            u, v, lx, ly = camera_samples(pattern, spp, pixel, sample, seed_o, feats.lens,
-                                          scene.desc.sampling.pixel_jitter)
-            o, d = camera_rays(cam, feats, pixel % cam.width, pixel // cam.width, u, v, lx, ly)
-            if integrator == "whitted":
-                L = radiance(scene, feats, o, d)
-            else:
-                rng = pcg(m * k, t.UInt64(pixel) * 0x2545F4914F6CDD1D + t.UInt64(seed_o),
-                           t.UInt64(sample) * 2 + 0x9E3779B9)
-                L = radiance_singlepath(scene, feats, o, d, rng)
-            if k > 1:
-                L = t.Array3f(*(dr.block_sum(L[c], k) for c in range(3)))
-            if m == n_pix:
-                acc = acc + L
-            else:
-                dr.scatter_reduce(dr.ReduceOp.Add, acc, L, dr.arange(t.UInt32, m) + p0)
-            dr.eval(acc)
-            ks.collect()
-            if bar is not None:
-                bar.update(m * k)
+        total = dr.zeros(t.Array3f, n_pix)         # sum of batch means (linear)
+        sq = dr.zeros(t.Array3f, n_pix)            # sum of squared display batch means
+        dsum = dr.zeros(t.Array3f, n_pix)          # sum of display batch means
+        bar = _progress(progress, max_spp * n_pix)
+        b, slowest, err, t0 = 0, 0.0, float("inf"), time.perf_counter()
+        while (b + 1) * batch_spp <= max_spp:
+            spent = time.perf_counter() - t0 - ks.compile_s
+            if time_budget is not None and b > 0 and spent + slowest > time_budget:
+                break
+            if target_error is not None and b >= MIN_BATCHES and err <= target_error:
+                break
+            tb = time.perf_counter()
+            c0 = ks.compile_s
+            # one seed per batch (a 32-bit mix of the seed and the batch index)
+            seed_b = (seed * 0x9E3779B1 + (b + 1) * 0x85EBCA77) & 0xFFFFFFFF
+            acc, _, _, nr = _sample_sum(scene, feats, pattern, batch_spp, seed_b, integrator,
+                                        min_weight, pass_lanes, ks, bar)
+            rays = rays + nr if count_rays else None
+            mean_b = acc * (1.0 / batch_spp)
+            disp = _display(mean_b, mode, exposure)
+            total, dsum, sq = total + mean_b, dsum + disp, sq + disp * disp
+            dr.eval(total, dsum, sq)
+            b += 1
+            if b >= 2:
+                err = _estimated_error(dsum, sq, b)
+            dr.sync_thread()
+            slowest = max(slowest, time.perf_counter() - tb - (ks.compile_s - c0))
         if bar is not None:
             bar.close()
-        if spp > 1:
-            acc = acc * (1.0 / spp)
-        acc = dr.gather(t.Array3f, acc, inverse)     # tile order -> row-major pixels
-        tensor = t.TensorXf(dr.ravel(acc), shape=(cam.height, cam.width, 3))
-        dr.eval(tensor)
-    stats = {"features": feats.names(), "mode": feats.mode, "integrator": integrator,
-             "spp": spp, "pattern": pattern,
-             "seed": seed, "width": cam.width, "height": cam.height, "passes": len(passes),
-             "samples_per_pass": k, **ks.as_dict()}
-    img = Image(tensor, feats.mode, cam.exposure_h, stats)
-    img.kernel_history = ks.history     # Dr.Jit's records (with IR) of this render's kernels
+        tensor = _to_image(cam, total * dr.opaque(t.Float, 1.0 / b))
+    stats = {"features": feats.names(), "mode": mode, "integrator": integrator,
+             "spp": b * batch_spp, "pattern": pattern, "seed": seed, "width": cam.width,
+             "height": cam.height, "passes": b, "samples_per_pass": batch_spp, "batches": b,
+             "estimated_error": err if b >= 2 else None, "time_budget": time_budget,
+             "target_error": target_error, "rays": rays, **ks.as_dict()}
+    img = Image(tensor, mode, exposure, stats)
+    img.kernel_history = ks.history
     return img
+
+
+def _estimated_error(dsum, sq, b):
+    """RMS over pixels and channels of the standard error of the pixel mean
+    of display values, from b batches: var_batch / b, var_batch the unbiased
+    variance of the batch means."""
+    t = T()
+    inv_b = dr.opaque(t.Float, 1.0 / b)              # opaque: no kernel per batch count
+    mean = dsum * inv_b
+    var = dr.maximum(sq * inv_b - mean * mean, 0.0) * dr.opaque(t.Float, b / (b - 1))
+    ms = dr.mean(var.x + var.y + var.z, axis=None) * dr.opaque(t.Float, 1.0 / (3 * b))
+    return float(dr.sqrt(ms)[0])
 
 
 def _progress(enabled, total):

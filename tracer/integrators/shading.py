@@ -86,6 +86,7 @@ def _one_light(scene, features, li, p, p_err, ng, nf, v, kd_cd, ks_cs, exponent,
     # error would switch the specular lobe on and off (issue 9, "a light
     # exactly on a surface").
     lit = active & (ndl * dist > dr.dot(dr.abs(nf), p_err))
+    traced = t.UInt32(lit)                   # shadow rays traced (1 or 0)
     o_s, d_s, t_s = spawn_to(p, p_err, ng, lp)
     lit &= ~any_hit(scene, features, o_s, d_s, t_s, lit)
     if features.mode == "physical":
@@ -97,30 +98,34 @@ def _one_light(scene, features, li, p, p_err, ng, nf, v, kd_cd, ks_cs, exponent,
         S = I * ks_cs * dr.power(dr.maximum(dr.dot(nf, h), 0.0), exponent)
     else:
         S = dr.zeros(t.Array3f, dr.width(p))
-    return dr.select(lit, D, 0.0), dr.select(lit, S, 0.0)
+    return dr.select(lit, D, 0.0), dr.select(lit, S, 0.0), traced
 
 
 @dr.syntax
 def _light_sum(scene, features, p, p_err, ng, nf, v, kd_cd, ks_cs, exponent, active):
-    """Sum over point lights of the diffuse and specular terms, with shadow rays."""
+    """Sum over point lights of the diffuse and specular terms, with shadow
+    rays. Returns (D, S, number of shadow rays traced)."""
     t = T()
     n = dr.width(p)
     D = dr.zeros(t.Array3f, n)               # diffuse sum
     S = dr.zeros(t.Array3f, n)               # specular (Blinn-Phong) sum
     li = dr.zeros(t.UInt32, n)               # light index
+    ns = dr.zeros(t.UInt32, n)               # shadow rays traced
     while dr.hint(li < scene.n_lights, label="tracer_lights"):
-        dl, sl = _one_light(scene, features, li, p, p_err, ng, nf, v, kd_cd, ks_cs, exponent,
-                            active)
+        dl, sl, traced = _one_light(scene, features, li, p, p_err, ng, nf, v, kd_cd, ks_cs,
+                                    exponent, active)
         D += dl
         S += sl
+        ns += traced
         li += 1
-    return D, S
+    return D, S, ns
 
 
 class HitShading:
     """Result of shade_hit. contrib : radiance added at this hit (before the
     ray's weight); kr/kt : weights of the reflected/refracted child (0 where
-    none); o_r, d_r, o_t, d_t : their origins and directions."""
+    none); o_r, d_r, o_t, d_t : their origins and directions; n_shadow :
+    UInt32, the shadow rays traced."""
 
 
 def shade_hit(scene, features, si, d, active, light=None):
@@ -149,14 +154,16 @@ def shade_hit(scene, features, si, d, active, light=None):
     else:
         ambient = mat.ka * cd
     if features.shadows and light is None:
-        D, S = _light_sum(scene, features, si.p, si.p_err, si.n, ns, v, mat.kd * cd,
-                          mat.ks * mat.specular, mat.exponent, active)
+        D, S, res.n_shadow = _light_sum(scene, features, si.p, si.p_err, si.n, ns, v,
+                                        mat.kd * cd, mat.ks * mat.specular, mat.exponent, active)
     elif features.shadows:
-        D, S = _one_light(scene, features, light, si.p, si.p_err, si.n, ns, v, mat.kd * cd,
-                          mat.ks * mat.specular, mat.exponent, active & (scene.n_lights > 0))
+        D, S, res.n_shadow = _one_light(scene, features, light, si.p, si.p_err, si.n, ns, v,
+                                        mat.kd * cd, mat.ks * mat.specular, mat.exponent,
+                                        active & (scene.n_lights > 0))
         D, S = D * scene.n_lights, S * scene.n_lights
     else:
         D = S = dr.zeros(t.Array3f, n)
+        res.n_shadow = dr.zeros(t.UInt32, n)
     local = ambient + D + S
     zero = dr.zeros(t.Float, n)
     res.kr = zero

@@ -31,23 +31,36 @@ def _pending_type(t):
                                          ("w", t.Array3f), ("depth", t.UInt32)])
 
 
-def radiance(scene, features, o, d, active=True):
-    """Whitted radiance (display values in phong/binary mode) of rays (o, d)."""
+def radiance(scene, features, o, d, active=True, min_weight=None):
+    """Whitted radiance (display values in phong/binary mode) of rays (o, d).
+
+    min_weight : children whose RGB weight is at most this are not traced
+    (default tolerances.MIN_RAY_WEIGHT); an opaque value, so changing it
+    compiles nothing.
+    Returns L, or (L, rays : UInt32 per lane, the rays it traced: camera,
+    reflected, refracted and shadow rays) when features.count_rays."""
     t = T()
     n = dr.width(o)
     if features.mode == "binary":
         hit = closest_hit(scene, features, o, d, active=active)
-        return dr.select(hit.valid, t.Array3f(1.0), t.Array3f(0.0))
+        L = dr.select(hit.valid, t.Array3f(1.0), t.Array3f(0.0))
+        return (L, t.UInt32(t.Bool(active) | dr.zeros(t.Bool, n))) if features.count_rays else L
     if not (features.reflection or features.refraction) or features.nbounces == 0:
         hit = closest_hit(scene, features, o, d, active=active)
         si = surface_interaction(scene, features, o, d, hit)
         sh = shade_hit(scene, features, si, d, hit.valid)
-        return dr.select(hit.valid, sh.contrib, scene.background)
-    return _tree(scene, features, _pending_type(t), o, d, t.Bool(active) | dr.zeros(t.Bool, n))
+        L = dr.select(hit.valid, sh.contrib, scene.background)
+        if features.count_rays:
+            return L, t.UInt32(t.Bool(active) | dr.zeros(t.Bool, n)) + sh.n_shadow
+        return L
+    mw = dr.opaque(t.Float, tol.MIN_RAY_WEIGHT if min_weight is None else float(min_weight))
+    L, rays = _tree(scene, features, _pending_type(t), o, d,
+                    t.Bool(active) | dr.zeros(t.Bool, n), mw)
+    return (L, rays) if features.count_rays else L
 
 
 @dr.syntax
-def _tree(scene, features, Pending, o, d, active):
+def _tree(scene, features, Pending, o, d, active, min_weight):
     t = T()
     n = dr.width(o)
     nb = features.nbounces
@@ -59,6 +72,7 @@ def _tree(scene, features, Pending, o, d, active):
     depth = dr.zeros(t.UInt32, n)            # its depth in the tree (primary = 0)
     L = dr.zeros(t.Array3f, n)               # radiance gathered so far
     live = t.Bool(active)                    # lanes with a ray to trace
+    rays = dr.zeros(t.UInt32, n)             # rays traced (features.count_rays)
 
     while dr.hint(live, label="tracer_whitted"):
         # --- trace and shade the current ray ---
@@ -66,13 +80,15 @@ def _tree(scene, features, Pending, o, d, active):
         si = surface_interaction(scene, features, o, d, hit)
         sh = shade_hit(scene, features, si, d, live & hit.valid)
         L += w * dr.select(hit.valid, sh.contrib, scene.background)
+        if dr.hint(features.count_rays, mode="scalar"):
+            rays += 1 + dr.select(hit.valid, sh.n_shadow, 0)
 
         # --- children worth tracing ---
         can = hit.valid & (depth < nb)
         wr = dr.detach(w * sh.kr)
         wt = dr.detach(w * sh.kt)
-        want_r = can & (_hmax(wr) > tol.MIN_RAY_WEIGHT)
-        want_t = can & (_hmax(wt) > tol.MIN_RAY_WEIGHT)
+        want_r = can & (_hmax(wr) > min_weight)
+        want_t = can & (_hmax(wt) > min_weight)
         if want_r & want_t:
             stack[sp] = Pending(o=dr.detach(sh.o_t), d=dr.detach(sh.d_t), w=wt, depth=depth + 1)
             sp += 1
@@ -91,7 +107,7 @@ def _tree(scene, features, Pending, o, d, active):
                 depth = top.depth
             else:
                 live = t.Bool(False)
-    return L
+    return L, rays
 
 
 def _hmax(v):

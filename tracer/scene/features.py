@@ -29,6 +29,7 @@ class Features:
         "precise_quadrics": True,  # sphere/cylinder tests and hit points in float64
         "edge_fallback": True,     # triangle edge functions that are 0 redone in float64
         "triangle_t_bound": True,  # triangle hits only beyond t's rounding-error bound
+        "count_rays": False,       # count the rays traced (render stats "rays"; the study)
     }
     EFFECTS = ("triangles", "spheres", "cylinders", "shadows", "specular",
                "reflection", "refraction", "textures", "shading_normals")

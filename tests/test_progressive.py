@@ -1,0 +1,104 @@
+"""Renders to a time budget or an error target (tracer.render_progressive),
+and the ray-weight cutoff as a render option."""
+import numpy as np
+import pytest
+
+import tracer
+
+from conftest import SCENES
+
+
+@pytest.fixture(scope="module")
+def showcase():
+    return tracer.load_scene(f"{SCENES}/showcase.json", width=48, height=32)
+
+
+@pytest.fixture(scope="module")
+def reference(showcase):
+    """The showcase at 1024 stratified samples: its own error (~0.002) is a
+    fifth of the smallest error the tests compare with it."""
+    return tracer.render(showcase, spp=1024, pattern="stratified", seed=99).display()
+
+
+@pytest.mark.parametrize("target", [0.02, 0.008])
+def test01_estimated_error_is_honest(showcase, reference, target):
+    """The estimate (standard error of the pixel means over independent
+    batches, RMS over pixels and channels) must be within a factor 1.5 of
+    the true RMS error against the reference, and the render must stop at
+    the target: catches a variance of samples instead of batch means, a
+    missing 1/b, or an estimate on linear instead of display values."""
+    im = tracer.render(showcase, target_error=target, seed=3)
+    est = im.stats["estimated_error"]
+    true = float(np.sqrt(np.mean((im.display() - reference) ** 2)))
+    assert 1 / 1.5 <= est / true <= 1.5, (est, true)
+    assert est <= target and im.stats["batches"] >= 4
+    assert im.stats["spp"] == im.stats["batches"] * im.stats["samples_per_pass"]
+
+
+def test02_time_budget_is_kept_and_no_batch_recompiles(showcase):
+    """A 1.5 s budget: the render stops within 1.25x the budget plus compile
+    time, and takes many batches with one kernel (the second render
+    compiles nothing; each batch reuses the first one's kernels)."""
+    tracer.render(showcase, time_budget=0.3)                  # compile
+    im = tracer.render(showcase, time_budget=1.5)
+    s = im.stats
+    assert s["wall_seconds"] <= 1.25 * 1.5 + s["compile_seconds"], s
+    assert s["kernels_compiled"] == 0 and s["batches"] >= 8
+    assert s["spp"] == 4 * s["batches"]
+    assert s["wall_seconds"] >= 0.5 * 1.5                     # it used the budget
+
+
+def test03_more_time_gives_less_error(showcase, reference):
+    a = tracer.render(showcase, spp=8, target_error=1e-9, seed=1)      # stops at spp = 8
+    b = tracer.render(showcase, spp=128, target_error=1e-9, seed=1)
+    assert a.stats["spp"] == 8 and b.stats["spp"] == 128
+    err = lambda im: np.sqrt(np.mean((im.display() - reference) ** 2))
+    assert err(b) < 0.5 * err(a)
+    assert b.stats["estimated_error"] < 0.5 * a.stats["estimated_error"]
+
+
+def test04_bad_progressive_options_are_errors(showcase):
+    with pytest.raises(ValueError, match="center"):
+        tracer.render(showcase, target_error=0.01, pattern="center")
+    for kw in ({"time_budget": 0}, {"time_budget": float("inf")}, {"target_error": -1},
+               {"target_error": "small"}, {"target_error": 0.1, "batch_spp": 0}):
+        with pytest.raises(ValueError):
+            tracer.render(showcase, **kw)
+    assert tracer.render(showcase, spp=4).stats["estimated_error"] is None
+
+
+def test05_min_weight_is_an_opaque_render_option(showcase):
+    """The ray-weight cutoff changes which children are traced (the mirror
+    and glass balls change), and sweeping it compiles nothing."""
+    a = tracer.render(showcase, min_weight=1e-4).numpy()
+    b = tracer.render(showcase, min_weight=0.5)
+    c = tracer.render(showcase, min_weight=1e-6)
+    assert b.stats["kernels_compiled"] == 0 and c.stats["kernels_compiled"] == 0
+    assert np.abs(a - b.numpy()).max() > 0.05
+    assert np.abs(a - c.numpy()).max() < 2e-3
+    with pytest.raises(ValueError, match="min_weight"):
+        tracer.render(showcase, min_weight=1.5)
+
+
+def test06_rays_traced_are_counted():
+    """count_rays: one camera ray per sample plus one shadow ray per hit and
+    light facing it (n.l > 0), checked against the AOVs in numpy; a mirror
+    adds its reflected rays; the image is unchanged by counting."""
+    from conftest import mat, scene_dict
+    light = [{"type": "pointlight", "position": [1, 2, -2], "intensity": [1, 1, 1]}]
+    s = tracer.scene_from_dict(scene_dict([{"type": "sphere", "center": [0, 0, 0], "radius": 1,
+                                            "material": mat()}], light))
+    im = tracer.render(s, count_rays=True)
+    pos, nrm = tracer.render_aov(s, "position"), tracer.render_aov(s, "normal")
+    hit = np.isfinite(tracer.render_aov(s, "depth")[..., 0])
+    facing = hit & (np.sum(nrm * (np.array([1, 2, -2]) - pos), axis=-1) > 0)
+    assert im.stats["rays"] == 31 * 31 + facing.sum()
+    assert np.array_equal(im.numpy(), tracer.render(s).numpy())
+    m = tracer.scene_from_dict(scene_dict([{"type": "sphere", "center": [0, 0, 0], "radius": 1,
+                                            "material": mat(isreflective=True, reflectivity=0.5)},
+                                           {"type": "sphere", "center": [0, 0, -5], "radius": 1,
+                                            "material": mat()}], light))
+    mirror = tracer.render(m, count_rays=True).stats["rays"]
+    assert mirror >= tracer.render(m, count_rays=True, min_weight=0.9).stats["rays"] + hit.sum()
+    with pytest.raises(ValueError, match="count_rays"):
+        tracer.render(s, count_rays=True, integrator="singlepath")
