@@ -179,6 +179,9 @@ def render(scene, spp=None, seed=None, pattern=None, features=None, progress=Fal
     _check_options(integrator, pass_lanes, min_weight, count_rays)
     feats = feats.replace(count_rays=bool(count_rays))
     cam = scene.camera
+    if pattern == "adaptive":
+        return _render_adaptive(scene, feats, spp, seed, integrator, min_weight, pass_lanes,
+                                count_rays, progress)
     with KernelStats() as ks:
         bar = _progress(progress, spp * cam.width * cam.height)
         acc, n_passes, k, rays = _sample_sum(scene, feats, pattern, spp, seed, integrator,
@@ -193,6 +196,36 @@ def render(scene, spp=None, seed=None, pattern=None, features=None, progress=Fal
     img = Image(tensor, feats.mode, cam.exposure_h, stats)
     img.kernel_history = ks.history     # Dr.Jit's records (with IR) of this render's kernels
     return img
+
+
+def _render_adaptive(scene, feats, spp, seed, integrator, min_weight, pass_lanes, count_rays,
+                     progress):
+    """pattern="adaptive" (tracer.adaptive): spp is the average budget per pixel."""
+    from .adaptive import FIRST_SPP, adaptive_sum
+    t = T()
+    if integrator != "whitted" or count_rays:
+        raise ValueError('pattern "adaptive" drives the Whitted integrator (without count_rays)')
+    if spp < FIRST_SPP:
+        raise ValueError(f'pattern "adaptive" needs spp >= {FIRST_SPP} (its first pass), got {spp}')
+    cam = scene.camera
+    mode, exposure = feats.mode, cam.exposure_h
+    with KernelStats() as ks:
+        bar = _progress(progress, spp * cam.width * cam.height)
+        S, count, err = adaptive_sum(scene, feats, spp, seed, min_weight, pass_lanes, ks, bar,
+                                     lambda x: _display(x, mode, exposure))
+        if bar is not None:
+            bar.close()
+        inv_n = t.Float(np.ascontiguousarray(1.0 / count, dtype=np.float64 if t.double else np.float32))
+        img = S * inv_n
+        tensor = t.TensorXf(dr.ravel(img), shape=(cam.height, cam.width, 3))
+        dr.eval(tensor)
+    stats = {"features": feats.names(), "mode": mode, "integrator": integrator,
+             "spp": float(count.mean()), "max_spp": int(count.max()), "pattern": "adaptive",
+             "seed": seed, "width": cam.width, "height": cam.height,
+             "estimated_error": float(np.sqrt(np.mean(err ** 2))), "rays": None, **ks.as_dict()}
+    out = Image(tensor, mode, exposure, stats)
+    out.kernel_history = ks.history
+    return out
 
 
 def _check_options(integrator, pass_lanes, min_weight, count_rays=False):

@@ -29,7 +29,7 @@ import drjit as dr
 
 from .types import T
 
-PATTERNS = ("center", "random", "stratified")
+PATTERNS = ("center", "random", "stratified", "adaptive")   # adaptive: tracer.adaptive
 
 
 def strata(spp):
@@ -70,6 +70,33 @@ def pcg(n, state, seq):
     return rng
 
 
+def _reverse_bits(x):
+    """32-bit reversal of UInt32 x (swap halves, bytes, nibbles, pairs, bits)."""
+    x = (x << 16) | (x >> 16)
+    x = ((x & 0x00FF00FF) << 8) | ((x & 0xFF00FF00) >> 8)
+    x = ((x & 0x0F0F0F0F) << 4) | ((x & 0xF0F0F0F0) >> 4)
+    x = ((x & 0x33333333) << 2) | ((x & 0xCCCCCCCC) >> 2)
+    return ((x & 0x55555555) << 1) | ((x & 0xAAAAAAAA) >> 1)
+
+
+def sobol_2d(index, shift_u, shift_v):
+    """Point `index` of the first two Sobol dimensions, digitally shifted
+    (XOR with per-pixel random bits): the first 4^k points of any pixel are
+    stratified in every 2^a x 2^b grid of 4^k cells, however many were taken
+    before, so a pixel can get more samples later and stay stratified
+    (adaptive sampling). index, shift_u, shift_v : UInt32. Returns (u, v)."""
+    t = T()
+    u = _reverse_bits(index)                     # dimension 0: van der Corput
+    v = dr.zeros(t.UInt32, dr.width(index))      # dimension 1: Pascal-matrix generator
+    i, c = t.UInt32(index), 1 << 31
+    for _ in range(32):
+        v = dr.select((i & 1) != 0, v ^ c, v)
+        i = i >> 1
+        c = c ^ (c >> 1)
+    scale = 2.0**-32
+    return t.Float(t.Float64(u ^ shift_u) * scale), t.Float(t.Float64(v ^ shift_v) * scale)
+
+
 def camera_samples(pattern, spp, pixel, sample, seed, lens, pixel_jitter=True):
     """Pixel offsets (u, v) in [0,1)^2 and, if `lens`, unit-disk lens points.
     pixel_jitter=False keeps (u, v) at the pixel centre and samples the lens only.
@@ -89,6 +116,12 @@ def camera_samples(pattern, spp, pixel, sample, seed, lens, pixel_jitter=True):
     lu = lv = None
     if lens:
         lu, lv = nxt(), nxt()
+    if pattern == "adaptive":
+        # the pixel's sample-th Sobol point, shifted by bits fixed per pixel
+        srng = pcg(n, t.UInt64(pixel) * 0x9E3779B97F4A7C15 + t.UInt64(seed),
+                   dr.full(t.UInt64, 0x6A09E667, n))
+        u, v = sobol_2d(sample, srng.next_uint32(), srng.next_uint32())
+        u, v = dr.minimum(u, 1.0 - 2.0**-24), dr.minimum(v, 1.0 - 2.0**-24)
     if pattern == "stratified":
         nx, ny = strata(spp)
         u = (t.Float(sample % nx) + u) / nx

@@ -25,7 +25,7 @@ from .files import file_problem, read_bounded, shorten
 
 RENDER_MODES = ("binary", "phong", "physical")
 SHAPE_TYPES = ("sphere", "cylinder", "triangle", "plane", "trianglemesh")
-PATTERNS = ("center", "random", "stratified")
+PATTERNS = ("center", "random", "stratified", "adaptive")
 PROJECT_ROOT = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 
 

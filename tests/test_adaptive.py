@@ -1,0 +1,74 @@
+"""Adaptive supersampling (tracer.adaptive, pattern="adaptive")."""
+import numpy as np
+import pytest
+
+import tracer
+from tracer.adaptive import samples_per_round
+
+from conftest import mat, scene_dict
+
+
+@pytest.fixture(scope="module")
+def thin_scene():
+    """Binary mode, 40 thin cylinders (radius 0.005-0.03, a few pixels at
+    most): edge-heavy, where samples disagree only near silhouettes."""
+    rng = np.random.default_rng(5)
+    shapes = []
+    for _ in range(40):
+        c = rng.uniform(-1.5, 1.5, 3)
+        c[2] = rng.uniform(0, 2)
+        shapes.append({"type": "cylinder", "center": c.tolist(), "axis": rng.normal(size=3).tolist(),
+                       "radius": float(rng.uniform(0.005, 0.03)),
+                       "height": float(rng.uniform(0.3, 1.0)), "material": mat()})
+    s = tracer.scene_from_dict(scene_dict(shapes, mode="binary", width=96, height=72,
+                                          position=(0, 0, -4)))
+    ref = tracer.render(s, spp=1024, pattern="stratified", seed=7).display()
+    return s, ref
+
+
+def rmse(im, ref):
+    return float(np.sqrt(np.mean((im.display() - ref) ** 2)))
+
+
+@pytest.mark.parametrize("spp", [16, 64])
+def test01_adaptive_beats_stratified_at_equal_samples(thin_scene, spp):
+    """The same average number of samples, spent where neighbouring samples
+    disagree, gives a smaller error than uniform stratification (measured
+    here: 16 spp 0.017 vs 0.024, 64 spp ~0.005 vs 0.008); catches a
+    selection that ignores the error (it would tie) or loses samples."""
+    s, ref = thin_scene
+    a = tracer.render(s, spp=spp, pattern="adaptive", seed=1)
+    b = tracer.render(s, spp=spp, pattern="stratified", seed=1)
+    assert rmse(a, ref) < 0.85 * rmse(b, ref), (rmse(a, ref), rmse(b, ref))
+    assert abs(a.stats["spp"] - spp) <= 0.05 * spp            # the budget is spent
+    assert a.stats["max_spp"] > 2 * spp                        # unevenly
+
+
+def test02_one_kernel_for_every_round(thin_scene):
+    """Every round reuses the first one's kernel: a second render compiles
+    nothing, and all 9 rounds of one render ran one tracing kernel (the
+    other kernels are the small error and division ones)."""
+    s, _ = thin_scene
+    tracer.render(s, spp=32, pattern="adaptive", seed=2)
+    im = tracer.render(s, spp=32, pattern="adaptive", seed=3)
+    assert im.stats["kernels_compiled"] == 0
+    big = [k for k in im.kernel_history if k.get("operation_count", 0) > 500]
+    assert len(big) == 1, [k.get("operation_count") for k in im.kernel_history]
+
+
+def test03_flat_image_stays_near_the_floor():
+    """A scene whose pixels all agree (nothing in view) gets its budget
+    spread out, never NaN, and the background exactly."""
+    s = tracer.scene_from_dict(scene_dict([], background=(0.2, 0.3, 0.4), width=16, height=12))
+    im = tracer.render(s, spp=16, pattern="adaptive")
+    np.testing.assert_allclose(im.numpy(), np.broadcast_to([0.2, 0.3, 0.4], (12, 16, 3)), rtol=1e-6)
+    assert np.isfinite(im.stats["estimated_error"])
+
+
+def test04_samples_per_round_and_bad_options():
+    assert [samples_per_round(n) for n in (4, 16, 20, 21, 64, 1024)] == [4, 4, 4, 8, 16, 256]
+    s = tracer.scene_from_dict(scene_dict([], width=8, height=8))
+    with pytest.raises(ValueError, match="adaptive"):
+        tracer.render(s, spp=2, pattern="adaptive")
+    with pytest.raises(ValueError, match="adaptive"):
+        tracer.render(s, spp=16, pattern="adaptive", integrator="singlepath")

@@ -1,0 +1,143 @@
+"""Adaptive supersampling (Whitted 1980: more rays only where neighbouring
+samples disagree): ``render(scene, spp=N, pattern="adaptive")``.
+
+A first pass traces k samples in every pixel (samples_per_round). The pixel's
+estimated error is the standard error of its mean display value from the
+spread of its own samples (and its 3x3 neighbourhood's: Whitted's
+criterion). The remaining budget, (N - k) samples per pixel on average,
+goes out in ROUNDS rounds: each round gives k more
+samples to the pixels with the largest estimated
+error, traced as a compacted list of pixel indices. A pixel's samples are
+the points of its own (digitally shifted) Sobol sequence, taken in order,
+so however many rounds it gets they stay stratified. Every round, the first
+included, runs the same kernel: the list's length is not part of the kernel
+and the seed is opaque. The image is the per-pixel mean of all its samples;
+``stats["spp"]`` is the average samples per pixel, ``stats["max_spp"]`` the
+most any pixel got, ``stats["estimated_error"]`` the RMS of the per-pixel
+estimates (from within-pixel spread, so it ranks pixels well but is only a
+guide to the image's error; render_progressive's batch estimate is the
+calibrated one).
+"""
+import drjit as dr
+import numpy as np
+
+from .camera import camera_rays
+from .integrators.whitted import radiance
+from .sampling import camera_samples
+from .types import T
+
+FIRST_SPP = 4       # the fewest samples a pixel gets (spp must be at least this)
+ROUNDS = 8          # rounds the remaining budget is split into
+
+# Every kernel launch costs tens of milliseconds of tracing and assembly
+# (the Whitted kernel is large), so the number of rounds is fixed and the
+# samples per round grow with the budget instead.
+
+
+def samples_per_round(spp):
+    """k: the first pass gives every pixel k samples, each round k more to
+    the selected pixels. The smallest power-of-two multiple of FIRST_SPP
+    with k + ROUNDS k / 2 >= spp (the budget is spent with at most half the
+    pixels refined per round); one block size, hence one kernel, for the
+    whole render."""
+    k = FIRST_SPP
+    while k + ROUNDS * k // 2 < spp:
+        k *= 2
+    return k
+
+
+def adaptive_sum(scene, feats, spp, seed, min_weight, pass_lanes, ks, bar, display):
+    """Per-pixel (sum of samples : Array3f, sample count : numpy (n_pix,),
+    per-pixel standard error : numpy (n_pix,)), row-major pixels.
+    display : the function from linear to display values (render._display)."""
+    from .render import tile_order
+    t = T()
+    cam = scene.camera
+    n_pix = cam.width * cam.height
+    order, _ = tile_order(cam)
+    order_np = np.asarray(order.numpy(), dtype=np.uint32)
+    rank = np.empty(n_pix, dtype=np.int64)
+    rank[order_np] = np.arange(n_pix)           # position of each pixel in tile order
+    S = dr.zeros(t.Array3f, n_pix)              # sum of linear samples
+    D = dr.zeros(t.Array3f, n_pix)              # sum of display values
+    Q = dr.zeros(t.Array3f, n_pix)              # sum of squared display values
+    count = np.zeros(n_pix, dtype=np.int64)
+    k = samples_per_round(spp)
+    budget = (spp - k) * n_pix                  # samples left after the first pass
+    rounds = ROUNDS
+    pixels, r = order_np, 0
+    while len(pixels):
+        S, D, Q = _trace(scene, feats, pixels, count[pixels], k, seed, min_weight, pass_lanes,
+                         S, D, Q, display, ks)
+        count[pixels] += k
+        if bar is not None:
+            bar.update(len(pixels) * k)
+        r += 1
+        m = min(n_pix, budget // (max(rounds - r + 1, 1) * k))
+        if r > rounds or m <= 0:
+            break
+        # Whitted's criterion: neighbouring samples disagree. A pixel's own
+        # spread misses a thin object that none of its samples hit, so each
+        # pixel takes the largest estimate of its 3x3 neighbourhood.
+        err = _dilate(_pixel_error(D, Q, count), cam.width, cam.height)
+        sel = np.argpartition(-err, min(m, n_pix) - 1)[:m] if m < n_pix else np.arange(n_pix)
+        pixels = sel[np.argsort(rank[sel])].astype(np.uint32)   # tile order: coherent lanes
+        budget -= len(pixels) * k
+    return S, count, _pixel_error(D, Q, count)
+
+
+def _dilate(err, width, height):
+    """3x3 maximum filter of the (height, width) error image, flattened."""
+    e = err.reshape(height, width)
+    p = np.pad(e, 1, mode="edge")
+    out = e.copy()
+    for dy in (0, 1, 2):
+        for dx in (0, 1, 2):
+            np.maximum(out, p[dy:dy + height, dx:dx + width], out=out)
+    return out.reshape(-1)
+
+
+def _pixel_error(D, Q, count):
+    """Standard error of each pixel's mean display value, mean over channels
+    of the variance: sqrt(var / n) with the unbiased sample variance; on the
+    device, one array back (numpy (n_pix,))."""
+    t = T()
+    n = t.Float(np.ascontiguousarray(count, dtype=np.float64 if t.double else np.float32))
+    d, q = D / n, Q / n
+    v = dr.maximum(q - d * d, 0.0)
+    var = (v.x + v.y + v.z) * (1.0 / 3.0) * n / dr.maximum(n - 1, 1)
+    # n samples that all agree do not prove the pixel flat: something of
+    # full contrast covering 1/(n+2) of it (Laplace's rule of succession)
+    # would most likely have been missed. That floor keeps every pixel in
+    # the running, with less weight the more samples it has.
+    p = 1.0 / (n + 2)
+    return np.asarray(dr.sqrt(dr.maximum(var, p * (1 - p)) / n).numpy(), dtype=np.float64)
+
+
+def _trace(scene, feats, pixels, first, k, seed, min_weight, pass_lanes, S, D, Q, display, ks):
+    """Samples first .. first + k - 1 (numpy, per pixel) of the pixels
+    `pixels` (numpy uint32, unique): the pixel's own Sobol sequence
+    (sampling.sobol_2d), so its samples stay stratified however many rounds
+    it gets; added into S, D, Q; in passes of at most pass_lanes lanes."""
+    t = T()
+    cam = scene.camera
+    seed_o = dr.opaque(t.UInt32, seed)
+    step = max(1, pass_lanes // k)
+    for p0 in range(0, len(pixels), step):
+        pix = t.UInt32(np.ascontiguousarray(pixels[p0:p0 + step]))
+        base = t.UInt32(np.ascontiguousarray(first[p0:p0 + step], dtype=np.uint32))
+        m = dr.width(pix)
+        lane = dr.arange(t.UInt32, m * k)
+        pixel = dr.gather(t.UInt32, pix, lane // k)
+        sample = dr.gather(t.UInt32, base, lane // k) + lane % k
+        u, v, lx, ly = camera_samples("adaptive", k, pixel, sample, seed_o, feats.lens,
+                                      scene.desc.sampling.pixel_jitter)
+        o, d = camera_rays(cam, feats, pixel % cam.width, pixel // cam.width, u, v, lx, ly)
+        L = radiance(scene, feats, o, d, min_weight=min_weight)
+        disp = display(L)
+        sums = [t.Array3f(*(dr.block_sum(x[c], k) for c in range(3))) for x in (L, disp, disp * disp)]
+        for acc, x in zip((S, D, Q), sums):
+            dr.scatter_reduce(dr.ReduceOp.Add, acc, x, pix)
+        dr.eval(S, D, Q)
+        ks.collect()
+    return S, D, Q
