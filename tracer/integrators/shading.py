@@ -25,8 +25,10 @@ class Material:
         self.reflectivity = g("reflectivity")
         self.eta = g("refractiveindex")
         n = dr.width(mat_id)
-        self.refractive = (g("isrefractive") > 0.5) if features.refraction else dr.zeros(t.Bool, n)
-        self.reflective = ((g("isreflective") > 0.5) & ~self.refractive) if features.reflection \
+        glass = features.glass or features.refraction
+        mirrors = features.mirrors or features.reflection
+        self.refractive = (g("isrefractive") > 0.5) if glass else dr.zeros(t.Bool, n)
+        self.reflective = ((g("isreflective") > 0.5) & ~self.refractive) if mirrors \
             else dr.zeros(t.Bool, n)
 
 
@@ -164,20 +166,25 @@ def shade_hit(scene, features, si, d, active, light=None):
     res.o_r = res.o_t = si.p
     res.d_r = res.d_t = d
     contrib = local
+    # Weighting of the local shading (also at the depth limit, where no child
+    # is traced: features.mirrors / glass), then the children's rays
+    # (features.reflection / refraction, only below nbounces > 0).
+    if features.mirrors or features.reflection:
+        r = dr.select(mat.reflective, mat.reflectivity, 0.0)
+        contrib = dr.select(mat.reflective, (1.0 - r) * local, contrib)
+        if features.reflection:
+            res.kr = r
+    if features.glass or features.refraction:
+        contrib = dr.select(mat.refractive, S if features.mode != "physical" else zero, contrib)
     if features.reflection or features.refraction:
         res.d_r = reflect(d, ns)
         res.o_r = spawn_origin(si.p, si.p_err, si.n, res.d_r)
-    if features.reflection:
-        r = dr.select(mat.reflective, mat.reflectivity, 0.0)
-        contrib = dr.select(mat.reflective, (1.0 - r) * local, contrib)
-        res.kr = r
     if features.refraction:
         # Geometric orientation: entering when the ray meets the outward normal.
         eta = dr.select(front, mat.eta, dr.rcp(mat.eta))      # eta_t / eta_i
         cos_i = dr.maximum(dr.dot(v, ns), 0.0)
         F, cos_t = fresnel_dielectric(cos_i, eta)
         refr = mat.refractive
-        contrib = dr.select(refr, S if features.mode != "physical" else zero, contrib)
         res.kr = dr.select(refr, F, res.kr)
         kt = 1.0 - F
         if features.mode == "physical":
