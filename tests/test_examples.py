@@ -9,8 +9,12 @@ from conftest import ROOT, SCENES
 
 
 def run(script, *args):
+    # PYTHONPATH: the examples import this tree's tracer, not an installed one
+    # (a script's own folder, not the cwd, comes first on sys.path).
+    env = {**os.environ, "PYTHONPATH": os.pathsep.join(
+        [ROOT] + [p for p in os.environ.get("PYTHONPATH", "").split(os.pathsep) if p])}
     r = subprocess.run([sys.executable, os.path.join(ROOT, "examples", script), *args],
-                       capture_output=True, text=True, timeout=600, cwd=ROOT)
+                       capture_output=True, text=True, timeout=600, cwd=ROOT, env=env)
     assert r.returncode == 0, r.stderr
     return r.stdout
 
@@ -56,3 +60,17 @@ def test06_bench_robustness():
     assert set(rows) == {"all on", "precise_quadrics off", "edge_fallback off",
                          "triangle_t_bound off", "all off"}, out
     assert float(rows["all on"][-1]) == 1.0 and all(float(r[-2]) > 0 for r in rows.values())
+
+
+def test07_bench_features():
+    out = run("bench_features.py", "--width", "32", "--height", "24", "--runs", "1")
+    rows = [l.split() for l in out.splitlines()[2:] if l.strip()]
+    names = [l[:18].strip() for l in out.splitlines()[2:] if l.strip()]
+    assert names == ["triangles", "spheres", "cylinders", "shadows, 1 light", "shadows, 4 lights",
+                     "specular", "reflection", "refraction", "textures", "textures, dark",
+                     "shading normals",
+                     "jitter", "thin lens"], out
+    assert "same image asserted" in out.splitlines()[0]
+    for r in rows:                               # ops off, ops on, ops x, ms off, ms on, time x, diff
+        ops_off, ops_on = int(r[-7]), int(r[-6])
+        assert ops_on >= ops_off > 0 and float(r[-3]) > 0 and float(r[-1]) <= 1e-4, r
