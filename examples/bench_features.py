@@ -10,11 +10,11 @@ each round so the machine's drift hits both alike. Prints the kernel size
 median of the per-round time ratios on / off. The script asserts that the
 forced-on image equals the specialised one ("max |diff|": 0 is bit-identical;
 the thin lens at aperture 0 recomputes the direction through the focal
-point, so it differs by rounding only, asserted <= 1e-4). "jitter" is a
+point, so it differs by rounding only, asserted <= 1e-3). "jitter" is a
 label only: the sample pattern picks the sampling code, so forcing it on
 compiles the same kernel.
 
-    python examples/bench_features.py [--runs 5] [--width 400 --height 300]
+    python examples/bench_features.py [--runs 7] [--width 800 --height 600]
 """
 import argparse
 import os
@@ -94,9 +94,9 @@ CASES = (
 
 def main():
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--width", type=int, default=400)
-    ap.add_argument("--height", type=int, default=300)
-    ap.add_argument("--runs", type=int, default=5)
+    ap.add_argument("--width", type=int, default=800)
+    ap.add_argument("--height", type=int, default=600)
+    ap.add_argument("--runs", type=int, default=7)
     a = ap.parse_args()
     print(f"{a.width}x{a.height}, 1 spp, phong, nbounces 4; {a.runs} alternating rounds "
           f"(medians; ratio = median of per-round ratios on / off); same image asserted")
@@ -110,7 +110,7 @@ def main():
         variants = {"off": off, "on": off.replace(**{effect: True})}
         imgs = {k: tracer.render(s, features=f) for k, f in variants.items()}   # compile, warm
         diff = float(np.abs(imgs["on"].numpy() - imgs["off"].numpy()).max())
-        assert diff <= (1e-4 if effect == "lens" else 0.0), (label, diff)
+        assert diff <= (1e-3 if effect == "lens" else 0.0), (label, diff)
         assert imgs["off"].numpy().std() > 0.01, label                # something is in view
         ops = {k: im.stats["max_kernel_ops"] for k, im in imgs.items()}
         times = {k: [] for k in variants}

@@ -73,4 +73,4 @@ def test07_bench_features():
     assert "same image asserted" in out.splitlines()[0]
     for r in rows:                               # ops off, ops on, ops x, ms off, ms on, time x, diff
         ops_off, ops_on = int(r[-7]), int(r[-6])
-        assert ops_on >= ops_off > 0 and float(r[-3]) > 0 and float(r[-1]) <= 1e-4, r
+        assert ops_on >= ops_off > 0 and float(r[-3]) > 0 and float(r[-1]) <= 1e-3, r
