@@ -19,12 +19,14 @@ def _render(args):
                         time_budget=args.time_budget, target_error=args.target_error)
     out = img.save(args.output)
     s = img.stats
-    print(f"rendered {s['width']}x{s['height']} at {s['spp']} spp ({s['pattern']}), "
+    print(f"rendered {s['width']}x{s['height']} at {s['spp']:g} spp ({s['pattern']}), "
           f"mode {s['mode']}, integrator {s['integrator']}, "
           f"features: {', '.join(s['features']) or 'none'}")
-    if s["estimated_error"] is not None:
+    if s.get("batches"):
         print(f"estimated RMS error of the displayed image: {s['estimated_error']:.4g} "
               f"({s['batches']} batches of {s['samples_per_pass']} samples)")
+    elif s["pattern"] == "adaptive":
+        print(f"adaptive: {s['spp']:.1f} samples per pixel on average, at most {s['max_spp']}")
     print(f"kernels: {s['kernels_compiled']} compiled, {s['kernel_cache_hits']} cache hits; "
           f"compile {s['compile_seconds']:.3f} s, execute {s['execute_seconds']:.3f} s, "
           f"render wall {s['wall_seconds']:.3f} s")
