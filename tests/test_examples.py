@@ -74,3 +74,11 @@ def test07_bench_features():
     for r in rows:                               # ops off, ops on, ops x, ms off, ms on, time x, diff
         ops_off, ops_on = int(r[-7]), int(r[-6])
         assert ops_on >= ops_off > 0 and float(r[-3]) > 0 and float(r[-1]) <= 1e-3, r
+
+
+def test08_bench_adaptive():
+    out = run("bench_adaptive.py", "--width", "32", "--height", "24", "--spp", "8",
+              "--ref-spp", "64", "--runs", "1")
+    rows = [l.split() for l in out.splitlines() if l.strip().startswith(("adaptive", "stratified"))]
+    assert [r[0] for r in rows] == ["adaptive", "stratified", "stratified", "stratified"]
+    assert all(0 <= float(r[2]) < 1 and float(r[3]) > 0 for r in rows)
