@@ -1,4 +1,5 @@
 import os
+import sys
 
 import numpy as np
 import pytest
@@ -22,12 +23,10 @@ def rng():
     return np.random.default_rng(12345)
 
 
-def mat(color=(0.8, 0.5, 0.5), **kw):
-    m = {"ks": 0.1, "kd": 0.9, "specularexponent": 20, "diffusecolor": list(color),
-         "specularcolor": [1.0, 1.0, 1.0], "isreflective": False, "reflectivity": 1.0,
-         "isrefractive": False, "refractiveindex": 1.0}
-    m.update(kw)
-    return m
+# One definition of the complete test material, in the hard-case library
+# (examples/hard_cases.py: a program, so it cannot import from tests/).
+sys.path.insert(0, os.path.join(ROOT, "examples"))
+from hard_cases import mat  # noqa: E402,F401
 
 
 def scene_dict(shapes, lights=None, mode="phong", width=31, height=31, position=(0, 0, -3),
