@@ -31,3 +31,7 @@ __all__ += ["Image", "primary_rays", "render", "render_aov"]
 from .params import SceneParameters, traverse
 
 __all__ += ["SceneParameters", "traverse"]
+
+from .study import study
+
+__all__ += ["study"]

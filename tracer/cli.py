@@ -1,4 +1,5 @@
-"""Command line: ``tracer render SCENE -o OUT [--spp N] [--width W --height H] [--mode M]``."""
+"""Command line: ``tracer render SCENE -o OUT [--spp N] [--width W --height H] [--mode M]``,
+``tracer compare SCENE -o DIR``, ``tracer study SCENE -o DIR [--budget SECONDS]``."""
 import argparse
 import sys
 import time
@@ -44,6 +45,17 @@ def _compare(args):
     return res
 
 
+def _study(args):
+    import tracer
+    rows = tracer.study(args.scene, args.output, budget=args.budget, width=args.width,
+                        height=args.height, max_spp=args.max_spp, quiet=args.quiet)
+    info = tracer.study.last_info
+    ref = info["reference"]
+    print(f"{len(rows)} settings in {info['total_seconds']:.1f} s; reference {ref['spp']} spp, "
+          f"estimated error {ref['error']:.3g}{' (cached)' if ref['cached'] else ''}")
+    print(f"wrote study.csv, pareto.png, report.md to {args.output}")
+
+
 def main(argv=None):
     ap = argparse.ArgumentParser(prog="tracer", description="JIT-compiled Whitted ray tracer")
     sub = ap.add_subparsers(dest="cmd", required=True)
@@ -75,6 +87,17 @@ def main(argv=None):
     c.add_argument("--width", type=int)
     c.add_argument("--height", type=int)
     c.set_defaults(fn=_compare)
+    st = sub.add_parser("study", help="error vs. time over a grid of render settings")
+    st.add_argument("scene", help="scene file (.json)")
+    st.add_argument("-o", "--output", required=True, help="output folder (study.csv, pareto.png, "
+                    "report.md; the reference cache in cache/)")
+    st.add_argument("--budget", type=float, metavar="SECONDS",
+                    help="bound the study's run time by thinning the grid")
+    st.add_argument("--width", type=int, help="image width (default: the scene's, scaled to 320)")
+    st.add_argument("--height", type=int, help="image height (give with --width)")
+    st.add_argument("--max-spp", type=int, default=1024, help="the spp axis goes 1, 2, 4 .. this")
+    st.add_argument("-q", "--quiet", action="store_true", help="no progress bar")
+    st.set_defaults(fn=_study)
     args = ap.parse_args(argv)
     from tracer.errors import SceneError, TracerSetupError
     try:
