@@ -126,20 +126,23 @@ def _first_adaptive_spp():
         return 1
 
 
-def thin_grid(grid, budget_s, per_sample_s, compile_s):
+def thin_grid(grid, budget_s, per_sample_s, overhead_s, have=()):
     """The settings kept (in grid order) when `budget_s` seconds remain.
 
     A setting's cost is estimated as spp x per_sample_s (doubled in float64)
-    plus one compile; equal-time singlepath costs the base twice (pilot and
-    render). The cheapest setting of every axis is kept; the rest are added
+    plus the per-render overhead measured on the base (tracing the kernel,
+    compiling it or finding it in the cache: its wall time less its
+    execution); equal-time singlepath costs the base twice (pilot and
+    render). have : axes that already have a point (none kept for them).
+    The cheapest setting of every other axis is kept; the rest are added
     cheapest first while they fit, i.e. the most expensive are dropped first."""
     def cost(s):
         if s.integrator == "singlepath":
-            return 2 * BASE["spp"] * per_sample_s + 2 * compile_s
-        return s.spp * per_sample_s * (2.0 if s.precision == "float64" else 1.0) + compile_s
+            return 2 * BASE["spp"] * per_sample_s + 2 * overhead_s
+        return s.spp * per_sample_s * (2.0 if s.precision == "float64" else 1.0) + overhead_s
 
     keep, left = set(), budget_s
-    for axis in dict.fromkeys(s.axis for s in grid):
+    for axis in dict.fromkeys(s.axis for s in grid if s.axis not in have):
         s = min((s for s in grid if s.axis == axis), key=cost)
         keep.add(id(s))
         left -= cost(s)
@@ -314,14 +317,21 @@ def study(scene_path, out_dir, budget=None, width=None, height=None, max_spp=102
     results.append((base, disp, times))
     bar.update(1)
     per_sample = times["seconds"] / base.spp
-    if budget is not None:
-        left = 0.6 * budget - (time.perf_counter() - t_start)
-        kept = thin_grid(grid, left, per_sample, times["compile_seconds"])
-        bar.total = len(kept)
-        bar.refresh()
-    else:
-        kept = grid
-    for s in kept[1:]:
+    pending, kept = grid[1:], 1
+    while pending:
+        if budget is not None:
+            # re-thin after every render, with the overhead seen so far (a cold kernel
+            # cache makes every new kernel compile; a warm one makes renders cheap)
+            overhead = float(np.mean([max(r[2]["wall_seconds"] - r[2]["seconds"], 0.0)
+                                      for r in results]))
+            left = 0.6 * budget - (time.perf_counter() - t_start)
+            pending = thin_grid(pending, left, per_sample, overhead,
+                                have={r[0].axis for r in results})
+            bar.total = len(results) + len(pending)
+            bar.refresh()
+            if not pending:
+                break
+        s = pending.pop(0)
         if s.integrator == "singlepath":
             s.spp = _equal_time_spp(s, scene, results[0][2]["seconds"])
         bar.set_postfix_str(s.label())
@@ -334,6 +344,7 @@ def study(scene_path, out_dir, budget=None, width=None, height=None, max_spp=102
         else:
             disp, times = _render_setting(s, scene)
         results.append((s, disp, times))
+        kept += 1
         bar.update(1)
     bar.close()
     t_grid = time.perf_counter() - t_start
@@ -360,14 +371,16 @@ def study(scene_path, out_dir, budget=None, width=None, height=None, max_spp=102
         save_reference(cache, ref)
     ref["needed"] = need
     ref["met"] = ref["error"] <= need
+    best = min(range(len(rows)), key=lambda i: rows[i]["rmse"])
+    outliers = _outliers(results[best][1], ref["display"], rows[best]["label"])
 
     front = pareto_front(rows)
     for r in rows:
         r["pareto"] = int(any(r is f for f in front))
     knee, costs = find_knee(front)
     info = {"scene": scene_path, "width": width, "height": height, "reference": ref,
-            "grid_seconds": t_grid, "grid_size": len(grid), "kept": len(kept),
-            "budget": budget, "cache": cache}
+            "grid_seconds": t_grid, "grid_size": len(grid), "kept": kept,
+            "budget": budget, "cache": cache, "outliers": outliers}
     info["total_seconds"] = time.perf_counter() - t_start
     write_csv(os.path.join(out_dir, "study.csv"), rows)
     plot_pareto(os.path.join(out_dir, "pareto.png"), rows, front, knee, info)
@@ -384,6 +397,18 @@ def _equal_time_spp(s, scene, target_s):
     _, t = _render_setting(pilot, scene, seed=1)
     per_sample = max(t["seconds"], 1e-9) / BASE["spp"]
     return int(min(max(1, round(target_s / per_sample)), 1 << 16))
+
+
+OUTLIER = 0.05           # a pixel this far from the reference (any channel) is an outlier
+
+
+def _outliers(display, ref_display, label):
+    """How much of a setting's squared error a few far-off pixels carry."""
+    d = (display.astype(np.float64) - ref_display) ** 2
+    far = np.sqrt(d.max(axis=2)) > OUTLIER
+    return {"label": label, "pixels": int(far.sum()), "of": int(far.size),
+            "share": float(d[far].sum() / max(d.sum(), 1e-300)),
+            "rmse_without": float(np.sqrt(d[~far].mean())) if (~far).any() else 0.0}
 
 
 def _rows(results, ref_display):
@@ -425,7 +450,8 @@ def plot_pareto(path, rows, front, knee, info):
             alpha=0.5, label="Pareto front", zorder=0)
     for i, r in enumerate(front):
         txt = r["label"] + ("  <- knee" if i == knee else "")
-        ax.annotate(txt, (r["seconds"], r["rmse"]), textcoords="offset points", xytext=(6, 4),
+        off = (6, 4) if i % 2 == 0 else (6, -11)     # alternate above/below: neighbours overlap
+        ax.annotate(txt, (r["seconds"], r["rmse"]), textcoords="offset points", xytext=off,
                     fontsize=7.5, fontweight="bold" if i == knee else "normal")
     ref = info["reference"]
     ax.axhline(ref["error"], color="grey", ls=":", lw=1)
@@ -446,9 +472,16 @@ def plot_pareto(path, rows, front, knee, info):
 
 def _fmt_row(r, cost=None):
     rays = f"{r['rays']:,}" if r["rays"] != "" else ""
-    c = "" if cost is None else f"{cost:.2f}x"
+    c = "" if cost is None else (f"{cost:.2f}x" if cost < 1000 else "> 1000x")
     return (f"| {r['label']} | {r['axis']} | {r['seconds']:.4g} | {r['rmse']:.4g} | "
             f"{r['p99']:.4g} | {r['flip']:.4g} | {rays} | {c} |")
+
+
+def _ref_share(ref, rows):
+    """Fraction of the smallest measured RMSE that the reference's noise adds."""
+    m = min(r["rmse"] for r in rows)
+    q = min(ref["error"] / m, 1.0)
+    return 1.0 - math.sqrt(1.0 - q * q)
 
 
 def write_report(path, rows, front, knee, costs, info):
@@ -477,7 +510,9 @@ def write_report(path, rows, front, knee, costs, info):
          f"{ref['needed']:.3g}: {'met' if ref['met'] else 'NOT met'}"
          + ("; the spp cap was hit" if ref["capped"] else "")
          + ("" if ref["met"] or ref["capped"] else "; stopped by the time budget") + ")."
-         + (" Loaded from the cache." if ref["cached"] else ""),
+         + (" Loaded from the cache." if ref["cached"] else "")
+         + f" The reference's own noise adds about {_ref_share(ref, rows):.1%} to the smallest "
+           "RMSE of the grid (measured RMSE^2 = true^2 + reference^2).",
          "",
          "## Pareto front",
          "",
@@ -489,6 +524,11 @@ def write_report(path, rows, front, knee, costs, info):
          "| setting | axis | seconds | RMSE | p99 | FLIP | rays | halve |",
          "|---|---|---|---|---|---|---|---|"]
     L += [_fmt_row(r, c) for r, c in zip(front, costs)]
+    o = info["outliers"]
+    L += ["", f"The smallest error ({o['label']}) is carried by a few pixels: {o['pixels']} of "
+          f"{o['of']} differ from the reference by more than {OUTLIER:g} (any channel) and hold "
+          f"{o['share']:.0%} of its squared error; without them its RMSE is "
+          f"{o['rmse_without']:.3g}."]
     L += ["", "## Knee", "",
           f"Definition: walking the front by increasing time, the knee is the first point "
           f"from which on halving the error costs more than {KNEE_COST:g}x the time: the "
