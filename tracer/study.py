@@ -313,7 +313,10 @@ def study(scene_path, out_dir, budget=None, width=None, height=None, max_spp=102
     bar = tqdm(total=len(grid), desc="study", unit="render", disable=quiet)
     results = []                                  # (setting, display, times)
     base = grid[0]
+    _, warm = _render_setting(base, scene, seed=1)   # warm-up: the first render ran 1.5x slow
     disp, times = _render_setting(base, scene)
+    times["compile_seconds"], times["wall_seconds"] = warm["compile_seconds"], warm["wall_seconds"]
+    times["seconds"] = min(times["seconds"], warm["seconds"])
     results.append((base, disp, times))
     bar.update(1)
     per_sample = times["seconds"] / base.spp
@@ -343,6 +346,8 @@ def study(scene_path, out_dir, budget=None, width=None, height=None, max_spp=102
                 set_variant("llvm", double=False)
         else:
             disp, times = _render_setting(s, scene)
+            if s.integrator == "singlepath":
+                s, disp, times = _closer_to_equal_time(s, scene, disp, times, results[0][2]["seconds"])
         results.append((s, disp, times))
         kept += 1
         bar.update(1)
@@ -411,6 +416,23 @@ def _outliers(display, ref_display, label):
             "rmse_without": float(np.sqrt(d[~far].mean())) if (~far).any() else 0.0}
 
 
+def _closer_to_equal_time(s, scene, disp, times, target_s, tries=2):
+    """Re-render singlepath with spp scaled by target / measured (up to `tries`
+    times while the time is off by more than 25%: timings on a shared machine
+    drift); keeps the render whose time is closest to the target."""
+    best = (abs(math.log(times["seconds"] / target_s)), s.spp, disp, times)
+    for _ in range(tries):
+        ratio = target_s / max(best[3]["seconds"], 1e-9)
+        if 0.8 < ratio < 1.25:
+            break
+        s.spp = int(min(max(1, round(best[1] * ratio)), 1 << 16))
+        d, t = _render_setting(s, scene)
+        if abs(math.log(t["seconds"] / target_s)) < best[0]:
+            best = (abs(math.log(t["seconds"] / target_s)), s.spp, d, t)
+    s.spp = best[1]
+    return s, best[2], best[3]
+
+
 def _rows(results, ref_display):
     rows = []
     for s, disp, times in results:
@@ -445,18 +467,26 @@ def plot_pareto(path, rows, front, knee, info):
         pts = sorted((r for r in rows if r["axis"] == a), key=lambda r: r["seconds"])
         ax.plot([r["seconds"] for r in pts], [r["rmse"] for r in pts], color=cmap(i % 10),
                 ls="-" if a.startswith("spp/") else "none", label=a,
-                ms=6 if a != "base" else 12, lw=1, alpha=0.85, marker="*" if a == "base" else "o")
+                ms=6 if a != "base" else 14, lw=1, alpha=0.85, marker="*" if a == "base" else "o",
+                zorder=3 if a == "base" else 2)
     ax.plot([r["seconds"] for r in front], [r["rmse"] for r in front], "-", color="black", lw=2,
             alpha=0.5, label="Pareto front", zorder=0)
+    # front points are numbered on the plot and named in a box: neighbours at
+    # about the same time (nbounces, min_weight, base) would overlap as labels
+    names = []
     for i, r in enumerate(front):
-        txt = r["label"] + ("  <- knee" if i == knee else "")
-        off = (6, 4) if i % 2 == 0 else (6, -11)     # alternate above/below: neighbours overlap
-        ax.annotate(txt, (r["seconds"], r["rmse"]), textcoords="offset points", xytext=off,
-                    fontsize=7.5, fontweight="bold" if i == knee else "normal")
+        off = [(5, 4), (5, -10), (-12, 4), (-12, -10)][i % 4]
+        ax.annotate(str(i + 1), (r["seconds"], r["rmse"]), textcoords="offset points",
+                    xytext=off, fontsize=7.5, fontweight="bold" if i == knee else "normal")
+        names.append(f"{i + 1}: {r['label']}" + ("  <- knee" if i == knee else ""))
+    ax.text(0.015, 0.02, "Pareto front\n" + "\n".join(names), transform=ax.transAxes,
+            fontsize=7, va="bottom", ha="left", family="monospace",
+            bbox={"boxstyle": "round", "fc": "white", "ec": "0.7", "alpha": 0.9})
     ref = info["reference"]
     ax.axhline(ref["error"], color="grey", ls=":", lw=1)
-    ax.annotate(f"reference's own error ({ref['spp']} spp float64)", (ax.get_xlim()[0], ref["error"]),
-                textcoords="offset points", xytext=(4, 3), fontsize=7, color="grey")
+    ax.annotate(f"reference's own error ({ref['spp']} spp float64)", (1.0, ref["error"]),
+                xycoords=("axes fraction", "data"), textcoords="offset points", xytext=(-4, 3),
+                ha="right", fontsize=7, color="grey")
     ax.set_xscale("log")
     ax.set_yscale("log")
     ax.set_xlabel("kernel execution seconds (compile excluded)")
@@ -524,6 +554,11 @@ def write_report(path, rows, front, knee, costs, info):
          "| setting | axis | seconds | RMSE | p99 | FLIP | rays | halve |",
          "|---|---|---|---|---|---|---|---|"]
     L += [_fmt_row(r, c) for r, c in zip(front, costs)]
+    sp = [r for r in rows if r["integrator"] == "singlepath"]
+    if sp:
+        L += ["", f"Equal time: singlepath at {sp[0]['spp']} spp took {sp[0]['seconds']:.3g} s, "
+              f"{sp[0]['seconds'] / rows[0]['seconds']:.2f}x the base's {rows[0]['seconds']:.3g} s; "
+              f"its RMSE is {sp[0]['rmse'] / rows[0]['rmse']:.2f}x the base's."]
     o = info["outliers"]
     L += ["", f"The smallest error ({o['label']}) is carried by a few pixels: {o['pixels']} of "
           f"{o['of']} differ from the reference by more than {OUTLIER:g} (any channel) and hold "
