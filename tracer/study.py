@@ -1,7 +1,7 @@
 """study(): error against a converged reference vs time, over a grid of render settings.
 
     import tracer
-    rows = tracer.study("scenes/showcase.json", "docs/study")     # study.csv, pareto.png, report.md
+    rows = tracer.study("scenes/showcase.json", "examples/study_showcase")     # study.csv, pareto.png, report.md
 
 The grid varies one axis at a time from a base setting (BASE: 16 spp
 stratified, the scene's nbounces, min_weight 1e-4, float32, every robustness
