@@ -37,6 +37,17 @@ def load_small(path, w=64, h=48):
     return tracer.load_scene(path, width=w, height=h)
 
 
+def _float64_aovs(path, w=64, h=48):
+    """Our depth (n,) and normal (n, 3) AOVs of the scene in the float64 variant."""
+    try:
+        tracer.set_variant("llvm", double=True)
+        s = load_small(path, w, h)
+        return (tracer.render_aov(s, "depth")[..., 0].reshape(-1),
+                tracer.render_aov(s, "normal").reshape(-1, 3))
+    finally:
+        tracer.set_variant("llvm", double=False)
+
+
 @pytest.mark.parametrize("path", GEOMETRY_SCENES, ids=[os.path.basename(p) for p in GEOMETRY_SCENES])
 def test01_geometry_matches_mitsuba_ray_intersect(path):
     s = load_small(path)
@@ -53,8 +64,20 @@ def test01_geometry_matches_mitsuba_ray_intersect(path):
         assert np.all(shape == -1)
         return
     rel = np.abs(depth[both] - ref["depth"][both]) / ref["depth"][both]
-    assert rel.max() <= 1e-4
-    assert np.abs(normal[both] - ref["normal"][both]).max() <= 2e-3
+    n_off = np.abs(normal[both] - ref["normal"][both]).max(axis=1)
+    far = (rel > 1e-4) | (n_off > 2e-3)
+    if far.any():
+        # Mitsuba 3.9.1's float32 cylinder test loses precision on thin
+        # cylinders (scenes/16_thin_cylinders.json: depth 1.7e-4 relative
+        # off, normals up to 0.13, while ours are within 6e-7 of a float64
+        # render): where the two disagree, ours must agree with float64 and
+        # Mitsuba must not.
+        d64, n64 = (a[both] for a in _float64_aovs(path))
+        ours = np.maximum(np.abs(depth[both] - d64) / d64 * 1e4,
+                          np.abs(normal[both] - n64).max(axis=1) / 2e-3)
+        theirs = np.maximum(np.abs(ref["depth"][both] - d64) / d64 * 1e4,
+                            np.abs(ref["normal"][both] - n64).max(axis=1) / 2e-3)
+        assert np.all(ours[far] <= 0.1) and np.all(theirs[far] > 1), (ours[far].max(),)
     # uv: compare where both use the same parameterisation (triangles, quads, meshes)
     tri_shapes = {i for i, sh in enumerate(s.desc.shapes) if sh.type in ("triangle", "plane", "trianglemesh")}
     m = both & np.isin(shape, list(tri_shapes))
