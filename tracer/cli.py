@@ -50,7 +50,8 @@ def _compare(args):
 def _study(args):
     import tracer
     rows = tracer.study(args.scene, args.output, budget=args.budget, width=args.width,
-                        height=args.height, max_spp=args.max_spp, quiet=args.quiet)
+                        height=args.height, max_spp=args.max_spp, ref_max_spp=args.ref_max_spp,
+                        quiet=args.quiet)
     info = tracer.study.last_info
     ref = info["reference"]
     print(f"{len(rows)} settings in {info['total_seconds']:.1f} s; reference {ref['spp']} spp, "
@@ -98,6 +99,8 @@ def main(argv=None):
     st.add_argument("--width", type=int, help="image width (default: the scene's, scaled to 320)")
     st.add_argument("--height", type=int, help="image height (give with --width)")
     st.add_argument("--max-spp", type=int, default=1024, help="the spp axis goes 1, 2, 4 .. this")
+    st.add_argument("--ref-max-spp", type=int, default=4096,
+                    help="the most samples the float64 reference may take")
     st.add_argument("-q", "--quiet", action="store_true", help="no progress bar")
     st.set_defaults(fn=_study)
     args = ap.parse_args(argv)
