@@ -72,3 +72,12 @@ def test04_samples_per_round_and_bad_options():
         tracer.render(s, spp=2, pattern="adaptive")
     with pytest.raises(ValueError, match="adaptive"):
         tracer.render(s, spp=16, pattern="adaptive", integrator="singlepath")
+
+
+def test05_scene_file_adaptive_needs_four_samples():
+    data = scene_dict([], width=8, height=8)
+    data["sampling"] = {"spp": 2, "pattern": "adaptive"}
+    with pytest.raises(tracer.SceneError, match=r"sampling\.spp.*adaptive"):
+        tracer.scene_from_dict(data)
+    data["sampling"] = {"spp": 8, "pattern": "adaptive"}
+    assert tracer.render(tracer.scene_from_dict(data)).stats["pattern"] == "adaptive"

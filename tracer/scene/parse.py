@@ -452,6 +452,9 @@ def _sampling(r, s):
                        "sampling.pattern", PATTERNS)
     if pattern == "center" and spp != 1:
         r.fail("sampling.spp", 'pattern "center" takes exactly one sample per pixel')
+    if pattern == "adaptive" and spp < 4:
+        # tracer.adaptive.FIRST_SPP (not imported: this module stays free of Dr.Jit)
+        r.fail("sampling.spp", 'pattern "adaptive" needs spp >= 4 (its first pass)')
     seed = r.number(s.get("seed", 0), "sampling.seed", lo=0, hi=2**32 - 1, integer=True)
     jitter = r.boolean(s.get("pixeljitter", True), "sampling.pixeljitter")
     return SamplingDesc(spp=spp, pattern=pattern, seed=seed, pixel_jitter=jitter)
