@@ -142,3 +142,26 @@ def test07_glass_sphere_centre_pixel_follows_the_fresnel_tree():
         return F * refl + (1 - F) * refr
 
     np.testing.assert_allclose(img[15, 15], tree(0, False) * bg, rtol=1e-4)
+
+
+@pytest.mark.parametrize("double", [False, True])
+def test08_phong_power_never_returns_inf(double):
+    """Dr.Jit's dr.power gave -inf for 0.0288^200 (float64): a result just
+    below the smallest normal. phong_power must give x^e where it is a
+    normal number and 0 below, never inf or NaN, and pow(0, 0) = 1."""
+    import drjit as dr
+    import tracer
+    from tracer.integrators.shading import phong_power
+    try:
+        t = tracer.set_variant("llvm", double=double)
+        x = np.concatenate([np.linspace(0.0, 1.0, 2001), np.linspace(0.0280, 0.0296, 2001)])
+        x = x.astype(np.float64 if double else np.float32).astype(np.float64)   # as stored
+        for e in (0.0, 1.0, 20.0, 200.0, 1e6):
+            got = np.asarray(phong_power(t.Float(x), t.Float(np.full(len(x), e))).numpy(), np.float64)
+            want = np.power(x, e)
+            tiny = np.finfo(np.float64 if double else np.float32).tiny
+            want = np.where(want < tiny, 0.0, want)
+            assert np.all(np.isfinite(got)), e
+            np.testing.assert_allclose(got, want, rtol=1e-5 if not double else 1e-12, atol=tiny)
+    finally:
+        tracer.set_variant("llvm", double=False)

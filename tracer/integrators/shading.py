@@ -60,6 +60,20 @@ def fresnel_dielectric(cos_i, eta):
     return dr.select(tir, 1.0, F), dr.select(tir, 0.0, cos_t)
 
 
+def phong_power(x, e):
+    """x^e for x in [0, 1], e >= 0, 0 where the result underflows.
+
+    Dr.Jit 1.5's dr.power returns -inf (not 0) for some results just below
+    the smallest normal float: 0.0288^200 in float64 gave -inf, and one such
+    Blinn-Phong lobe made a showcase pixel NaN at 16384 spp (found by the
+    accuracy study's reference). Results below the smallest normal are
+    invisible, so they are 0 here. x^0 is 1, also for x = 0 (dr.power with a
+    per-lane exponent gave NaN for 0^0: it computes exp2(e log2 x))."""
+    smallest_normal_log2 = -1022.0 if T().double else -126.0
+    p = dr.select(e * dr.log2(x) < smallest_normal_log2, 0.0, dr.power(x, e))
+    return dr.select(e == 0, 1.0, p)
+
+
 def reflect(d, n):
     """Mirror direction of d about n."""
     return d - 2.0 * dr.dot(d, n) * n
@@ -97,7 +111,7 @@ def _one_light(scene, features, li, p, p_err, ng, nf, v, kd_cd, ks_cs, exponent,
         D = I * kd_cd * ndl
     if features.specular and features.mode != "physical":
         h = dr.normalize(l + v)
-        S = I * ks_cs * dr.power(dr.maximum(dr.dot(nf, h), 0.0), exponent)
+        S = I * ks_cs * phong_power(dr.maximum(dr.dot(nf, h), 0.0), exponent)
     else:
         S = dr.zeros(t.Array3f, dr.width(p))
     return dr.select(lit, D, 0.0), dr.select(lit, S, 0.0), traced
