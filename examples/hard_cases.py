@@ -451,15 +451,12 @@ def render_image(data, double, scene_dir=None, aov=None):
     primary-hit AOV (tracer.render_aov) instead of the image.
     """
     import tracer
-    try:
-        tracer.set_variant("llvm", double=double)
+    with tracer.variant(double=double):
         s = load(data, scene_dir)
         if aov is not None:
             return np.asarray(tracer.render_aov(s, aov))
         feats = s.features.replace(**{k: False for k in OFF if k != "camera_relative"})
         return np.array(tracer.render(s, features=feats).numpy())
-    finally:
-        tracer.set_variant("llvm", double=False)
 
 
 def render_both(data, scene_dir=None, aov=None):

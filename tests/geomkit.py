@@ -54,20 +54,6 @@ def camera_of(scale, trans, along):
     return c + np.asarray(trans, dtype=np.float64) if along else c
 
 
-class variant:
-    """Context manager: the float64 (double=True) or float32 variant, float32 after."""
-
-    def __init__(self, double):
-        self.double = double
-
-    def __enter__(self):
-        tracer.set_variant("llvm", double=self.double)
-        return self
-
-    def __exit__(self, *exc):
-        tracer.set_variant("llvm", double=False)
-
-
 def u_of(double):
     return unit_roundoff(double)
 

@@ -7,6 +7,8 @@ import math
 import numpy as np
 import pytest
 
+import tracer
+
 import geomkit as gk
 from conftest import mat
 
@@ -59,7 +61,7 @@ def test01_analytic_hits_body_and_caps(scale, trans, along, double):
     c, r, h = gk.world(C0, scale, trans), R0 * scale, H0 * scale
     o = c + scale * off
     p0 = o + scale * t0[:, None] * d                       # exact hit points (world)
-    with gk.variant(double):
+    with tracer.variant(double=double):
         cam = gk.camera_of(scale, trans, along)
         scene = gk.load([cylinder(c, A0, r, h)], cam)
         rec = gk.trace(scene, o, d)
@@ -87,7 +89,7 @@ def test02_spawned_rays_never_rehit_cylinder(scale, trans, along, double):
     body or cap error bound that misses the rounding of its hit point."""
     rng = np.random.default_rng(11)
     tested = 0
-    with gk.variant(double):
+    with tracer.variant(double=double):
         cam = gk.camera_of(scale, trans, along)
         shapes = 0
         while shapes < 3:
@@ -128,7 +130,7 @@ def test03_precise_quadrics_huge_cylinder_within_p_err(double):
     tgt = np.stack([np.full(n_r, 1.0), rng.uniform(0, 80, n_r), rng.uniform(0, 170, n_r)], axis=1)
     d = gk.unit(tgt - o)
     spawn_median = {}
-    with gk.variant(double):
+    with tracer.variant(double=double):
         scene = gk.load([cylinder(c_w, a, r, h)], cam)
         row = np.asarray(scene.cyl_f.numpy(), np.float64)
         c_dev, r_dev, a_dev = row[:3], abs(row[3]), row[4:7]     # radius < 0: flagged precise

@@ -307,13 +307,10 @@ def _mesh_targets(m, s):
 def _closest_t(data, o, d, double, scene_dir=None):
     """Hit distance (inf on a miss) of rays o + t d (numpy (n, 3)) in `data`,
     traced with tracer.accel.traverse.closest_hit in the given precision."""
-    try:
-        tracer.set_variant("llvm", double=double)
+    with tracer.variant(double=double):
         scene = tracer.scene_from_dict(data, scene_dir=scene_dir)
         O, D = scene.device_rays(o, d)           # world -> the scene's camera-relative frame
         return np.asarray(closest_hit(scene, scene.features, O, D).t.numpy(), dtype=np.float64)
-    finally:
-        tracer.set_variant("llvm", double=False)
 
 
 @pytest.mark.parametrize("scale", [1e-4, 1.0, 1e4], ids=["x1e-4", "x1", "x1e4"])

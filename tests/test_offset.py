@@ -50,7 +50,7 @@ def test01_spawn_distance_scales_with_the_scene(double):
     a factor 2 (the rounding of the scaled inputs only): catches an
     absolute term (the old 2^-16 branch, a fixed t_min) or an offset sized
     from something that does not scale."""
-    with gk.variant(double):
+    with tracer.variant(double=double):
         ref, shape = spawn_distance(*unit_scene(1.0))
         assert len(set(shape)) == 4                    # all four shapes hit
         for s in SCALES:
@@ -70,7 +70,7 @@ def test02_translation_with_camera_keeps_spawn_distance(double):
     coordinates (> 1e3x, in both precisions): catches a frame that is not camera
     relative, or a bound that ignores the operands' magnitude."""
     T = (1e5, -3e4, 2e5)
-    with gk.variant(double):
+    with tracer.variant(double=double):
         ref, _ = spawn_distance(*unit_scene(1.0))
         moved, _ = spawn_distance(*unit_scene(1.0, T))
         ratio = moved / ref
@@ -91,7 +91,7 @@ def check_next_float_away(xs, double):
     than one 16-lane packet run on Dr.Jit's worker threads."""
     dt = np.float64 if double else np.float32
     xs = np.tile(np.asarray(xs, dt), 64 // len(xs) + 1)
-    with gk.variant(double):
+    with tracer.variant(double=double):
         t = tracer.T()
         for sgn in (1.0, -1.0, 0.0):
             s = (sgn * np.where(np.arange(len(xs)) % 2 == 0, 1.0, 1e-20)).astype(dt)
@@ -132,7 +132,7 @@ def test04_spawned_origin_leaves_the_box_on_the_side_of_w(double):
     p = (rng.choice([-1, 1], (n_r, 3)) * 10 ** rng.uniform(-6, 6, (n_r, 3))).astype(dt)
     nrm = gk.random_dirs(rng, n_r).astype(dt)
     w = gk.random_dirs(rng, n_r).astype(dt)
-    with gk.variant(double):
+    with tracer.variant(double=double):
         g8 = tracer.tolerances.gamma(8, double)
         e = (g8 * np.abs(p.astype(np.float64))).astype(dt)
         P, N, E, Wd = (gk.dev3(x) for x in (p, nrm, e, w))

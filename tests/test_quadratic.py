@@ -99,7 +99,7 @@ def test01_root_near_zero_few_ulps_where_naive_loses_it(radius, double):
     sin = np.sqrt(1 - cos * cos)
     d = np.stack([-cos, sin * np.cos(phi), sin * np.sin(phi)], axis=1).astype(dt)
     r2 = radius * radius
-    with gk.variant(double):
+    with tracer.variant(double=double):
         ok, t0, _ = device_roots(f, d, r2)
     ref0, _ = reference_roots(f, d, r2)
     assert ok.all()
@@ -132,7 +132,7 @@ def test02_far_origin_small_sphere_both_roots_where_naive_loses_them(radius, dou
     f = np.stack([-np.full(n, L), y * np.cos(phi), y * np.sin(phi)], axis=1).astype(dt)
     d = np.tile(np.array([1.0, 0.0, 0.0], dt), (n, 1))
     r2 = radius * radius
-    with gk.variant(double):
+    with tracer.variant(double=double):
         ok, t0, t1 = device_roots(f, d, r2)
     ref0, ref1 = reference_roots(f, d, r2)
     assert ok.all(), f"{np.sum(~ok)} of {n} rays missed"

@@ -39,13 +39,10 @@ def load_small(path, w=64, h=48):
 
 def _float64_aovs(path, w=64, h=48):
     """Our depth (n,) and normal (n, 3) AOVs of the scene in the float64 variant."""
-    try:
-        tracer.set_variant("llvm", double=True)
+    with tracer.variant(double=True):
         s = load_small(path, w, h)
         return (tracer.render_aov(s, "depth")[..., 0].reshape(-1),
                 tracer.render_aov(s, "normal").reshape(-1, 3))
-    finally:
-        tracer.set_variant("llvm", double=False)
 
 
 @pytest.mark.parametrize("path", GEOMETRY_SCENES, ids=[os.path.basename(p) for p in GEOMETRY_SCENES])

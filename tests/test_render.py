@@ -184,3 +184,20 @@ def test09_camera_relative_frame_is_invisible_to_the_user():
                                                         look_at=tuple(off)))).numpy()
     assert np.abs(a - b).max() > 0.1                 # the light did move
     np.testing.assert_array_equal(b, c)              # to where a fresh load puts it
+
+
+def test10_variant_block_restores_the_previous_variant():
+    """tracer.variant switches for a block and restores whatever was active
+    before, also after an exception (the tests, the study and the hard-case
+    library all switch precision this way)."""
+    assert not tracer.T().double
+    with tracer.variant(double=True) as t:
+        assert t.double and tracer.T() is t
+        with tracer.variant(double=False):
+            assert not tracer.T().double
+        assert tracer.T() is t                       # the outer block's, not float32
+    assert not tracer.T().double
+    with pytest.raises(RuntimeError):
+        with tracer.variant(double=True):
+            raise RuntimeError("boom")
+    assert not tracer.T().double

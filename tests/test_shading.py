@@ -152,8 +152,7 @@ def test08_phong_power_never_returns_inf(double):
     import drjit as dr
     import tracer
     from tracer.integrators.shading import phong_power
-    try:
-        t = tracer.set_variant("llvm", double=double)
+    with tracer.variant(double=double) as t:
         x = np.concatenate([np.linspace(0.0, 1.0, 2001), np.linspace(0.0280, 0.0296, 2001)])
         x = x.astype(np.float64 if double else np.float32).astype(np.float64)   # as stored
         for e in (0.0, 1.0, 20.0, 200.0, 1e6):
@@ -163,5 +162,3 @@ def test08_phong_power_never_returns_inf(double):
             want = np.where(want < tiny, 0.0, want)
             assert np.all(np.isfinite(got)), e
             np.testing.assert_allclose(got, want, rtol=1e-5 if not double else 1e-12, atol=tiny)
-    finally:
-        tracer.set_variant("llvm", double=False)

@@ -6,6 +6,7 @@ import math
 import numpy as np
 import pytest
 
+import tracer
 from tracer.accel.traverse import closest_hit
 from tracer.geometry.offset import spawn_origin
 
@@ -59,7 +60,7 @@ def test01_analytic_hits_known_t_p_n_uv(scale, trans, along, double):
     off, d, t0, n0 = (np.array([r[k] for r in rays], dtype=np.float64) for k in range(4))
     c, r = gk.world(C0, scale, trans), R0 * scale
     o = c + scale * off
-    with gk.variant(double):
+    with tracer.variant(double=double):
         cam = gk.camera_of(scale, trans, along)
         scene = gk.load([sphere(c, r)], cam)
         rec = gk.trace(scene, o, d)
@@ -88,7 +89,7 @@ def test02_spawned_rays_never_rehit_sphere(scale, trans, along, double):
     or absolute / over-conservative (12 * 32 u * (|c| + r) exceeded)."""
     rng = np.random.default_rng(1)
     tested = 0
-    with gk.variant(double):
+    with tracer.variant(double=double):
         cam = gk.camera_of(scale, trans, along)
         for c, r in random_spheres(rng, scale, trans, 4):
             scene = gk.load([sphere(c, r)], cam)
@@ -109,7 +110,7 @@ def test03_rays_spawned_into_sphere_hit_far_side_only(scale, trans, along, doubl
     t ~ 0) or one so large that the chord is visibly short."""
     rng = np.random.default_rng(2)
     k = 16
-    with gk.variant(double):
+    with tracer.variant(double=double):
         cam = gk.camera_of(scale, trans, along)
         u = gk.u_of(double)
         total = 0
@@ -181,7 +182,7 @@ def test04_precise_quadrics_smallpt_wall_within_p_err(double):
     tgt = np.stack([np.full(n_r, 1.0), rng.uniform(0, 80, n_r), rng.uniform(0, 170, n_r)], axis=1)
     d = gk.unit(tgt - o)
     dist = {}
-    with gk.variant(double):
+    with tracer.variant(double=double):
         scene = gk.load([sphere(c_w, r)], cam)
         c_dev = np.asarray([scene.sph_f.numpy()[k] for k in range(3)], np.float64)
         r_dev = abs(float(scene.sph_f.numpy()[3]))     # < 0: flagged for the float64 test

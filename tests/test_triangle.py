@@ -6,6 +6,8 @@ conservative t bound (origins on the plane, needles and slivers), at scales
 import numpy as np
 import pytest
 
+import tracer
+
 
 import geomkit as gk
 from conftest import mat
@@ -59,7 +61,7 @@ def test01_analytic_hits_triangle_and_quad(scale, trans, along, double):
     bary = np.array([[0.2, 0.3], [0.6, 0.1], [0.05, 0.9], [1 / 3, 1 / 3], [0.45, 0.45]])
     quv = np.array([[0.25, 0.1], [0.8, 0.3], [0.2, 0.7], [0.6, 0.9], [0.5, 0.5001]])
     cam = gk.camera_of(scale, trans, along)
-    with gk.variant(double):
+    with tracer.variant(double=double):
         v = gk.world(TRI0, scale, trans)
         b0 = 1 - bary.sum(axis=1)
         p0 = b0[:, None] * v[0] + bary[:, :1] * v[1] + bary[:, 1:] * v[2]
@@ -87,7 +89,7 @@ def test02_spawned_rays_never_rehit_triangle(scale, trans, along, double):
     rng = np.random.default_rng(21)
     tested = 0
     cam = gk.camera_of(scale, trans, along)
-    with gk.variant(double):
+    with tracer.variant(double=double):
         shapes = 0
         while shapes < 3:
             c = gk.world(rng.uniform(-1, 1, 3), scale, trans)
@@ -142,7 +144,7 @@ def test03_rays_through_shared_edge_and_vertex_never_miss(scale, trans, along, d
     ov = q - np.array([0.0, 0.0, 2.0 * scale])
     o = np.concatenate([o, ov])
     d = np.concatenate([d, np.tile([0.0, 0.0, 1.0], (4, 1))])
-    with gk.variant(double):
+    with tracer.variant(double=double):
         rel = o[:n_r] - cam
         assert np.all(rel[:, 0] == rel[:, 1])           # on the diagonal in the device frame too
         scene = gk.load([plane(q)], cam)
@@ -177,7 +179,7 @@ def test04_origin_on_triangle_never_hits_it_at_t_near_0(scale, trans, along, dou
     o_flat = rng.dirichlet([1, 1, 1], n_r) @ flat
     o_flat[:, 2] = flat[0, 2]                               # exactly the stored plane
     o_vert = np.repeat(tilted, 256, axis=0)                 # exactly the stored vertices
-    with gk.variant(double):
+    with tracer.variant(double=double):
         for v, o in ((flat, o_flat), (tilted, o_vert)):
             d = gk.random_dirs(rng, len(o))
             scene = gk.load([triangle(v)], cam)
@@ -218,7 +220,7 @@ def test05_needles_and_slivers_hit_at_t_1(kind, scale, trans, along, double):
     p0 = b0[:, None] * v[0] + b[:, :1] * v[1] + b[:, 1:] * v[2]
     o = p0 - np.array([0.0, 0.0, scale])
     d = np.tile([0.0, 0.0, 1.0], (len(p0), 1))
-    with gk.variant(double):
+    with tracer.variant(double=double):
         scene = gk.load([triangle(v)], cam)
         for bound in (True, False):
             rec = gk.trace(scene, o, d, features=scene.features.replace(triangle_t_bound=bound))

@@ -41,7 +41,7 @@ import numpy as np
 
 from .render import render
 from .sampling import PATTERNS
-from .types import set_variant
+from .types import variant
 
 ROBUSTNESS = ("precise_quadrics", "edge_fallback", "triangle_t_bound")
 BASE = {"spp": 16, "pattern": "stratified", "min_weight": 1e-4, "precision": "float32",
@@ -238,8 +238,7 @@ def load_cached_reference(path):
 def render_reference(scene_path, width, height, target, max_spp, time_budget=None):
     """Float64 stratified progressive render to `target` (RMS error of the
     displayed image), at most max_spp samples or time_budget seconds."""
-    set_variant("llvm", double=True)
-    try:
+    with variant(double=True):
         from .scene import load_scene
         scene = load_scene(scene_path, width=width, height=height)
         t0 = time.perf_counter()
@@ -252,8 +251,6 @@ def render_reference(scene_path, width, height, target, max_spp, time_budget=Non
                           else float(s["estimated_error"])), "target": float(target),
                 "capped": s["spp"] + REF_SETTINGS["batch_spp"] > max_spp,
                 "seconds": time.perf_counter() - t0, "cached": False}
-    finally:
-        set_variant("llvm", double=False)
 
 
 def save_reference(path, ref):
@@ -339,11 +336,8 @@ def study(scene_path, out_dir, budget=None, width=None, height=None, max_spp=102
             s.spp = _equal_time_spp(s, scene, results[0][2]["seconds"])
         bar.set_postfix_str(s.label())
         if s.precision == "float64":
-            set_variant("llvm", double=True)
-            try:
+            with variant(double=True):
                 disp, times = _render_setting(s, load_scene(scene_path, width=width, height=height))
-            finally:
-                set_variant("llvm", double=False)
         else:
             disp, times = _render_setting(s, scene)
             if s.integrator == "singlepath":

@@ -5,6 +5,7 @@ Kernels never import Dr.Jit array types directly; they call :func:`T` and use
 the CUDA backend is one call to :func:`set_variant`. AD-enabled types are used
 throughout: with no gradient enabled they cost nothing.
 """
+import contextlib
 import importlib
 
 import drjit as dr
@@ -76,6 +77,19 @@ def set_variant(backend="llvm", double=False):
         raise RuntimeError(f"Dr.Jit backend {backend!r} is not available on this machine")
     _current = _make(backend, bool(double))
     return _current
+
+
+@contextlib.contextmanager
+def variant(backend="llvm", double=False):
+    """``with tracer.variant(double=True) as t:`` — the variant for a block
+    (its types namespace as `t`), the previous one restored afterwards, also
+    on an exception. Scenes must be loaded and rendered inside the block."""
+    global _current
+    prev = T()
+    try:
+        yield set_variant(backend, double)
+    finally:
+        _current = prev
 
 
 def T():
