@@ -442,12 +442,12 @@ def render_aov(scene, name, features=None):
     check_llvm()
     cam = scene.camera
     o, d = _centre_rays(scene)
-    ch = primary_aov(scene, features or scene.features, o, d, name)
-    dr.eval(ch)
+    ch, valid = primary_aov(scene, features or scene.features, o, d, name)
+    dr.eval(ch, valid)
     out = np.stack([np.asarray(c.numpy()) for c in ch], axis=-1).reshape(cam.height, cam.width, len(ch))
     if name == "position":
         # device positions are camera-relative: back to world coordinates,
         # in float64 (a float32 sum would lose what camera-relative kept)
-        hit = np.isfinite(render_aov(scene, "depth", features)[..., 0])
-        out = np.where(hit[..., None], out.astype(np.float64) + scene.origin, 0.0)
+        hit = np.asarray(valid.numpy()).reshape(cam.height, cam.width, 1)
+        out = np.where(hit, out.astype(np.float64) + scene.origin, 0.0)
     return out

@@ -146,10 +146,7 @@ def intersect(sh, v0, v1, v2, tmax, fallback=True, t_bound=True):
     # Depth test without dividing: sign of det decides the direction of the inequalities.
     pos = det > 0
     hit &= dr.select(pos, tt < tmax * det, tt > tmax * det)
-    if not t_bound:
-        hit &= dr.select(pos, tt > 0, tt < 0)
-        inv = dr.rcp(det)
-        return hit, tt * inv, v * inv, w * inv
+    tt_s = dr.select(pos, tt, -tt)                  # |det| t
     # Conservative t > 0: t must exceed a bound on its own rounding error.
     # pbrt-v4's delta_t (IntersectTriangle) is cheap but uses the largest
     # coordinates for every term, which rejects true hits on needle and
@@ -158,12 +155,15 @@ def intersect(sh, v0, v1, v2, tmax, fallback=True, t_bound=True):
     # tighter per-vertex bound of _t_error (which never exceeds pbrt's).
     # Both are scaled by |det|, like tt, and run in symbolic branches: only
     # for packets with a candidate hit (most tests in a traversal miss).
-    tt_s = dr.select(pos, tt, -tt)
-    ok = dr.if_stmt(args=(hit, tt_s, (ax0, ay0, bx0, by0, cx0, cy0), (ax, ay, bx, by, cx, cy),
-                          (az, bz, cz), sh.sx, sh.sy, u, v, w),
-                    cond=hit,
-                    true_fn=lambda *a: _t_beyond_error(*a[1:], dbl=dbl),
-                    false_fn=lambda h, *_: dr.zeros(type(h), dr.width(h)))
+    # Without t_bound: plain t > 0.
+    if t_bound:
+        ok = dr.if_stmt(args=(hit, tt_s, (ax0, ay0, bx0, by0, cx0, cy0), (ax, ay, bx, by, cx, cy),
+                              (az, bz, cz), sh.sx, sh.sy, u, v, w),
+                        cond=hit,
+                        true_fn=lambda *a: _t_beyond_error(*a[1:], dbl=dbl),
+                        false_fn=lambda h, *_: dr.zeros(type(h), dr.width(h)))
+    else:
+        ok = tt_s > 0
     hit &= ok
     inv = dr.rcp(det)
     return hit, tt * inv, v * inv, w * inv

@@ -17,7 +17,8 @@ AOVS = ("depth", "normal", "uv", "position", "shape")
 
 
 def primary_aov(scene, features, o, d, name):
-    """AOV `name` of rays (o, d): returns a list of 1 or 3 Float channels."""
+    """AOV `name` of rays (o, d): returns (a list of 1 or 3 Float channels,
+    Bool hit mask)."""
     t = T()
     if name not in AOVS:
         raise ValueError(f"unknown AOV {name!r}; valid: {', '.join(AOVS)}")
@@ -26,11 +27,12 @@ def primary_aov(scene, features, o, d, name):
     v = hit.valid
     zero = t.Float(0.0)
     if name == "depth":
-        return [dr.select(v, si.t, dr.inf)]
+        return [dr.select(v, si.t, dr.inf)], v
     if name == "shape":
-        return [t.Float(dr.select(v, si.shape, -1))]
+        return [t.Float(dr.select(v, si.shape, -1))], v
     if name == "normal":
-        return [dr.select(v, si.n[k], zero) for k in range(3)]
+        return [dr.select(v, si.n[k], zero) for k in range(3)], v
     if name == "position":
-        return [dr.select(v, si.p[k], zero) for k in range(3)]
-    return [dr.select(v, si.uv.x, zero), dr.select(v, si.uv.y, zero), dr.zeros(t.Float, dr.width(o))]
+        return [dr.select(v, si.p[k], zero) for k in range(3)], v
+    return [dr.select(v, si.uv.x, zero), dr.select(v, si.uv.y, zero),
+            dr.zeros(t.Float, dr.width(o))], v
