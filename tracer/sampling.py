@@ -27,9 +27,8 @@ import math
 
 import drjit as dr
 
+from .scene.parse import PATTERNS  # noqa: F401  (one list: the scene file's; adaptive: tracer.adaptive)
 from .types import T
-
-PATTERNS = ("center", "random", "stratified", "adaptive")   # adaptive: tracer.adaptive
 
 
 def strata(spp):
