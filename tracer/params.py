@@ -9,6 +9,10 @@ Keys are the JSON paths of the scene file. Plain numbers and lists are
 validated like the scene file; Dr.Jit arrays (e.g. with gradients enabled)
 are scattered into the device tables so derivatives flow into the render.
 Camera values are plain numbers only (no derivatives through the camera).
+Geometry (sphere centre and radius, cylinder, triangle and plane vertices,
+a mesh's transform) and textures are parameters too
+(:mod:`tracer.scene.geoparams`): the BVH is refit on the host and the tables
+uploaded again, so the kernel stays the same.
 A change that needs code the kernel lacks (say, making a material
 refractive in a scene without glass) updates ``scene.features`` and so
 compiles a new kernel on the next render.
@@ -20,6 +24,7 @@ import drjit as dr
 import numpy as np
 
 from .errors import SceneError
+from .scene import geoparams
 from .scene.build import MATERIAL_COLORS, MATERIAL_FLAGS, MATERIAL_SCALARS
 from .scene.parse import _Reader
 from .scene.upload import _float, _vec3
@@ -41,7 +46,9 @@ class SceneParameters:
         for i in range(len(d.shapes)):
             keys += [f"scene.shapes[{i}].material.{k}"
                      for k in MATERIAL_SCALARS + MATERIAL_COLORS + MATERIAL_FLAGS]
+        keys += geoparams.keys(d) + geoparams.texture_keys(d)
         self._keys = keys
+        self.last_update = {}    # what the last update did to the BVH: {"bvh": "refit", "seconds": s}
         self._dr = {}            # key -> Dr.Jit value last set (kept for AD)
 
     def keys(self):
@@ -74,6 +81,11 @@ class SceneParameters:
             return cam[key]
         if key == "scene.backgroundcolor":
             return tuple(d.background)
+        g = _geometry_key(key)
+        if g:
+            i, f = g
+            return geoparams.get_texture(self.scene, i) if f == geoparams.TEXTURE else \
+                geoparams.get(self.scene, i, f)
         m = re.fullmatch(r"scene\.lightsources\[(\d+)\]\.(\w+)", key)
         if m:
             if m.group(2) == "position":          # host positions are camera-relative
@@ -111,12 +123,41 @@ class SceneParameters:
         return r.number(value, key, lo=lo, hi=hi,
                         kind="radiometric" if leaf in ("ka", "kd", "ks") else None)
 
-    def update(self):
+    def update(self, rebuild_bvh=False):
         """Apply the values set since the last update. Raises SceneError on bad values
-        (nothing is applied then)."""
+        (nothing is applied then).
+
+        rebuild_bvh : after a geometry change, build the BVH anew instead of
+        refitting its boxes (the default; refit keeps the tree, which gets
+        slower, never wrong, as shapes move far from where it was built;
+        ``last_update`` says which was done and how long it took)."""
         sc = self.scene
-        vals = {k: self._validate(k, v) for k, v in self._pending.items()}
+        geo = {_geometry_key(k): v for k, v in self._pending.items() if _geometry_key(k)}
+        tex = {i: v for (i, f), v in geo.items() if f == geoparams.TEXTURE}
+        geo = {k: v for k, v in geo.items() if k[1] != geoparams.TEXTURE}
+        vals = {k: self._validate(k, v) for k, v in self._pending.items() if not _geometry_key(k)}
+        shapes = geoparams.new_shapes(sc, geo)
+        tex = {i: geoparams.load_texture_value(f"scene.shapes[{i}].{geoparams.TEXTURE}", v)
+               for i, v in tex.items()}
         self._pending = {}
+        if shapes:
+            self.last_update = geoparams.apply(sc, shapes, rebuild=rebuild_bvh)
+            for (i, f), v in geo.items():
+                key = f"scene.shapes[{i}].{f}"
+                if dr.is_array_v(v):
+                    self._dr[key] = v
+                else:
+                    self._dr.pop(key, None)
+            sc.desc = dataclasses.replace(sc.desc, shapes=tuple(
+                shapes.get(i, s) for i, s in enumerate(sc.desc.shapes)))
+            geoparams.attach_gradients(sc, {_geometry_key(k): v for k, v in self._dr.items()
+                                            if _geometry_key(k)})
+        if tex:
+            mats = {i: geoparams.set_texture(sc, i, v) for i, v in tex.items()}
+            sc.desc = dataclasses.replace(sc.desc, shapes=tuple(
+                dataclasses.replace(s, material=mats[i]) if i in mats else s
+                for i, s in enumerate(sc.desc.shapes)))
+            self._upload("texture")
         h, d = sc.host, sc.desc
         cam_keys = [k for k in vals if k.startswith("camera.")]
         if cam_keys:
@@ -191,6 +232,14 @@ class SceneParameters:
             setattr(sc, field, arr)
         else:
             sc.mat[field] = arr
+
+
+def _geometry_key(key):
+    """(shape index, field) of a geometry or texture key, else None."""
+    m = re.fullmatch(r"scene\.shapes\[(\d+)\]\.(\w+(?:\.\w+)?)", key)
+    if m and not (m.group(2).startswith("material.") and m.group(2) != geoparams.TEXTURE):
+        return int(m.group(1)), m.group(2)
+    return None
 
 
 def _list(v):

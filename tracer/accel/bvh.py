@@ -438,3 +438,63 @@ def _flatten(left, leaf_start, leaf_count, box_lo, box_hi, prim_order, levels):
         node_u[dst, 2 * k + 1] = np.where(is_leaf, leaf_count[cid], 0)
     return BVH(node_f.reshape(-1), node_u.reshape(-1), prim_order, depth=len(level_nodes),
                n_leaves=int((leaf_count > 0).sum()))
+
+
+def node_levels(bvh):
+    """Interior nodes level by level from the root: a list of index arrays
+    (node 0 first). Cached on the BVH (the layout never changes after the
+    build; :func:`refit` walks it bottom-up)."""
+    lv = getattr(bvh, "_levels", None)
+    if lv is None:
+        u = bvh.node_u.reshape(-1, 4).astype(np.int64)
+        lv, frontier = [], np.array([0])
+        while len(frontier):
+            lv.append(frontier)
+            kids = [u[frontier, 2 * k][u[frontier, 2 * k + 1] == 0] for k in range(2)]
+            frontier = np.concatenate(kids)
+        bvh._levels = lv
+    return lv
+
+
+def refit(bvh, lo, hi):
+    """The BVH with the same nodes and leaves over moved primitives.
+
+    lo, hi : (n_prims, 3) float  new primitive bounds, indexed like the
+    build's input (``bvh.prim_order`` maps leaf slots to them).
+    Only the boxes change (``node_u`` and ``prim_order`` are shared with
+    `bvh`), so the traversal kernel and the device layout stay the same; a
+    primitive that moved far makes its ancestors' boxes large, so the tree
+    gets slower (not wrong) as geometry drifts from the build: rebuild then.
+    Leaf boxes are rounded outwards to float32 like the build's; interior
+    boxes are unions of float32 boxes, which is exact. Returns a new BVH.
+    """
+    lo = np.asarray(lo, dtype=np.float64)[bvh.prim_order]
+    hi = np.asarray(hi, dtype=np.float64)[bvh.prim_order]
+    f32 = lambda a, d: np.nextafter(a.astype(np.float32), d)
+    u = bvh.node_u.reshape(-1, 4).astype(np.int64)
+    f = bvh.node_f.reshape(-1, 12).copy()
+    np_err = np.seterr(over="ignore")        # float64 scenes: boxes beyond float32 become inf
+    # Leaves: a leaf slot covers prim slots [offset, offset + count); the
+    # leaves tile the slots (a one-primitive root references one leaf from
+    # both slots), so one reduceat over the distinct starts gives every box.
+    off, cnt = u[:, 0::2], u[:, 1::2]
+    leaf = cnt > 0
+    starts = np.unique(off[leaf])
+    blo = np.minimum.reduceat(lo, starts, axis=0)
+    bhi = np.maximum.reduceat(hi, starts, axis=0)
+    for k in range(2):
+        m = leaf[:, k]
+        j = np.searchsorted(starts, off[m, k])
+        f[m, 6 * k:6 * k + 3] = f32(blo[j], -np.inf)
+        f[m, 6 * k + 3:6 * k + 6] = f32(bhi[j], np.inf)
+    np.seterr(**np_err)
+    # Interior children bottom-up: a child's box is the union of its two boxes.
+    for lv in reversed(node_levels(bvh)):
+        for k in range(2):
+            sel = lv[u[lv, 2 * k + 1] == 0]
+            c = u[sel, 2 * k]
+            f[sel, 6 * k:6 * k + 3] = np.minimum(f[c, 0:3], f[c, 6:9])
+            f[sel, 6 * k + 3:6 * k + 6] = np.maximum(f[c, 3:6], f[c, 9:12])
+    out = BVH(f.reshape(-1), bvh.node_u, bvh.prim_order, depth=bvh.depth, n_leaves=bvh.n_leaves)
+    out._levels = node_levels(bvh)
+    return out

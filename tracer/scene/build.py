@@ -10,7 +10,7 @@ import math
 import numpy as np
 
 from ..accel.bvh import BVH, build_bvh
-from ..geometry import CYLINDER, SPHERE, TRIANGLE, TYPE_SHIFT
+from ..geometry import CYLINDER, INDEX_MASK, SPHERE, TRIANGLE, TYPE_SHIFT
 from ..geometry import cylinder, sphere, triangle
 from .desc import SceneDesc
 from .texture import load_texture_image
@@ -46,6 +46,8 @@ class HostScene:
     prim_refs: np.ndarray    # (n_prims,) uint32, leaf order: type << 30 | index
     bvh_seconds: float = 0.0
     tri_leaf_order: bool = False   # triangles only, stored in BVH leaf order
+    tri_local: np.ndarray = None   # (nt,) int64: row index within its shape (planes: 0, 1; meshes: kept face)
+    meshes: dict = None            # shape id -> (object-space mesh, faces kept): re-placed by a transform
 
     @property
     def n_prims(self):
@@ -64,7 +66,7 @@ def _materials(desc):
     return m, textures
 
 
-def _as_stored(a, double):
+def as_stored(a, double):
     """`a` rounded to the precision the device tables hold (float32 unless
     `double`), kept as float64: bounds and the BVH are then computed from
     the very values the kernel intersects, so a primitive never pokes out
@@ -72,41 +74,62 @@ def _as_stored(a, double):
     return a if double else np.asarray(a, np.float32).astype(np.float64)
 
 
+def shape_rows(file, shape, mesh=None, double=False):
+    """World-space table rows of one shape: ("tri", v (k,3,3), uv (k,3,2),
+    n (k,3,3)), ("sph", c (3,), r) or ("cyl", c, a, r, h); and for meshes
+    the object-space mesh and the indices of its faces kept (else None).
+    mesh : the shape's object-space mesh (:func:`.mesh.read_mesh`), read
+    from its file when None."""
+    p = shape.params
+    if shape.type == "sphere":
+        return ("sph", p["center"], p["radius"]), None
+    if shape.type == "cylinder":
+        return ("cyl", p["center"], p["axis"], p["radius"], p["height"]), None
+    if shape.type == "triangle":
+        return ("tri", np.array([[p["v0"], p["v1"], p["v2"]]]), np.array([[p["uv0"], p["uv1"], p["uv2"]]]),
+                np.zeros((1, 3, 3))), None
+    if shape.type == "plane":
+        # Two triangles sharing the shape id; uv: v0->(0,0) v1->(1,0) v2->(1,1) v3->(0,1).
+        v = [p[k] for k in ("v0", "v1", "v2", "v3")]
+        return ("tri", np.array([[v[0], v[1], v[2]], [v[0], v[2], v[3]]]),
+                np.array([[[0, 0], [1, 0], [1, 1]], [[0, 0], [1, 1], [0, 1]]], dtype=float),
+                np.zeros((2, 3, 3))), None
+    from .mesh import place_mesh, read_mesh
+    if mesh is None:
+        mesh = read_mesh(file, shape, double)
+    mv, muv, mn, kept = place_mesh(file, shape, mesh, double)
+    return ("tri", mv, muv, mn if mn is not None else np.zeros_like(mv)), (mesh, kept)
+
+
+# The shape's vertex name at each (row, slot) of its triangle rows (planes
+# are two triangles, see shape_rows); meshes have no per-vertex parameters.
+VERTEX_SLOTS = {"triangle": (("v0", "v1", "v2"),), "plane": (("v0", "v1", "v2"), ("v0", "v2", "v3"))}
+
+
 def build_host_scene(desc: SceneDesc, double=False, camera_relative=True) -> HostScene:
     """Host tables and BVH of `desc`; double: the device will hold float64;
     camera_relative: positions relative to the camera (else to the world origin)."""
-    import time
-    tri_v, tri_uv, tri_shape, tri_n = [], [], [], []
+    tri_v, tri_uv, tri_shape, tri_n, tri_local = [], [], [], [], []
     sph_c, sph_r, sph_shape = [], [], []
     cyl_c, cyl_a, cyl_r, cyl_h, cyl_shape = [], [], [], [], []
+    meshes = {}
     for sid, s in enumerate(desc.shapes):
-        p = s.params
-        if s.type == "sphere":
-            sph_c.append(p["center"]); sph_r.append(p["radius"]); sph_shape.append(sid)
-        elif s.type == "cylinder":
-            cyl_c.append(p["center"]); cyl_a.append(p["axis"]); cyl_r.append(p["radius"])
-            cyl_h.append(p["height"]); cyl_shape.append(sid)
-        elif s.type == "triangle":
-            tri_v.append(np.array([p["v0"], p["v1"], p["v2"]]))
-            tri_n.append(np.zeros((1, 3, 3)))
-            tri_uv.append(np.array([p["uv0"], p["uv1"], p["uv2"]]))
-            tri_shape.append(np.array([sid]))
-        elif s.type == "plane":
-            # Two triangles sharing the shape id; uv: v0->(0,0) v1->(1,0) v2->(1,1) v3->(0,1).
-            v = [p[k] for k in ("v0", "v1", "v2", "v3")]
-            tri_v.append(np.array([[v[0], v[1], v[2]], [v[0], v[2], v[3]]]))
-            tri_n.append(np.zeros((2, 3, 3)))
-            tri_uv.append(np.array([[[0, 0], [1, 0], [1, 1]], [[0, 0], [1, 1], [0, 1]]], dtype=float))
-            tri_shape.append(np.array([sid, sid]))
-        elif s.type == "trianglemesh":
-            from .mesh import load_mesh
-            mv, muv, mn = load_mesh(desc.file, s)
-            tri_v.append(mv); tri_uv.append(muv); tri_shape.append(np.full(len(mv), sid))
-            tri_n.append(mn if mn is not None else np.zeros_like(mv))
-    tv = np.concatenate([x.reshape(-1, 3, 3) for x in tri_v]) if tri_v else np.zeros((0, 3, 3))
-    tuv = np.concatenate([x.reshape(-1, 3, 2) for x in tri_uv]) if tri_uv else np.zeros((0, 3, 2))
-    ts = np.concatenate(tri_shape).astype(np.int64) if tri_shape else np.zeros(0, np.int64)
-    tn = np.concatenate([x.reshape(-1, 3, 3) for x in tri_n]) if tri_n else np.zeros((0, 3, 3))
+        rows, mesh = shape_rows(desc.file, s, double=double)
+        if mesh is not None:
+            meshes[sid] = mesh
+        if rows[0] == "sph":
+            sph_c.append(rows[1]); sph_r.append(rows[2]); sph_shape.append(sid)
+        elif rows[0] == "cyl":
+            cyl_c.append(rows[1]); cyl_a.append(rows[2]); cyl_r.append(rows[3])
+            cyl_h.append(rows[4]); cyl_shape.append(sid)
+        else:
+            tri_v.append(rows[1]); tri_uv.append(rows[2]); tri_n.append(rows[3])
+            tri_shape.append(np.full(len(rows[1]), sid)); tri_local.append(np.arange(len(rows[1])))
+    cat = lambda parts, shape: np.concatenate([x.reshape(shape) for x in parts]) if parts \
+        else np.zeros((0,) + shape[1:])
+    tv, tuv, tn = cat(tri_v, (-1, 3, 3)), cat(tri_uv, (-1, 3, 2)), cat(tri_n, (-1, 3, 3))
+    ts = cat(tri_shape, (-1,)).astype(np.int64)
+    tl = cat(tri_local, (-1,)).astype(np.int64)
     f3 = lambda a: np.asarray(a, dtype=np.float64).reshape(-1, 3)
     f1 = lambda a: np.asarray(a, dtype=np.float64).reshape(-1)
     i1 = lambda a: np.asarray(a, dtype=np.int64).reshape(-1)
@@ -117,47 +140,90 @@ def build_host_scene(desc: SceneDesc, double=False, camera_relative=True) -> Hos
     # at it. World positions come back out by adding `origin` (position
     # AOV, parameters, the Mitsuba reference).
     origin = np.asarray(desc.camera.position if camera_relative else (0, 0, 0), dtype=np.float64)
-    hs = dict(tri_v=tv - origin, tri_uv=tuv, tri_shape=ts, tri_n=tn,
+    hs = dict(tri_v=tv - origin, tri_uv=tuv, tri_shape=ts, tri_n=tn, tri_local=tl,
               sph_c=f3(sph_c) - origin, sph_r=f1(sph_r), sph_shape=i1(sph_shape),
               cyl_c=f3(cyl_c) - origin, cyl_a=f3(cyl_a), cyl_r=f1(cyl_r), cyl_h=f1(cyl_h),
               cyl_shape=i1(cyl_shape))
     for k in ("tri_v", "sph_c", "sph_r", "cyl_c", "cyl_a", "cyl_r", "cyl_h"):
-        hs[k] = _as_stored(hs[k], double)
-
-    lo, hi, refs = [], [], []
-    if len(tv):
-        rv = hs["tri_v"]
-        l, h = triangle.bounds_np(rv[:, 0], rv[:, 1], rv[:, 2]); lo.append(l); hi.append(h)
-        refs.append((TRIANGLE << TYPE_SHIFT) | np.arange(len(tv)))
-    if len(hs["sph_r"]):
-        l, h = sphere.bounds_np(hs["sph_c"], hs["sph_r"]); lo.append(l); hi.append(h)
-        refs.append((SPHERE << TYPE_SHIFT) | np.arange(len(hs["sph_r"])))
-    if len(hs["cyl_r"]):
-        l, h = cylinder.bounds_np(hs["cyl_c"], hs["cyl_a"], hs["cyl_r"], hs["cyl_h"])
-        lo.append(l); hi.append(h)
-        refs.append((CYLINDER << TYPE_SHIFT) | np.arange(len(hs["cyl_r"])))
-    bvh, prim_refs, secs, tri_leaf_order = None, np.zeros(0, np.uint32), 0.0, False
-    if refs:
-        t0 = time.perf_counter()
-        bvh = build_bvh(np.concatenate(lo), np.concatenate(hi))
-        secs = time.perf_counter() - t0
-        prim_refs = np.concatenate(refs).astype(np.uint32)[bvh.prim_order]
-        if len(refs) == 1 and len(tv):
-            # Triangles only: store the triangle table in leaf order, so the
-            # traversal reads triangle `slot` directly (prim_refs = identity).
-            perm = bvh.prim_order
-            for k in ("tri_v", "tri_uv", "tri_shape", "tri_n"):
-                hs[k] = hs[k][perm]
-            prim_refs = np.arange(len(perm), dtype=np.uint32)
-            tri_leaf_order = True
+        hs[k] = as_stored(hs[k], double)
     lp = f3([l.position for l in desc.lights]) - origin
     li = f3([l.intensity for l in desc.lights])
     mats, textures = _materials(desc)
     images = [load_texture_image(desc, p) for p in textures]
-    return HostScene(desc=desc, materials=mats, textures=textures, texture_images=images,
-                     light_p=lp, light_i=li, origin=origin,
-                     bvh=bvh, prim_refs=prim_refs, bvh_seconds=secs,
-                     tri_leaf_order=tri_leaf_order, **hs)
+    host = HostScene(desc=desc, materials=mats, textures=textures, texture_images=images,
+                     light_p=lp, light_i=li, origin=origin, bvh=None,
+                     prim_refs=np.zeros(0, np.uint32), meshes=meshes, **hs)
+    build_accel(host)
+    return host
+
+
+def prim_bounds(h):
+    """Boxes (lo, hi : (n, 3)) of every primitive: triangle rows, then
+    spheres, then cylinders; and the refs (type << 30 | row) in that order."""
+    lo, hi, refs = [], [], []
+    if len(h.tri_v):
+        l, u = triangle.bounds_np(h.tri_v[:, 0], h.tri_v[:, 1], h.tri_v[:, 2]); lo.append(l); hi.append(u)
+        refs.append((TRIANGLE << TYPE_SHIFT) | np.arange(len(h.tri_v)))
+    if len(h.sph_r):
+        l, u = sphere.bounds_np(h.sph_c, h.sph_r); lo.append(l); hi.append(u)
+        refs.append((SPHERE << TYPE_SHIFT) | np.arange(len(h.sph_r)))
+    if len(h.cyl_r):
+        l, u = cylinder.bounds_np(h.cyl_c, h.cyl_a, h.cyl_r, h.cyl_h)
+        lo.append(l); hi.append(u)
+        refs.append((CYLINDER << TYPE_SHIFT) | np.arange(len(h.cyl_r)))
+    if not refs:
+        return np.zeros((0, 3)), np.zeros((0, 3)), np.zeros(0, np.uint32)
+    return np.concatenate(lo), np.concatenate(hi), np.concatenate(refs).astype(np.uint32)
+
+
+def build_accel(h):
+    """Build h.bvh and h.prim_refs from the host tables (in place).
+
+    A scene of triangles only stores its triangle table in BVH leaf order,
+    so the traversal reads triangle `slot` directly (prim_refs = identity):
+    the triangle rows are permuted here (tri_shape and tri_local say whose
+    row each is)."""
+    import time
+    lo, hi, refs = prim_bounds(h)
+    h.bvh, h.prim_refs, h.bvh_seconds, h.tri_leaf_order = None, np.zeros(0, np.uint32), 0.0, False
+    if not len(refs):
+        return
+    t0 = time.perf_counter()
+    h.bvh = build_bvh(lo, hi)
+    h.bvh_seconds = time.perf_counter() - t0
+    h.prim_refs = refs[h.bvh.prim_order]
+    if len(h.tri_v) == len(refs):
+        perm = h.bvh.prim_order
+        for k in ("tri_v", "tri_uv", "tri_shape", "tri_n", "tri_local"):
+            setattr(h, k, getattr(h, k)[perm])
+        h.prim_refs = np.arange(len(perm), dtype=np.uint32)
+        h.tri_leaf_order = True
+
+
+def refit_accel(h):
+    """Refit h.bvh to the host tables' current positions (same nodes and
+    leaves, :func:`tracer.accel.bvh.refit`). Returns the seconds it took."""
+    import time
+    from ..accel.bvh import refit
+    t0 = time.perf_counter()
+    lo, hi, refs = prim_bounds(h)
+    # prim_bounds is indexed by ref order; the BVH by its build input, which
+    # prim_refs (leaf slot -> ref) links: boxes per slot, then back to input order
+    pos = _ref_position(h, refs)
+    slot_lo, slot_hi = lo[pos], hi[pos]
+    inp_lo = np.empty_like(slot_lo); inp_hi = np.empty_like(slot_hi)
+    inp_lo[h.bvh.prim_order] = slot_lo
+    inp_hi[h.bvh.prim_order] = slot_hi
+    h.bvh = refit(h.bvh, inp_lo, inp_hi)
+    return time.perf_counter() - t0
+
+
+def _ref_position(h, refs):
+    """Index into prim_bounds' order of each leaf slot's primitive."""
+    kind = h.prim_refs.astype(np.int64) >> TYPE_SHIFT
+    idx = h.prim_refs.astype(np.int64) & INDEX_MASK
+    start = {TRIANGLE: 0, SPHERE: len(h.tri_v), CYLINDER: len(h.tri_v) + len(h.sph_r)}
+    return np.select([kind == k for k in start], [start[k] + idx for k in start])
 
 
 def camera_frame(position, look_at, up, fov):

@@ -89,6 +89,14 @@ def load_mesh(scene_file, shape, double=None):
     degenerate triangles dropped (with a warning giving their count).
 
     double : validate against float64's limits (default: the current variant's)."""
+    return place_mesh(scene_file, shape, read_mesh(scene_file, shape, double), double)[:3]
+
+
+def read_mesh(scene_file, shape, double=None):
+    """Read and check shape.params["file"] in object space.
+    Returns (V (m, 3) float64, F (k, 3) int64, UV (m, 2) or None, N (m, 3) or None);
+    :func:`place_mesh` applies the shape's transform (a sweep over the
+    transform re-places the mesh without reading the file again)."""
     import trimesh
     if double is None:
         from ..types import T
@@ -146,7 +154,22 @@ def load_mesh(scene_file, shape, double=None):
                                             f"{lim.max_coord:g} ({lim.name} limit)")
     if N is not None and not np.all(np.isfinite(N)):
         N = None
+    return V, F, UV, N
 
+
+def place_mesh(scene_file, shape, obj, double=None, warn=True):
+    """Object-space mesh `obj` (from :func:`read_mesh`) under the shape's
+    transform: (v (n,3,3), uv (n,3,2), normals (n,3,3) or None) in world
+    space, degenerate triangles dropped (with a warning giving their count
+    when `warn`), and the indices of the faces kept. Raises SceneError naming the shape if the transform puts a
+    vertex beyond the coordinate limit."""
+    if double is None:
+        from ..types import T
+        double = T().double
+    lim = tol.validation_limits(double)
+    V, F, UV, N = obj
+    path = shorten(shape.params["file"])
+    where = f"{shape.path}.file"
     M, tr = world_from_object(shape.params["transform"])
     with np.errstate(over="ignore", invalid="ignore"):
         V = V @ M.T + tr
@@ -174,12 +197,13 @@ def load_mesh(scene_file, shape, double=None):
     with np.errstate(invalid="ignore", divide="ignore", under="ignore"):
         keep = ~triangle_is_degenerate_np(l1, l2, l3, area, lim.min_length)
     dropped = int((~keep).sum())
-    if dropped:
+    if dropped and warn:
         warnings.warn(f"{scene_file}: {shape.path}: dropped {dropped} degenerate triangle(s) of {path}")
     if not keep.any():
         raise SceneError(scene_file, where, f"mesh {path} has only degenerate triangles")
+    kept = np.flatnonzero(keep)
     F = F[keep]
     tuv = UV[F] if UV is not None else np.broadcast_to(
         np.array([[0.0, 0.0], [1.0, 0.0], [0.0, 1.0]]), (len(F), 3, 2)).copy()
     tn = N[F] if N is not None else None
-    return V[F], tuv, tn
+    return V[F], tuv, tn, kept

@@ -117,27 +117,32 @@ def load_texture_image(desc, path):
     """Read a texture. Returns (pixels (h, w, 3) float32 with row 0 at the top,
     is_8bit). Raises SceneError naming the shape's texture field and the path."""
     where = next(f"{s.path}.material.texture" for s in desc.shapes if s.material.texture == path)
+    return read_texture(desc.file, where, path)
+
+
+def read_texture(file, where, path):
+    """load_texture_image's work: errors name `file` and the field `where`."""
     shown = shorten(path)
 
     def fail(reason):
-        raise SceneError(desc.file, where, f"cannot read texture {shown}: {reason}")
+        raise SceneError(file, where, f"cannot read texture {shown}: {reason}")
 
     data, why = read_bounded(path, tol.MAX_TEXTURE_BYTES, "texture")
     if data is None:
         fail(why)
     a, eight = (_exr if data[:4] == EXR_MAGIC else _pillow)(data, fail)
     if a.ndim != 3 or a.shape[0] == 0 or a.shape[1] == 0 or a.shape[2] != 3:
-        raise SceneError(desc.file, where, f"texture {shown} is empty")
+        raise SceneError(file, where, f"texture {shown} is empty")
     from ..types import T
     double = T().double              # the precision the scene is being built for
     hi = tol.validation_limits(double).max_radiometric
     if not np.all(np.isfinite(a)):
-        raise SceneError(desc.file, where, f"texture {shown} has non-finite texels")
+        raise SceneError(file, where, f"texture {shown} has non-finite texels")
     if a.min() < 0:
-        raise SceneError(desc.file, where, f"texture {shown} has negative texels (min {a.min():.3g}); "
+        raise SceneError(file, where, f"texture {shown} has negative texels (min {a.min():.3g}); "
                                            f"texels are reflectances and must be >= 0")
     if a.max() > hi:
-        raise SceneError(desc.file, where,
+        raise SceneError(file, where,
                          f"texture {shown} has a texel of {a.max():.3g}; expected <= {hi:g} "
                          f"({tol.precision_name(double)} radiometric values)")
     return np.ascontiguousarray(a, dtype=np.float32), eight

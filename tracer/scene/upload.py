@@ -106,23 +106,8 @@ class Scene:
         self.desc, self.host = d, host
         self.types = t
         self.features = self.derive_features()
-        self.tri_f = _float(_pad(triangle.table_np(host.tri_v), triangle.WORDS))
-        self.tri_uv = _float(_pad(host.tri_uv.reshape(-1, 6), 6))
-        self.tri_shape = _uint(host.tri_shape)
-        self.tri_nf = _float(_pad(triangle.table_np(host.tri_n), triangle.WORDS))
         self.textures = [self._texture(img, eight) for img, eight in host.texture_images]
-        self.sph_f = _float(_pad(sphere.table_np(host.sph_c, host.sph_r), sphere.WORDS))
-        self.sph_shape = _uint(host.sph_shape)
-        self.cyl_f = _float(_pad(cylinder.table_np(host.cyl_c, host.cyl_a, host.cyl_r, host.cyl_h),
-                                 cylinder.WORDS))
-        self.cyl_shape = _uint(host.cyl_shape)
-        self.n_prims = host.n_prims
-        self.tri_leaf_order = host.tri_leaf_order
-        if host.bvh is not None:
-            self.node_u = _uint(device_nodes(host.bvh))
-            self.prim_refs = _uint(host.prim_refs)
-        else:
-            self.node_u, self.prim_refs = _uint(np.zeros(NODE_WORDS)), _uint([])
+        self.upload_geometry()
         self.n_shapes = len(d.shapes)
         self.mat = {}
         for k in MATERIAL_SCALARS + MATERIAL_FLAGS + ("texture",):
@@ -135,6 +120,28 @@ class Scene:
         self.background = _vec3([d.background])
         self.origin = host.origin            # world position of the device coordinates' 0
         self.camera = Camera(d.camera, host.origin)
+
+    def upload_geometry(self):
+        """(Re-)create the primitive tables and the BVH's node records from
+        the host copy (a geometry parameter changed them; same widths and
+        layout, so the kernel is the same)."""
+        host = self.host
+        self.tri_f = _float(_pad(triangle.table_np(host.tri_v), triangle.WORDS))
+        self.tri_uv = _float(_pad(host.tri_uv.reshape(-1, 6), 6))
+        self.tri_shape = _uint(host.tri_shape)
+        self.tri_nf = _float(_pad(triangle.table_np(host.tri_n), triangle.WORDS))
+        self.sph_f = _float(_pad(sphere.table_np(host.sph_c, host.sph_r), sphere.WORDS))
+        self.sph_shape = _uint(host.sph_shape)
+        self.cyl_f = _float(_pad(cylinder.table_np(host.cyl_c, host.cyl_a, host.cyl_r, host.cyl_h),
+                                 cylinder.WORDS))
+        self.cyl_shape = _uint(host.cyl_shape)
+        self.n_prims = host.n_prims
+        self.tri_leaf_order = host.tri_leaf_order
+        if host.bvh is not None:
+            self.node_u = _uint(device_nodes(host.bvh))
+            self.prim_refs = _uint(host.prim_refs)
+        else:
+            self.node_u, self.prim_refs = _uint(np.zeros(NODE_WORDS)), _uint([])
 
     def _texture(self, img, eight_bit):
         """Texture2f of one image: bilinear, repeat wrap. In physical mode
