@@ -143,6 +143,21 @@ def test03_build_covers_every_primitive_once_and_boxes_contain_children(rng, mon
     check_tree(b, lo, hi, rng)
 
 
+@pytest.mark.parametrize("n", [1, 2, 7, 5000])
+def test03e_refit_keeps_the_tree_and_bounds_moved_primitives(rng, n):
+    lo = rng.uniform(-1, 1, (n, 3))
+    hi = lo + rng.uniform(0, 0.1, (n, 3))
+    b = build_bvh(lo, hi)
+    same = bvh_mod.refit(b, lo, hi)
+    assert np.array_equal(same.node_f, b.node_f)          # the build's boxes, exactly
+    shift = rng.normal(scale=0.5, size=(n, 3))
+    moved = bvh_mod.refit(b, lo + shift, hi + shift)
+    assert moved.node_u is b.node_u and moved.prim_order is b.prim_order
+    check_tree(moved, lo + shift, hi + shift, rng)
+    if n > 2:
+        assert not np.array_equal(moved.node_f, b.node_f)
+
+
 def check_tree(b, lo, hi, rng):
     """Every primitive in exactly one leaf, child boxes contain their
     primitives, leaves of at most 4."""
@@ -156,7 +171,7 @@ def check_tree(b, lo, hi, rng):
             return b.prim_order[off:off + cnt]
         return np.concatenate([prims_under(nu[off, 0], nu[off, 1]), prims_under(nu[off, 2], nu[off, 3])])
 
-    for node in rng.choice(b.n_nodes, 50, replace=False):
+    for node in rng.choice(b.n_nodes, min(50, b.n_nodes), replace=False):
         for k in range(2):
             p = prims_under(nu[node, 2 * k], nu[node, 2 * k + 1])
             assert np.all(lo[p] >= nf[node, 6 * k:6 * k + 3] - 1e-7)
