@@ -96,3 +96,20 @@ def test09_bench_dask():
         r = rows[n]
         assert len(r) == 9 and float(r[1]) > 0 and float(r[5]) > 0 and int(r[3]) >= int(n)
     assert float(rows["1"][7]) == 1.0 and float(rows["2"][8]) > 0
+
+
+def test10_fit_geometry(tmp_path):
+    out = run("fit_geometry.py", "--width", "48", "--steps", "60", "--out", str(tmp_path))
+    last = out.strip().splitlines()
+    err = float(next(l for l in last if l.startswith("recovered")).split("error ")[1].split()[0])
+    start = float(next(l for l in last if l.startswith("recovered")).split("start ")[1].rstrip(")"))
+    assert err < 0.25 * start                         # the fit moved the sphere most of the way
+    assert "kernels compiled after the first step: 0" in out
+    assert (tmp_path / "loss.png").stat().st_size > 1000 and (tmp_path / "final.png").exists()
+
+
+def test11_bench_refit():
+    out = run("bench_refit.py", "--scene", os.path.join(SCENES, "11_chair.json"),
+              "--width", "32", "--height", "24", "--runs", "1")
+    rows = [l.split() for l in out.splitlines() if l.startswith(("translate", "rotate"))]
+    assert len(rows) == 4 and all(float(r[-2]) > 0 and float(r[-1]) > 0 for r in rows), out

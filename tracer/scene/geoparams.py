@@ -32,6 +32,7 @@ import numpy as np
 from ..errors import SceneError
 from ..geometry import sphere, triangle
 from ..types import T
+from .upload import _float, _uint
 from .build import VERTEX_SLOTS, as_stored, build_accel, refit_accel, shape_rows
 
 FILE = "<parameters>"
@@ -202,10 +203,12 @@ def attach_gradients(scene, ad_values):
                                         for j, name in enumerate(slots[loc]) if name == field])
                 comp = words % 3
             sign = np.ones(len(words))
-        delta = dr.gather(t.Float, flat, t.UInt32(comp.astype(np.uint32))) * \
-            t.Float(sign.astype(np.float64 if t.double else np.float32))
+        # index arrays allocated by Dr.Jit itself (upload._uint: a numpy-backed
+        # array's alignment varied, and with it the kernel's hash)
+        delta = dr.gather(t.Float, flat, _uint(comp)) * _float(sign)
         arr = getattr(scene, table)
-        dr.scatter_add(arr, delta, t.UInt32(words.astype(np.uint32)))
+        dr.scatter_add(arr, delta, _uint(words))
+        dr.eval(arr)          # its own small kernel, not fused into the next render's
         setattr(scene, table, arr)
 
 

@@ -1,0 +1,140 @@
+"""Recover a sphere's position from a target image by gradient descent.
+
+    .venv/bin/python examples/fit_geometry.py [--width 96] [--steps 90] [--out out/fit_geometry]
+
+A textured sphere above a floor, lit by one point light. The target is
+rendered with the sphere at its true centre; the fit starts it elsewhere
+and follows reverse-mode derivatives of the image's mean squared error
+w.r.t. ``scene.shapes[1].center`` through the single-path integrator
+(Adam steps). The derivatives are those of the shading inside surfaces:
+the texture and the light's falloff across the sphere move with it, which
+is what pulls it into place; its outline and its shadow on the floor are
+not differentiated (they add to the loss, not to the gradient).
+Writes target.png, start.png, fit_NNN.png every 10 steps, final.png and
+loss.png (matplotlib) to --out, and prints the recovered centre.
+"""
+import argparse
+import os
+import sys
+
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+sys.path.insert(0, ROOT)
+
+TRUE = (0.1, 0.0, 0.3)
+START = (0.22, 0.08, 0.4)
+
+
+def scene_data(width, height):
+    m = lambda c, **kw: {"ka": 0.1, "kd": 0.9, "ks": 0.0, "specularexponent": 1,
+                         "diffusecolor": list(c), "specularcolor": [1, 1, 1], "isreflective": False,
+                         "reflectivity": 0, "isrefractive": False, "refractiveindex": 1, **kw}
+    return {"nbounces": 0, "rendermode": "phong",
+            "camera": {"type": "pinhole", "width": width, "height": height,
+                       "position": [0, 0.6, -3], "lookAt": [0, 0, 0.3], "upVector": [0, 1, 0],
+                       "fov": 35, "exposure": 1},
+            "scene": {"backgroundcolor": [0.1, 0.1, 0.15],
+                      "lightsources": [{"type": "pointlight", "position": [1.5, 2.5, -2],
+                                        "intensity": [1, 1, 1]}],
+                      "shapes": [{"type": "plane", "v0": [-3, -0.6, -2], "v1": [3, -0.6, -2],
+                                  "v2": [3, -0.6, 4], "v3": [-3, -0.6, 4],
+                                  "material": m((0.8, 0.8, 0.8))},
+                                 {"type": "sphere", "center": list(TRUE), "radius": 0.55,
+                                  "material": m((1, 1, 1))}]}}
+
+
+def main():
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--width", type=int, default=96)
+    ap.add_argument("--steps", type=int, default=90)
+    ap.add_argument("--lr", type=float, default=0.02)
+    ap.add_argument("--out", default=os.path.join(ROOT, "out", "fit_geometry"))
+    a = ap.parse_args()
+    import drjit as dr
+    import numpy as np
+    import tracer
+    t = tracer.T()
+    height = max(1, a.width * 3 // 4)
+    scene = tracer.scene_from_dict(scene_data(a.width, height), file="fit_geometry")
+    params = tracer.traverse(scene)
+    # a smooth colour field on the sphere (a texture parameter): its
+    # gradients across the surface are what the derivatives see
+    v, u = np.meshgrid(np.linspace(0, 1, 64), np.linspace(0, 1, 128), indexing="ij")
+    params["scene.shapes[1].material.texture"] = np.stack(
+        [0.5 + 0.45 * np.sin(2 * np.pi * u), 0.5 + 0.45 * np.cos(np.pi * v), 0.5 + 0.4 * u * v],
+        axis=-1).astype(np.float32)
+    params.update()
+    key = "scene.shapes[1].center"
+    render = lambda: tracer.render(scene, integrator="singlepath", spp=1, pattern="center")
+    os.makedirs(a.out, exist_ok=True)
+    target = render()
+    target.save(os.path.join(a.out, "target.png"))
+    target = target.tensor.array
+    on_sphere = lambda: tracer.render_aov(scene, "shape")[..., 0] == 1
+    target_mask = on_sphere()
+
+    # Adam on the three coordinates (plain numpy state; values reach the
+    # scene as an opaque Array3f, so no step compiles a kernel)
+    x = np.array(START, dtype=np.float64)
+    m1, m2, b1, b2, eps = np.zeros(3), np.zeros(3), 0.9, 0.999, 1e-8
+    losses, errors, compiled = [], [], 0
+    for step in range(a.steps):
+        c = t.Array3f(*(float(v) for v in x))
+        dr.make_opaque(c)
+        dr.enable_grad(c)
+        params[key] = c
+        params.update()
+        img = render()
+        compiled += img.stats["kernels_compiled"] if step else 0
+        if step == 0:
+            img.save(os.path.join(a.out, "start.png"))
+        elif step % 10 == 0:
+            img.save(os.path.join(a.out, f"fit_{step:03d}.png"))
+        # the loss over pixels that show the sphere in both images: where only
+        # one of them does, the difference is the outline's, whose derivative
+        # is not computed (it would pull the fit by the shading alone)
+        both = (target_mask & on_sphere()).reshape(-1)
+        w = t.Float(np.repeat(both, 3).astype(np.float32) / max(1, 3 * both.sum()))
+        loss = dr.sum(dr.square(img.tensor.array - target) * w, axis=None)
+        dr.backward(loss)
+        g = np.array([dr.grad(c)[k][0] for k in range(3)], dtype=np.float64)
+        m1 = b1 * m1 + (1 - b1) * g
+        m2 = b2 * m2 + (1 - b2) * g * g
+        lr = a.lr * 0.5 ** (step / 25)          # halve the step every 25 steps
+        x = x - lr * (m1 / (1 - b1 ** (step + 1))) / (np.sqrt(m2 / (1 - b2 ** (step + 1))) + eps)
+        losses.append(float(loss[0]))
+        errors.append(float(np.linalg.norm(x - TRUE)))
+        if step % 10 == 0 or step == a.steps - 1:
+            print(f"step {step:3d} loss {losses[-1]:.3e} centre ({x[0]:.4f}, {x[1]:.4f}, {x[2]:.4f}) "
+                  f"distance to the truth {errors[-1]:.4f}")
+    params[key] = x.tolist()
+    params.update()
+    render().save(os.path.join(a.out, "final.png"))
+    _plot(losses, errors, os.path.join(a.out, "loss.png"))
+    print(f"kernels compiled after the first step: {compiled}")
+    print(f"recovered centre {tuple(round(float(v), 4) for v in x)} (true {TRUE}), "
+          f"error {errors[-1]:.4f} (start {np.linalg.norm(np.subtract(START, TRUE)):.4f})")
+    print(f"wrote target.png, start.png, final.png, loss.png to {a.out}")
+
+
+def _plot(losses, errors, path):
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    fig, ax = plt.subplots(figsize=(6, 3.5))
+    ax.semilogy(losses, label="image MSE")
+    ax.set_xlabel("step")
+    ax.set_ylabel("loss")
+    ax2 = ax.twinx()
+    ax2.plot(errors, color="C1", label="|centre - true centre|")
+    ax2.set_ylabel("distance to the true centre")
+    h1, l1 = ax.get_legend_handles_labels()
+    h2, l2 = ax2.get_legend_handles_labels()
+    ax.legend(h1 + h2, l1 + l2, loc="upper right")
+    ax.set_title("fit_geometry: sphere centre by gradient descent")
+    fig.tight_layout()
+    fig.savefig(path, dpi=100)
+    plt.close(fig)
+
+
+if __name__ == "__main__":
+    main()
