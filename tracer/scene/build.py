@@ -18,7 +18,8 @@ from .texture import load_texture_image
 MATERIAL_SCALARS = ("ka", "kd", "ks", "specularexponent", "reflectivity", "refractiveindex")
 MATERIAL_COLORS = ("diffusecolor", "specularcolor")
 MATERIAL_FLAGS = ("isreflective", "isrefractive")
-# materials["texture"]: index into HostScene.textures, -1 for none (not a parameter)
+# materials["texture"]: index into HostScene.textures, -1 for none (set through the
+# scene.shapes[i].material.texture parameter, tracer.scene.geoparams.set_texture)
 
 
 @dataclass
