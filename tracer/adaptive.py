@@ -135,7 +135,9 @@ def _trace(scene, feats, pixels, first, k, seed, min_weight, pass_lanes, S, D, Q
         o, d = camera_rays(cam, feats, pixel % cam.width, pixel // cam.width, u, v, lx, ly)
         L = radiance(scene, feats, o, d, min_weight=min_weight)
         disp = display(L)
-        sums = [t.Array3f(*(dr.block_sum(x[c], k) for c in range(3))) for x in (L, disp, disp * disp)]
+        xs = (L, disp, disp * disp)
+        dr.eval(xs)     # one kernel: block_sum of each channel alone re-ran the radiance kernel
+        sums = [t.Array3f(*(dr.block_sum(x[c], k) for c in range(3))) for x in xs]
         for acc, x in zip((S, D, Q), sums):
             dr.scatter_reduce(dr.ReduceOp.Add, acc, x, pix)
         dr.eval(S, D, Q)

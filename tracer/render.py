@@ -276,6 +276,10 @@ def _sample_sum(scene, feats, pattern, spp, seed, integrator, min_weight, pass_l
                       t.UInt64(sample) * 2 + 0x9E3779B9)
             L = radiance_singlepath(scene, feats, o, d, rng)
         if k > 1:
+            # One kernel for all three channels: block_sum evaluates its
+            # input, and L[0], L[1], L[2] evaluated one by one were three
+            # launches of the whole radiance kernel (each tracing every ray).
+            dr.eval(L)
             L = t.Array3f(*(dr.block_sum(L[c], k) for c in range(3)))
         if m == n_pix:
             acc = acc + L
