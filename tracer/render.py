@@ -4,6 +4,8 @@ Samples are traced in passes of at most PASS_LANES rays and accumulated on
 the device, so memory does not grow with spp. The seed and sample index are
 opaque, so a new seed or the next pass re-uses the compiled kernel.
 """
+import collections
+import copy
 import functools
 import time
 
@@ -141,7 +143,7 @@ INTEGRATORS = ("whitted", "singlepath")
 
 def render(scene, spp=None, seed=None, pattern=None, features=None, progress=False,
            pass_lanes=PASS_LANES, integrator="whitted", min_weight=None,
-           time_budget=None, target_error=None, batch_spp=4, count_rays=False):
+           time_budget=None, target_error=None, batch_spp=4, count_rays=False, frozen=False):
     """Render `scene` to an :class:`Image`.
 
     spp, seed, pattern override the scene's "sampling" block (default: one
@@ -166,6 +168,15 @@ def render(scene, spp=None, seed=None, pattern=None, features=None, progress=Fal
     ``stats["rays"]``; Whitted integrator only; compiles a counting kernel).
     features : a Features record to compile instead of the scene's own (tests
     use ``scene.features.all_on()``).
+    frozen : replay a recording of this render (``dr.freeze``) instead of
+    tracing it again in Python: for parameter sweeps, where the Python
+    tracing costs a frame about as much as a small kernel. The first frozen
+    render of a configuration records it; later ones with new parameter
+    values or seed replay it (same image, bit for bit). Where a recording
+    cannot apply (gradients enabled on scene values, count_rays, progress,
+    the adaptive pattern, more pixels than pass_lanes) the render is the
+    plain one; ``stats["frozen"]`` says which ran and
+    ``stats["frozen_fallback"]`` why not.
     """
     if time_budget is not None or target_error is not None:
         return render_progressive(scene, time_budget, target_error, batch_spp=batch_spp,
@@ -179,6 +190,12 @@ def render(scene, spp=None, seed=None, pattern=None, features=None, progress=Fal
     _check_options(integrator, pass_lanes, min_weight, count_rays)
     feats = feats.replace(count_rays=bool(count_rays))
     cam = scene.camera
+    fallback = None
+    if frozen:
+        fallback = _freeze_obstacle(scene, pattern, count_rays, progress, pass_lanes)
+        if fallback is None:
+            return _render_frozen(scene, feats, spp, seed, pattern, integrator, min_weight,
+                                  pass_lanes)
     if pattern == "adaptive":
         return _render_adaptive(scene, feats, spp, seed, integrator, min_weight, pass_lanes,
                                 count_rays, progress)
@@ -192,9 +209,122 @@ def render(scene, spp=None, seed=None, pattern=None, features=None, progress=Fal
     stats = {"features": feats.names(), "mode": feats.mode, "integrator": integrator,
              "spp": spp, "pattern": pattern,
              "seed": seed, "width": cam.width, "height": cam.height, "passes": n_passes,
-             "samples_per_pass": k, "estimated_error": None, "rays": rays, **ks.as_dict()}
+             "samples_per_pass": k, "estimated_error": None, "rays": rays,
+             "frozen": False, "frozen_fallback": fallback, **ks.as_dict()}
     img = Image(tensor, feats.mode, cam.exposure_h, stats)
     img.kernel_history = ks.history     # Dr.Jit's records (with IR) of this render's kernels
+    return img
+
+
+# ---- frozen renders (dr.freeze) ---------------------------------------------
+
+FROZEN_PER_SCENE = 4     # recordings kept per scene (each holds its kernels)
+
+
+def _freeze_obstacle(scene, pattern, count_rays, progress, pass_lanes):
+    """Why a frozen render cannot replace the plain one (None: it can)."""
+    cam = scene.camera
+    if pattern == "adaptive":
+        return "the adaptive pattern picks pixels on the host between rounds"
+    if count_rays:
+        return "count_rays reads the ray count back after each pass"
+    if progress:
+        return "a progress bar updates on the host after each pass"
+    if cam.width * cam.height > pass_lanes:
+        return "more pixels than pass_lanes: passes are scattered into the image"
+    if _grad_enabled(_device_state(scene)):
+        return "gradients are enabled on scene values (a frozen function cannot pass them on)"
+    return None
+
+
+def _grad_enabled(state):
+    arrays = list(state["scene"].values()) + list(state["camera"].values()) + \
+        list(state["mat"].values()) + [tex.tensor() for tex in state["textures"]]
+    return any(dr.grad_enabled(a) for a in arrays)
+
+
+def _device_state(scene):
+    """Every Dr.Jit value a render of `scene` reads, as a PyTree (dicts and a
+    list): the inputs of its frozen function. A frozen function must not read
+    arrays it was not given (Dr.Jit raises "was created before recording was
+    started, but it was not specified as an input"); params.update() replaces
+    these arrays, and a replay reads the ones passed in."""
+    cam = scene.camera
+    order, inverse = tile_order(cam)
+    return {"scene": {k: v for k, v in vars(scene).items() if dr.is_array_v(v)},
+            "mat": dict(scene.mat), "textures": list(scene.textures),
+            "camera": {k: v for k, v in vars(cam).items() if dr.is_array_v(v)},
+            "order": order, "inverse": inverse}
+
+
+def _proxy(scene, state):
+    """A shallow copy of `scene` whose device values are those of `state`
+    (inside the frozen function: the recording's inputs)."""
+    sc = copy.copy(scene)
+    for k, v in state["scene"].items():
+        setattr(sc, k, v)
+    sc.mat, sc.textures = dict(state["mat"]), list(state["textures"])
+    cam = copy.copy(scene.camera)
+    for k, v in state["camera"].items():
+        setattr(cam, k, v)
+    cam._tile_order = (scene.camera._tile_order[0], state["order"], state["inverse"], None, None)
+    sc.camera = cam
+    return sc
+
+
+def _frozen_key(scene, feats, spp, pattern, integrator, min_weight, pass_lanes, state):
+    """Everything a recording bakes in: the kernel's features and sampling,
+    the scene's Python-side numbers the tracing reads, and (to be safe) the
+    width of every input array: any change records anew."""
+    cam = scene.camera
+    widths = tuple((k, dr.width(v)) for part in ("scene", "camera", "mat")
+                   for k, v in state[part].items())
+    tex = tuple(tuple(x.tensor().shape) for x in state["textures"])
+    return (T().name, feats, spp, pattern, integrator, min_weight, pass_lanes, cam.width,
+            cam.height, scene.n_lights, scene.n_prims, scene.n_shapes, scene.tri_leaf_order,
+            bool(scene.desc.sampling.pixel_jitter), widths, tex)
+
+
+class _NoStats:
+    """KernelStats stand-in inside a frozen function (the host reads the
+    history outside it)."""
+
+    def collect(self):
+        pass
+
+
+def _make_frozen(scene, feats, spp, pattern, integrator, min_weight, pass_lanes):
+    def frame(state, seed_o):
+        sc = _proxy(scene, state)
+        acc, _, _, _ = _sample_sum(sc, feats, pattern, spp, seed_o, integrator, min_weight,
+                                   pass_lanes, _NoStats(), None)
+        return _to_image(sc.camera, acc * (1.0 / spp) if spp > 1 else acc)
+    return dr.freeze(frame, warn_after=FROZEN_PER_SCENE, limit=1)
+
+
+def _render_frozen(scene, feats, spp, seed, pattern, integrator, min_weight, pass_lanes):
+    t = T()
+    cam = scene.camera
+    with KernelStats() as ks:
+        state = _device_state(scene)
+        key = _frozen_key(scene, feats, spp, pattern, integrator, min_weight, pass_lanes, state)
+        cache = scene.__dict__.setdefault("_frozen_renders", collections.OrderedDict())
+        fn = cache.pop(key, None)
+        if fn is None:
+            fn = _make_frozen(scene, feats, spp, pattern, integrator, min_weight, pass_lanes)
+        cache[key] = fn                                   # most recently used last
+        while len(cache) > FROZEN_PER_SCENE:
+            cache.popitem(last=False)
+        recorded = fn.n_recordings
+        tensor = fn(state, dr.opaque(t.UInt32, seed))
+    chunk, k = plan_passes(cam.width * cam.height, spp, pass_lanes)
+    stats = {"features": feats.names(), "mode": feats.mode, "integrator": integrator,
+             "spp": spp, "pattern": pattern, "seed": seed, "width": cam.width,
+             "height": cam.height, "passes": -(-spp // k), "samples_per_pass": k,
+             "estimated_error": None, "rays": None, "frozen": True, "frozen_fallback": None,
+             "frozen_recorded": fn.n_recordings > recorded, **ks.as_dict()}
+    img = Image(tensor, feats.mode, cam.exposure_h, stats)
+    img.kernel_history = ks.history
     return img
 
 
@@ -253,7 +383,7 @@ def _sample_sum(scene, feats, pattern, spp, seed, integrator, min_weight, pass_l
     passes = [(p0, s0) for s0 in range(0, spp, k) for p0 in range(0, n_pix, chunk)]
     order, _ = tile_order(cam)
     acc = dr.zeros(t.Array3f, n_pix)
-    seed_o = dr.opaque(t.UInt32, seed)
+    seed_o = seed if dr.is_array_v(seed) else dr.opaque(t.UInt32, seed)
     rays = 0 if feats.count_rays else None
     for p0, s0 in passes:
         m = min(chunk, n_pix - p0)
