@@ -39,7 +39,7 @@ def sweep(tracer, scene, params, keys, frames, frozen):
         params[colour] = [0.2 + 0.6 * f / max(1, frames - 1), 0.4, 0.8 - 0.5 * f / max(1, frames - 1)]
         params.update()
         t1 = time.perf_counter()
-        img = tracer.render(scene, frozen=frozen)
+        img = tracer.render(scene, **({"frozen": True} if frozen else {}))
         t2 = time.perf_counter()
         px = img.numpy()
         t3 = time.perf_counter()
@@ -82,7 +82,10 @@ def main():
     keys = (f"scene.lightsources[{args.light}].intensity",
             f"scene.shapes[{shape}].material.diffusecolor")
     params = tracer.traverse(scene)
+    import inspect
     modes = {"plain": False, "frozen": True}
+    if "frozen" not in inspect.signature(tracer.render).parameters:     # an older tracer
+        del modes["frozen"]
     data = {m: [] for m in modes}
     first = {m: [] for m in modes}
     for r in range(args.runs):
@@ -92,13 +95,14 @@ def main():
             rows, imgs[m] = sweep(tracer, scene, params, keys, args.frames, modes[m])
             first[m].append(rows[0])
             data[m] += rows[1:]
-        for a, b in zip(imgs["plain"], imgs["frozen"]):
+        for a, b in zip(imgs["plain"], imgs.get("frozen", imgs["plain"])):
             if not np.array_equal(a, b):
                 raise SystemExit("frozen and plain renders differ")
     s = tracer.render(scene).stats
     print(f"{os.path.basename(args.scene)} {s['width']}x{s['height']}, {s['spp']} spp "
           f"{s['pattern']}, {s['passes']} pass(es); sweep of {keys[0]} and {keys[1]}; "
-          f"{args.frames} frames x {args.runs} runs; same image in both modes (asserted)")
+          f"{args.frames} frames x {args.runs} runs" +
+          ("; same image in both modes (asserted)" if len(modes) > 1 else ""))
     print("medians [ranges] over frames 2.., ms:")
     print(f"{'mode':<7} {'frame':>20} {'kernel':>20} {'frame/kernel':>18} {'update':>14} "
           f"{'render-kernel':>18} {'readback':>12} {'compiled':>8} {'first frame':>12}")
@@ -111,8 +115,8 @@ def main():
               f"{max(x['compiled'] for x in d):>8} "
               f"{statistics.median(x['frame'] for x in first[m]) * 1e3:>12.1f}")
     over = {m: statistics.median(x["frame"] - x["kernel"] for x in data[m]) for m in modes}
-    print(f"overhead per frame (frame - kernel, median): plain {over['plain'] * 1e3:.1f} ms, "
-          f"frozen {over['frozen'] * 1e3:.1f} ms")
+    print("overhead per frame (frame - kernel, median): " +
+          ", ".join(f"{m} {v * 1e3:.1f} ms" for m, v in over.items()))
 
 
 if __name__ == "__main__":

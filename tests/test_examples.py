@@ -82,3 +82,15 @@ def test08_bench_adaptive():
     rows = [l.split() for l in out.splitlines() if l.strip().startswith(("adaptive", "stratified"))]
     assert [r[0] for r in rows] == ["adaptive", "stratified", "stratified", "stratified"]
     assert all(0 <= float(r[2]) < 1 and float(r[3]) > 0 for r in rows)
+
+
+def test09_bench_sweep():
+    out = run("bench_sweep.py", "--width", "16", "--frames", "3", "--runs", "1")
+    assert "same image in both modes (asserted)" in out.splitlines()[0]
+    rows = {l.split()[0]: l for l in out.splitlines() if l.startswith(("plain ", "frozen "))}
+    assert set(rows) == {"plain", "frozen"}, out
+    for l in rows.values():
+        # frame [range], kernel [range], ratio [range], update, render-kernel, readback, compiled, first
+        f = l.split()
+        assert float(f[1]) > 0 and float(f[3]) > 0 and float(f[5]) > 0, l
+        assert int(f[-2]) == 0, l                    # frames after the first compile nothing

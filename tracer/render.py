@@ -179,11 +179,14 @@ def render(scene, spp=None, seed=None, pattern=None, features=None, progress=Fal
     ``stats["frozen_fallback"]`` why not.
     """
     if time_budget is not None or target_error is not None:
-        return render_progressive(scene, time_budget, target_error, batch_spp=batch_spp,
-                                  max_spp=spp, seed=seed, pattern=pattern, features=features,
-                                  progress=progress, pass_lanes=pass_lanes,
-                                  integrator=integrator, min_weight=min_weight,
-                                  count_rays=count_rays)
+        img = render_progressive(scene, time_budget, target_error, batch_spp=batch_spp,
+                                 max_spp=spp, seed=seed, pattern=pattern, features=features,
+                                 progress=progress, pass_lanes=pass_lanes,
+                                 integrator=integrator, min_weight=min_weight,
+                                 count_rays=count_rays)
+        img.stats.update(frozen=False, frozen_fallback="a progressive render decides on the "
+                         "host after each batch" if frozen else None)
+        return img
     check_llvm()
     t = T()
     spp, seed, pattern, feats = _resolve(scene, spp, seed, pattern, features)
@@ -197,8 +200,10 @@ def render(scene, spp=None, seed=None, pattern=None, features=None, progress=Fal
             return _render_frozen(scene, feats, spp, seed, pattern, integrator, min_weight,
                                   pass_lanes)
     if pattern == "adaptive":
-        return _render_adaptive(scene, feats, spp, seed, integrator, min_weight, pass_lanes,
-                                count_rays, progress)
+        img = _render_adaptive(scene, feats, spp, seed, integrator, min_weight, pass_lanes,
+                               count_rays, progress)
+        img.stats.update(frozen=False, frozen_fallback=fallback)
+        return img
     with KernelStats() as ks:
         bar = _progress(progress, spp * cam.width * cam.height)
         acc, n_passes, k, rays = _sample_sum(scene, feats, pattern, spp, seed, integrator,
