@@ -242,24 +242,47 @@ def _freeze_obstacle(scene, pattern, count_rays, progress, pass_lanes):
     return None
 
 
+def _leaves(x):
+    """The Dr.Jit arrays and textures of a PyTree of dicts, lists and tuples."""
+    if isinstance(x, dict):
+        return [y for v in x.values() for y in _leaves(v)]
+    if isinstance(x, (list, tuple)):
+        return [y for v in x for y in _leaves(v)]
+    return [x]
+
+
+def _is_device(v):
+    """A Dr.Jit array or texture, or a non-empty dict/list/tuple of them."""
+    if isinstance(v, dict):
+        v = list(v.values())
+    if isinstance(v, (list, tuple)):
+        return bool(v) and all(_is_device(x) for x in v)
+    return dr.is_array_v(v) or isinstance(v, T().Texture2f)
+
+
 def _grad_enabled(state):
-    arrays = list(state["scene"].values()) + list(state["camera"].values()) + \
-        list(state["mat"].values()) + [tex.tensor() for tex in state["textures"]]
-    return any(dr.grad_enabled(a) for a in arrays)
+    return any(dr.grad_enabled(a.tensor() if isinstance(a, T().Texture2f) else a)
+               for a in _leaves(state))
 
 
 def _device_state(scene):
-    """Every Dr.Jit value a render of `scene` reads, as a PyTree (dicts and a
-    list): the inputs of its frozen function. A frozen function must not read
-    arrays it was not given (Dr.Jit raises "was created before recording was
-    started, but it was not specified as an input"); params.update() replaces
-    these arrays, and a replay reads the ones passed in."""
+    """Every Dr.Jit value a render of `scene` reads, as a PyTree of dicts and
+    lists: the inputs of its frozen function (each attribute of the scene and
+    its camera that holds Dr.Jit arrays or textures, and the tile order). A
+    frozen function must not read arrays it was not given (Dr.Jit raises
+    "was created before recording was started, but it was not specified as
+    an input variable"); params.update() replaces these arrays, and a replay
+    reads the ones passed in."""
     cam = scene.camera
     order, inverse = tile_order(cam)
-    return {"scene": {k: v for k, v in vars(scene).items() if dr.is_array_v(v)},
-            "mat": dict(scene.mat), "textures": list(scene.textures),
-            "camera": {k: v for k, v in vars(cam).items() if dr.is_array_v(v)},
+    return {"scene": {k: v for k, v in vars(scene).items() if _is_device(v)},
+            "camera": {k: v for k, v in vars(cam).items() if _is_device(v)},
             "order": order, "inverse": inverse}
+
+
+def _copy_tree(v):
+    return {k: _copy_tree(x) for k, x in v.items()} if isinstance(v, dict) else \
+        [_copy_tree(x) for x in v] if isinstance(v, list) else v
 
 
 def _proxy(scene, state):
@@ -267,11 +290,10 @@ def _proxy(scene, state):
     (inside the frozen function: the recording's inputs)."""
     sc = copy.copy(scene)
     for k, v in state["scene"].items():
-        setattr(sc, k, v)
-    sc.mat, sc.textures = dict(state["mat"]), list(state["textures"])
+        setattr(sc, k, _copy_tree(v))
     cam = copy.copy(scene.camera)
     for k, v in state["camera"].items():
-        setattr(cam, k, v)
+        setattr(cam, k, _copy_tree(v))
     cam._tile_order = (scene.camera._tile_order[0], state["order"], state["inverse"], None, None)
     sc.camera = cam
     return sc
@@ -279,15 +301,19 @@ def _proxy(scene, state):
 
 def _frozen_key(scene, feats, spp, pattern, integrator, min_weight, pass_lanes, state):
     """Everything a recording bakes in: the kernel's features and sampling,
-    the scene's Python-side numbers the tracing reads, and (to be safe) the
-    width of every input array: any change records anew."""
+    the scene's Python-side counts and flags the tracing reads (every int,
+    bool and str attribute), and, to be safe, the width of every input
+    array and the shape of every texture: any change records anew. (Float
+    attributes are host copies of values the kernel reads from arrays, such
+    as the camera's fov_h: a sweep over them must not record anew.)"""
     cam = scene.camera
-    widths = tuple((k, dr.width(v)) for part in ("scene", "camera", "mat")
-                   for k, v in state[part].items())
-    tex = tuple(tuple(x.tensor().shape) for x in state["textures"])
+    shapes = tuple(tuple(a.tensor().shape) if isinstance(a, T().Texture2f) else dr.width(a)
+                   for a in _leaves(state))
+    names = tuple((part, tuple(state[part])) for part in ("scene", "camera"))
+    scalars = tuple((k, v) for k, v in sorted(vars(scene).items())
+                    if isinstance(v, (bool, int, str)))
     return (T().name, feats, spp, pattern, integrator, min_weight, pass_lanes, cam.width,
-            cam.height, scene.n_lights, scene.n_prims, scene.n_shapes, scene.tri_leaf_order,
-            bool(scene.desc.sampling.pixel_jitter), widths, tex)
+            cam.height, bool(scene.desc.sampling.pixel_jitter), scalars, names, shapes)
 
 
 class _NoStats:
