@@ -174,8 +174,8 @@ def render(scene, spp=None, seed=None, pattern=None, features=None, progress=Fal
     render of a configuration records it; later ones with new parameter
     values or seed replay it (same image, bit for bit). Where a recording
     cannot apply (gradients enabled on scene values, count_rays, progress,
-    the adaptive pattern, more pixels than pass_lanes) the render is the
-    plain one; ``stats["frozen"]`` says which ran and
+    the adaptive pattern, time_budget/target_error, more pixels than
+    pass_lanes) the render is the plain one; ``stats["frozen"]`` says which ran and
     ``stats["frozen_fallback"]`` why not.
     """
     if time_budget is not None or target_error is not None:
