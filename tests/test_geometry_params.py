@@ -275,3 +275,20 @@ def with_material(data, i, **kw):
     out = copy.deepcopy(data)
     out["scene"]["shapes"][i]["material"].update(kw)
     return out
+
+
+def test08_frozen_renders_follow_geometry_changes(swept):
+    """A recorded (dr.freeze) frame replays on the re-uploaded tables."""
+    sc, p = swept
+    key = "scene.shapes[0].center"
+    old = p[key]
+    tracer.render(sc, frozen=True)                 # record
+    p[key] = CHANGES[key]
+    p.update()
+    img = tracer.render(sc, frozen=True)
+    plain = tracer.render(sc)
+    p[key] = old
+    p.update()
+    assert img.stats["frozen"] and img.stats["kernels_compiled"] == 0
+    assert np.array_equal(img.numpy(), plain.numpy())
+    assert not np.array_equal(img.numpy(), tracer.render(sc, frozen=True).numpy())
