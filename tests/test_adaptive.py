@@ -76,7 +76,8 @@ def test04_samples_per_round_and_bad_options():
 
 def test05_scene_file_adaptive_needs_four_samples():
     from tracer.adaptive import FIRST_SPP
-    assert FIRST_SPP == 4, "tracer/scene/parse.py checks spp >= 4 for adaptive sampling: update it"
+    from tracer import tolerances
+    assert FIRST_SPP == tolerances.ADAPTIVE_FIRST_SPP == 4     # the schema's rule (spp=2 fails below)
     data = scene_dict([], width=8, height=8)
     data["sampling"] = {"spp": 2, "pattern": "adaptive"}
     with pytest.raises(tracer.SceneError, match=r"sampling\.spp.*adaptive"):

@@ -21,12 +21,13 @@ calibrated one).
 import drjit as dr
 import numpy as np
 
+from . import tolerances as tol
 from .camera import camera_rays
 from .integrators.whitted import radiance
 from .sampling import camera_samples
 from .types import T
 
-FIRST_SPP = 4       # the fewest samples a pixel gets (spp must be at least this)
+FIRST_SPP = tol.ADAPTIVE_FIRST_SPP   # the fewest samples a pixel gets (spp must be at least this)
 ROUNDS = 8          # rounds the remaining budget is split into
 
 # Every kernel launch costs tens of milliseconds of tracing and assembly

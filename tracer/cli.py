@@ -60,6 +60,8 @@ def _study(args):
 
 
 def main(argv=None):
+    from tracer.schema import INTEGRATORS, RENDER_MODES
+    from tracer.tolerances import MIN_RAY_WEIGHT
     ap = argparse.ArgumentParser(prog="tracer", description="JIT-compiled Whitted ray tracer")
     sub = ap.add_subparsers(dest="cmd", required=True)
     r = sub.add_parser("render", help="render a scene file to an image")
@@ -69,12 +71,12 @@ def main(argv=None):
     r.add_argument("--seed", type=int, help="random seed of the samples")
     r.add_argument("--width", type=int, help="image width (overrides camera.width)")
     r.add_argument("--height", type=int, help="image height (overrides camera.height)")
-    r.add_argument("--mode", choices=("binary", "phong", "physical"), help="render mode")
+    r.add_argument("--mode", choices=RENDER_MODES, help="render mode")
     r.add_argument("--nbounces", type=int, help="max depth of the ray tree")
-    r.add_argument("--integrator", choices=("whitted", "singlepath"), default="whitted",
+    r.add_argument("--integrator", choices=INTEGRATORS, default="whitted",
                    help="the Whitted tree (default) or its single-path estimator")
     r.add_argument("--min-weight", type=float, help="do not trace children whose RGB weight "
-                   "is at most this (default 1e-4)")
+                   f"is at most this (default {MIN_RAY_WEIGHT:g})")
     r.add_argument("--time-budget", type=float, metavar="SECONDS",
                    help="render progressively until this much time is spent (compile excluded)")
     r.add_argument("--target-error", type=float, metavar="E",

@@ -23,15 +23,13 @@ import re
 import drjit as dr
 import numpy as np
 
+from . import schema
 from .errors import SceneError
 from .scene import geoparams
 from .scene.build import MATERIAL_COLORS, MATERIAL_FLAGS, MATERIAL_SCALARS
 from .scene.parse import _Reader
 from .scene.upload import _float, _vec3
 from .types import T
-
-_MAT_RANGES = {"ka": (0, None), "kd": (0, None), "ks": (0, None), "specularexponent": (0, 1e6),
-               "reflectivity": (0, 1), "refractiveindex": (1e-6, 100)}
 
 
 class SceneParameters:
@@ -100,28 +98,14 @@ class SceneParameters:
         self._pending[key] = value
 
     def _validate(self, key, value):
-        """Plain values -> Python floats/tuples, checked; Dr.Jit values pass through."""
+        """Plain values -> Python floats/tuples, checked by the scene file's
+        rule for the key's last name (tracer.schema) with the loader's
+        limits; Dr.Jit values pass through."""
         if dr.is_array_v(value):
             if "camera." in key:
                 raise TypeError(f"{key}: camera parameters take plain numbers, not Dr.Jit arrays")
             return value
-        r = _Reader("<parameters>", double=T().double)     # the loader's limits
-        leaf = key.split(".")[-1]
-        if leaf in ("position", "lookAt"):
-            return r.vec(_list(value), key, kind="coord")
-        if leaf == "upVector":
-            return r.direction(_list(value), key)
-        if leaf == "fov":
-            return r.number(value, key, lo=0, hi=180, lo_open=True, hi_open=True)
-        if leaf == "exposure":
-            return r.number(value, key, lo=0, lo_open=True, kind="radiometric")
-        if leaf in ("intensity", "backgroundcolor") or leaf in MATERIAL_COLORS:
-            return r.vec(_list(value), key, lo=0, kind="radiometric")
-        if leaf in MATERIAL_FLAGS:
-            return r.boolean(value, key)
-        lo, hi = _MAT_RANGES[leaf]
-        return r.number(value, key, lo=lo, hi=hi,
-                        kind="radiometric" if leaf in ("ka", "kd", "ks") else None)
+        return schema.check(_reader(), key, value)
 
     def update(self, rebuild_bvh=False):
         """Apply the values set since the last update. Raises SceneError on bad values
@@ -165,10 +149,7 @@ class SceneParameters:
             get = lambda k, dflt: vals.get(k, dflt)
             pos, look, up = get("camera.position", c.position_h), get("camera.lookAt", c.look_at_h), \
                 get("camera.upVector", c.up_h)
-            f = np.subtract(look, pos)
-            if np.linalg.norm(np.cross(f, up)) <= 1e-6 * np.linalg.norm(f) * np.linalg.norm(up):
-                raise SceneError("<parameters>", "camera.upVector",
-                                 "upVector is parallel to the view direction (or lookAt == position)")
+            schema.check_view(_reader(), pos, look, up)
             c.set(pos, look, up, get("camera.fov", c.fov_h), get("camera.exposure", c.exposure_h))
         shapes = list(d.shapes)
         dirty = set()
@@ -244,6 +225,12 @@ def _geometry_key(key):
 
 def _list(v):
     return list(v) if isinstance(v, (tuple, np.ndarray)) else v
+
+
+def _reader():
+    """The Reader of traverse() values: the loader's limits in the current
+    precision, errors of file "<parameters>" with the key as the path."""
+    return schema.Reader("<parameters>", double=T().double)
 
 
 def traverse(scene):

@@ -15,8 +15,11 @@ from .image import Image
 from .integrators.aov import primary_aov
 from .integrators.singlepath import radiance_singlepath
 from .integrators.whitted import radiance
+from . import schema
+from . import tolerances as tol
 from .llvm import check_llvm
-from .sampling import PATTERNS, camera_samples, pcg
+from .sampling import camera_samples, pcg
+from .schema import INTEGRATORS  # noqa: F401  (re-exported)
 from .types import T
 
 PASS_LANES = 1 << 22     # rays per pass (a few million lanes; DESIGN.md "Memory")
@@ -73,19 +76,14 @@ class KernelStats:
 
 
 def _resolve(scene, spp, seed, pattern, features):
+    """spp, seed, pattern: the arguments or the scene's "sampling", checked
+    by the scene file's rules (tracer.schema; ValueError naming the argument)."""
     s = scene.desc.sampling
-    spp = s.spp if spp is None else int(spp)
-    if not 1 <= spp <= 1 << 20:
-        raise ValueError(f"spp must be between 1 and {1 << 20}, got {spp}")
+    spp = s.spp if spp is None else schema.check_arg("spp", spp)
     pattern = pattern or (s.pattern if spp == s.spp else ("center" if spp == 1 else "stratified"))
-    if pattern not in PATTERNS:
-        raise ValueError(f"pattern must be one of {PATTERNS}, got {pattern!r}")
-    if pattern == "center" and spp > 1:
-        raise ValueError('pattern "center" takes exactly one sample per pixel; '
-                         'use "stratified" or "random" for spp > 1')
-    seed = s.seed if seed is None else int(seed)
-    if not 0 <= seed < 2**32:
-        raise ValueError(f"seed must be in [0, 2^32), got {seed}")
+    pattern = schema.check_arg("pattern", pattern)
+    schema.check_pattern(schema.ArgReader(), pattern, spp, "spp")
+    seed = s.seed if seed is None else schema.check_arg("seed", seed)
     feats = features or scene.features.replace(jitter=pattern != "center")
     return spp, seed, pattern, feats
 
@@ -136,9 +134,6 @@ def plan_passes(n_pix, spp, pass_lanes=PASS_LANES):
     return n_pix, k
 
 
-INTEGRATORS = ("whitted", "singlepath")
-
-
 def render(scene, spp=None, seed=None, pattern=None, features=None, progress=False,
            pass_lanes=PASS_LANES, integrator="whitted", min_weight=None,
            time_budget=None, target_error=None, batch_spp=4, count_rays=False):
@@ -161,7 +156,7 @@ def render(scene, spp=None, seed=None, pattern=None, features=None, progress=Fal
     :func:`render_progressive`): batches of `batch_spp` samples until the
     time (seconds, compile time excluded) is spent or the estimated RMS
     error of the displayed image is below target_error; `spp` is then the
-    most samples taken (default 65536).
+    most samples taken (default tolerances.DEFAULT_PROGRESSIVE_SPP, 65536).
     count_rays : count the rays traced (camera, reflected, refracted, shadow;
     ``stats["rays"]``; Whitted integrator only; compiles a counting kernel).
     features : a Features record to compile instead of the scene's own (tests
@@ -202,12 +197,10 @@ def render(scene, spp=None, seed=None, pattern=None, features=None, progress=Fal
 def _render_adaptive(scene, feats, spp, seed, integrator, min_weight, pass_lanes, count_rays,
                      progress):
     """pattern="adaptive" (tracer.adaptive): spp is the average budget per pixel."""
-    from .adaptive import FIRST_SPP, adaptive_sum
+    from .adaptive import adaptive_sum
     t = T()
     if integrator != "whitted" or count_rays:
         raise ValueError('pattern "adaptive" drives the Whitted integrator (without count_rays)')
-    if spp < FIRST_SPP:
-        raise ValueError(f'pattern "adaptive" needs spp >= {FIRST_SPP} (its first pass), got {spp}')
     cam = scene.camera
     mode, exposure = feats.mode, cam.exposure_h
     with KernelStats() as ks:
@@ -241,17 +234,15 @@ def _check_geometry_gradients(scene, integrator):
 
 
 def _check_options(integrator, pass_lanes, min_weight, count_rays=False):
-    if integrator not in INTEGRATORS:
-        raise ValueError(f"integrator must be one of {INTEGRATORS}, got {integrator!r}")
+    """The render options by their rules (tracer.schema); ValueError naming the argument."""
+    schema.check_arg("integrator", integrator)
     if count_rays and integrator != "whitted":
         raise ValueError("count_rays counts the Whitted tree's rays; the single-path "
                          "integrator traces one path of nbounces + 1 rays (plus one shadow ray "
                          "per hit) per sample")
-    if not isinstance(pass_lanes, int) or pass_lanes < 1:
-        raise ValueError(f"pass_lanes must be a positive integer, got {pass_lanes!r}")
-    if min_weight is not None and not (isinstance(min_weight, (int, float)) and
-                                       0 <= min_weight < 1):
-        raise ValueError(f"min_weight must be a number in [0, 1), got {min_weight!r}")
+    schema.check_arg("pass_lanes", pass_lanes)
+    if min_weight is not None:
+        schema.check_arg("min_weight", min_weight)
 
 
 def _sample_sum(scene, feats, pattern, spp, seed, integrator, min_weight, pass_lanes, ks, bar):
@@ -318,7 +309,7 @@ def _display(x, mode, exposure):
     return dr.select(y <= 0.0031308, 12.92 * y, 1.055 * dr.power(y, 1 / 2.4) - 0.055)
 
 
-MAX_PROGRESSIVE_SPP = 1 << 16
+MAX_PROGRESSIVE_SPP = tol.DEFAULT_PROGRESSIVE_SPP     # max_spp when none is given
 MIN_BATCHES = 4          # below this the batch variance is too noisy to stop on
 
 
@@ -329,7 +320,7 @@ def render_progressive(scene, time_budget=None, target_error=None, batch_spp=4, 
     """Render in batches of `batch_spp` samples until `time_budget` seconds
     of rendering (compile time excluded) are spent, the estimated RMS error
     of the displayed image falls below `target_error`, or `max_spp` samples
-    (default 65536) are taken — whichever comes first.
+    (default tolerances.DEFAULT_PROGRESSIVE_SPP, 65536) are taken — whichever comes first.
 
     Every batch runs the same kernel (its seed is opaque) with its own seed,
     so batches are independent: the error estimate is the standard error of
@@ -346,15 +337,13 @@ def render_progressive(scene, time_budget=None, target_error=None, batch_spp=4, 
     if time_budget is None and target_error is None:
         raise ValueError("render_progressive needs time_budget or target_error")
     for name, v in (("time_budget", time_budget), ("target_error", target_error)):
-        if v is not None and not (isinstance(v, (int, float)) and 0 < v < float("inf")):
-            raise ValueError(f"{name} must be a positive number of "
-                             f"{'seconds' if name == 'time_budget' else 'display units'}, got {v!r}")
-    if not isinstance(batch_spp, int) or not 1 <= batch_spp <= 4096:
-        raise ValueError(f"batch_spp must be an integer in [1, 4096], got {batch_spp!r}")
-    max_spp = MAX_PROGRESSIVE_SPP if max_spp is None else int(max_spp)
-    if not batch_spp <= max_spp <= 1 << 20:
-        raise ValueError(f"spp (the most samples of a progressive render) must be in "
-                         f"[batch_spp, {1 << 20}], got {max_spp}")
+        if v is not None:
+            schema.check_arg(name, v)
+    batch_spp = schema.check_arg("batch_spp", batch_spp)
+    max_spp = MAX_PROGRESSIVE_SPP if max_spp is None else schema.check_arg("spp", max_spp)
+    if max_spp < batch_spp:
+        raise ValueError(f"spp (the most samples of a progressive render) must be at least "
+                         f"batch_spp = {batch_spp}, got {max_spp}")
     pattern = pattern or "stratified"
     if pattern == "center":
         raise ValueError('a progressive render needs random samples: pattern "center" gives '

@@ -61,12 +61,32 @@ TINY_DIRECTION = 1e-30
 # and skipping them keeps deep glass/mirror stacks from tracing noise.
 MIN_RAY_WEIGHT = 1e-4
 
-# Scene validation: values beyond these are rejected as user errors.
+# Validation (tracer.schema: scene files, traverse() values and render()
+# arguments alike): values beyond these are rejected as user errors.
 MAX_RESOLUTION = 16384        # pixels along one image axis
 MAX_PIXELS = 2**28            # total pixels of one image
 MAX_NBOUNCES = 64             # depth of the ray tree (stack lives in local memory)
 MIN_PARALLEL_SINE = 1e-6      # |sin| between up vector and view direction below this: parallel
 MIN_TRIANGLE_AREA_REL = 1e-12 # |e1 x e2| / (|e1||e2|) below this: degenerate triangle
+PLANE_COPLANAR_REL = 1e-6     # a plane's v3 farther than this x its size from the plane of
+                              # v0 v1 v2: not a planar quad (two triangles that fold)
+MAX_FOV_DEGREES = 180.0       # vertical fov (open bound): tan(fov / 2) is infinite at 180
+MAX_SPECULAR_EXPONENT = 1e6   # Blinn-Phong: near 1 a float32 cosine steps by 2^-24, and
+                              # (1 - 2^-24)^1e6 = 0.94, so a sharper lobe is one cosine step
+                              # wide and renders alike; a larger value is a typo, not a material
+MAX_REFRACTIVE_INDEX = 100.0  # no material exceeds ~4 (germanium); 100 still renders exactly
+                              # (the hard case "eta 100"), a larger one is a typo (150 for 1.50)
+                              # (lower bound: > 0, any medium, entered with eta, left with 1/eta)
+MAX_SPP = 1 << 20             # samples per pixel (scene files, render(), progressive max_spp):
+                              # the thin-lens strata permutation (sample * ~sqrt(spp)) % spp is
+                              # UInt32 arithmetic, which overflows from spp ~ 2^21.5
+MAX_SEED = 2**32 - 1          # the seed is a UInt32 on the device
+MAX_BATCH_SPP = 4096          # samples of one progressive batch: the time budget is checked
+                              # between batches, so it is kept to within one batch's time
+DEFAULT_PROGRESSIVE_SPP = 1 << 16   # not a limit: the default cap on the samples of a
+                                    # progressive render (render(time_budget=...) without spp)
+ADAPTIVE_FIRST_SPP = 4        # pattern "adaptive": the first pass gives every pixel this many
+                              # samples (its error estimate needs a spread), so spp >= this
 
 # Files a scene names are regular files read with a size limit: a FIFO would
 # block forever and /dev/zero would be read without end (tracer.scene.files).
