@@ -24,10 +24,8 @@ import drjit as dr
 import numpy as np
 
 from . import schema
-from .errors import SceneError
 from .scene import geoparams
 from .scene.build import MATERIAL_COLORS, MATERIAL_FLAGS, MATERIAL_SCALARS
-from .scene.parse import _Reader
 from .scene.upload import _float, _vec3
 from .types import T
 
@@ -221,10 +219,6 @@ def _geometry_key(key):
     if m and not (m.group(2).startswith("material.") and m.group(2) != geoparams.TEXTURE):
         return int(m.group(1)), m.group(2)
     return None
-
-
-def _list(v):
-    return list(v) if isinstance(v, (tuple, np.ndarray)) else v
 
 
 def _reader():
