@@ -35,3 +35,7 @@ __all__ += ["SceneParameters", "traverse"]
 from .study import study
 
 __all__ += ["study"]
+
+from .sweep import Sweep, sweep
+
+__all__ += ["Sweep", "sweep"]
