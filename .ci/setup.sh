@@ -1,6 +1,6 @@
 #!/usr/bin/env bash
 # One-time set-up, safe to re-run: libLLVM >= 16 for Dr.Jit, a virtual
-# environment in .venv, and the package with its test extras.
+# environment in .venv, and the package with its test and dask extras.
 # Used by both README commands (through the Makefile) and by .ci/run.
 set -euo pipefail
 cd "$(dirname "$0")/.."
@@ -36,6 +36,6 @@ fi
 stamp=.venv/.tracer-installed
 if [ ! -f "$stamp" ] || [ pyproject.toml -nt "$stamp" ]; then
     .venv/bin/python -m pip install -q --upgrade pip
-    .venv/bin/python -m pip install -q -e ".[test]"
+    .venv/bin/python -m pip install -q -e ".[test,dask]"
     touch "$stamp"
 fi

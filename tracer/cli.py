@@ -1,6 +1,8 @@
 """Command line: ``tracer render SCENE -o OUT [--spp N] [--width W --height H] [--mode M]``,
-``tracer compare SCENE -o DIR``, ``tracer study SCENE -o DIR [--budget SECONDS]``."""
+``tracer compare SCENE -o DIR``, ``tracer study SCENE -o DIR [--budget SECONDS]``,
+``tracer sweep SCENE -o DIR --set KEY=V1,V2,... [--set ...] [--grid]``."""
 import argparse
+import json
 import sys
 import time
 
@@ -59,6 +61,65 @@ def _study(args):
     print(f"wrote study.csv, pareto.png, report.md to {args.output}")
 
 
+def parse_set(text):
+    """``KEY=V1,V2,...`` -> (KEY, [V1, V2, ...]); the values are JSON
+    (``kd=0.2,0.8``, ``intensity=[1,0,0],[0,1,0]``, ``isrefractive=true,false``)."""
+    key, eq, vals = text.partition("=")
+    key = key.strip()
+    if not eq or not key:
+        raise ValueError(f"--set {text!r}: expected KEY=V1,V2,... (e.g. camera.fov=30,45,60)")
+    try:
+        values = json.loads("[" + vals + "]")
+    except json.JSONDecodeError as e:
+        raise ValueError(f"--set {key}: cannot read the values {vals!r} as JSON values separated "
+                         f"by commas (e.g. 0.2,0.8 or [1,0,0],[0,1,0] or true,false): "
+                         f"{e.msg} at character {e.pos}") from None
+    if not values:
+        raise ValueError(f"--set {key}: no values given")
+    return key, values
+
+
+def _sweep(args):
+    import tracer
+    from tracer.scene import load_scene
+    changes = {}
+    for text in args.set:
+        k, v = parse_set(text)
+        if k in changes:
+            raise ValueError(f"--set {k}: given twice; list all its values in one --set")
+        changes[k] = v
+    overrides = {k: v for k, v in (("width", args.width), ("height", args.height)) if v is not None}
+    t0 = time.perf_counter()
+    scene = load_scene(args.scene, **overrides)
+    client = None
+    if args.scheduler:
+        from dask.distributed import Client
+        client = Client(args.scheduler)
+    try:
+        sw = tracer.sweep(scene, changes, spp=args.spp, seed=args.seed, grid=args.grid,
+                          client=client, progress=not args.quiet)
+    finally:
+        if client is not None:
+            client.close()
+    paths = sw.save(args.output)
+    total = time.perf_counter() - t0
+    rows = sw.table
+    groups = len({r["group"] for r in rows})
+    print(f"swept {len(rows)} frames of {args.scene} ({groups} kernel group"
+          f"{'s' if groups != 1 else ''}); varying: {', '.join(sw.varying) or 'nothing'}")
+    print(f"kernels compiled: {sum(r['kernels_compiled'] for r in rows)} "
+          f"(per frame: {' '.join(str(r['kernels_compiled']) for r in rows)})")
+    print(f"render wall {sum(r['wall_seconds'] for r in rows):.3f} s, execute "
+          f"{sum(r['execute_seconds'] for r in rows):.3f} s, compile "
+          f"{sum(r['compile_seconds'] for r in rows):.3f} s; sweep {sw.seconds:.3f} s, "
+          f"total with load and files {total:.3f} s")
+    names = [p.rsplit("/", 1)[-1] for p in paths]
+    frames = [n for n in names if n.startswith("frame_")]
+    rest = [n for n in names if not n.startswith("frame_")]
+    print(f"wrote {args.output}: {frames[0]}" + (f" .. {frames[-1]}" if len(frames) > 1 else "")
+          + f" ({len(frames)} frames), " + ", ".join(rest))
+
+
 def main(argv=None):
     from tracer.schema import INTEGRATORS, RENDER_MODES
     from tracer.tolerances import MIN_RAY_WEIGHT
@@ -105,6 +166,25 @@ def main(argv=None):
                     help="the most samples the float64 reference may take")
     st.add_argument("-q", "--quiet", action="store_true", help="no progress bar")
     st.set_defaults(fn=_study)
+    sw = sub.add_parser("sweep", help="render a scene for a list (or grid) of parameter values")
+    sw.add_argument("scene", help="scene file (.json)")
+    sw.add_argument("-o", "--output", required=True, help="output folder (frame_0000.png .., "
+                    "sheet.png, sweep.gif, sweep.csv)")
+    sw.add_argument("--set", action="append", required=True, metavar="KEY=V1,V2,...",
+                    help="a parameter (a key of tracer.traverse, or camera.width, camera.height, "
+                         "nbounces, rendermode) and its values, JSON, comma-separated: "
+                         "scene.shapes[0].material.kd=0.2,0.8 or "
+                         "scene.lightsources[0].intensity=[1,0,0],[0,1,0]; repeat for more keys "
+                         "(zipped, or every combination with --grid)")
+    sw.add_argument("--grid", action="store_true", help="every combination of the --set values")
+    sw.add_argument("--spp", type=int, help="samples per pixel")
+    sw.add_argument("--seed", type=int, help="random seed of the samples")
+    sw.add_argument("--width", type=int, help="image width (overrides camera.width)")
+    sw.add_argument("--height", type=int, help="image height (overrides camera.height)")
+    sw.add_argument("--scheduler", metavar="ADDRESS", help="render on a Dask cluster, e.g. "
+                    "tcp://scheduler:8786 (needs the dask extra)")
+    sw.add_argument("-q", "--quiet", action="store_true", help="no progress bar")
+    sw.set_defaults(fn=_sweep)
     args = ap.parse_args(argv)
     from tracer.errors import SceneError, TracerSetupError
     try:
