@@ -68,3 +68,32 @@ def test05_compare_command_writes_the_images(tmp_path):
     assert r.returncode == 0, r.stderr
     assert "mean |error|" in r.stdout and "z-test pass" in r.stdout
     assert (tmp_path / "side_by_side.png").exists() and (tmp_path / "diff.png").exists()
+
+
+def test06_sweep_writes_frames_sheet_gif_csv_and_prints_a_summary(tmp_path):
+    r = run("sweep", os.path.join(SCENES, "06_reflection.json"), "-o", str(tmp_path),
+            "--set", "scene.shapes[0].material.reflectivity=0.2,0.8",
+            "--set", "scene.lightsources[0].intensity=[1,1,1],[1,0.5,0.5]", "--grid",
+            "--width", "40", "--height", "30", "-q")
+    assert r.returncode == 0, r.stderr
+    assert "swept 4 frames" in r.stdout and "kernels compiled:" in r.stdout
+    assert "frame_0000.png .. frame_0003.png (4 frames), sheet.png, sweep.gif, sweep.csv" in r.stdout
+    for name in ("frame_0003.png", "sheet.png", "sweep.gif", "sweep.csv"):
+        assert (tmp_path / name).exists()
+    lines = (tmp_path / "sweep.csv").read_text().splitlines()
+    assert len(lines) == 5 and '"[1.0, 0.5, 0.5]"' in lines[2]
+
+
+@pytest.mark.parametrize("setting, message", [
+    ("scene.shapes[0].material.reflectivity=0.2,2", "scene.shapes[0].material.reflectivity: "
+     "frame 1: expected a number >= 0 and <= 1, got 2"),
+    ("scene.shapes[0].material.reflectivity=0.2,x", "--set scene.shapes[0].material.reflectivity: "
+     "cannot read the values '0.2,x'"),
+    ("reflectivity", "--set 'reflectivity': expected KEY=V1,V2"),
+    ("scene.shapes[5].material.kd=0.5", "unknown scene parameter 'scene.shapes[5].material.kd'"),
+])
+def test07_sweep_bad_setting_exits_2_naming_the_key(tmp_path, setting, message):
+    r = run("sweep", os.path.join(SCENES, "06_reflection.json"), "-o", str(tmp_path),
+            "--set", setting, "--width", "8", "--height", "6", "-q")
+    assert r.returncode == 2 and message in r.stderr, r.stderr
+    assert "Traceback" not in r.stderr and not (tmp_path / "sheet.png").exists()
