@@ -111,3 +111,17 @@ def test11_bench_refit():
               "--width", "32", "--height", "24", "--runs", "1")
     rows = [l.split() for l in out.splitlines() if l.startswith(("translate", "rotate"))]
     assert len(rows) == 4 and all(float(r[-2]) > 0 and float(r[-1]) > 0 for r in rows), out
+
+
+def test12_bench_dask():
+    pytest.importorskip("distributed")
+    out = run("bench_dask.py", "--scene", os.path.join(SCENES, "06_reflection.json"),
+              "--width", "32", "--height", "24", "--frames", "4", "--runs", "1")
+    assert "same frames as the local sweep asserted" in out       # the bench asserts it
+    rows = {l.split()[0]: l.split() for l in out.splitlines() if l.strip().split(" ")[0] in
+            ("local", "1", "2")}
+    assert set(rows) == {"local", "1", "2"}, out
+    for n in ("1", "2"):                  # start-up, first sweep, compiled, cold, warm, f/s, x, x
+        r = rows[n]
+        assert len(r) == 9 and float(r[1]) > 0 and float(r[5]) > 0 and int(r[3]) >= int(n)
+    assert float(rows["1"][7]) == 1.0 and float(rows["2"][8]) > 0
