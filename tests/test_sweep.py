@@ -209,3 +209,16 @@ def test11_dask_structural_and_dict_scenes(client):
     with pytest.raises(ValueError, match="pass the dict itself"):
         tracer.sweep(tracer.scene_from_dict(d), {"scene.shapes[0].material.kd": [0.2]},
                      client=client)
+
+
+def test12_dask_workers_render_in_the_scenes_precision(client):
+    with tracer.variant(double=True):
+        s = tracer.load_scene(REFL, width=24, height=16)
+        changes = {KD: [0.3, 0.7]}
+        local = tracer.sweep(s, changes)
+        dist = tracer.sweep(s, changes, client=client)
+        px = [np.asarray(f.tensor.numpy()) for f in dist.frames]
+        assert all(p.dtype == np.float64 for p in px)
+        assert all(np.array_equal(np.asarray(a.tensor.numpy()), b) for a, b in zip(local.frames, px))
+    single = tracer.sweep(tracer.load_scene(REFL, width=24, height=16), changes)
+    assert not np.array_equal(single.frames[0].numpy(), local.frames[0].numpy())   # it matters
