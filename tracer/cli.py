@@ -3,6 +3,7 @@
 ``tracer sweep SCENE -o DIR --set KEY=V1,V2,... [--set ...] [--grid]``."""
 import argparse
 import json
+import os
 import sys
 import time
 
@@ -81,6 +82,7 @@ def parse_set(text):
 
 def _sweep(args):
     import tracer
+    from tracer.errors import TracerSetupError
     from tracer.scene import load_scene
     changes = {}
     for text in args.set:
@@ -93,7 +95,10 @@ def _sweep(args):
     scene = load_scene(args.scene, **overrides)
     client = None
     if args.scheduler:
-        from dask.distributed import Client
+        try:
+            from dask.distributed import Client
+        except ImportError:
+            raise TracerSetupError('--scheduler needs Dask: pip install -e ".[dask]"') from None
         client = Client(args.scheduler)
     try:
         sw = tracer.sweep(scene, changes, spp=args.spp, seed=args.seed, grid=args.grid,
@@ -113,7 +118,7 @@ def _sweep(args):
           f"{sum(r['execute_seconds'] for r in rows):.3f} s, compile "
           f"{sum(r['compile_seconds'] for r in rows):.3f} s; sweep {sw.seconds:.3f} s, "
           f"total with load and files {total:.3f} s")
-    names = [p.rsplit("/", 1)[-1] for p in paths]
+    names = [os.path.basename(p) for p in paths]
     frames = [n for n in names if n.startswith("frame_")]
     rest = [n for n in names if not n.startswith("frame_")]
     print(f"wrote {args.output}: {frames[0]}" + (f" .. {frames[-1]}" if len(frames) > 1 else "")
