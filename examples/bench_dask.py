@@ -2,11 +2,11 @@
 
     .venv/bin/python examples/bench_dask.py [--scene scenes/showcase.json] [--width 160]
                                             [--height 120] [--frames 16] [--runs 3]
-                                            [--workers 1 2] [--spp 1]
+                                            [--workers 1 2] [--spp N]
 
-The sweep: `--frames` frames of the scene, the first light's intensity and
-the camera's fov changing together (values only: one kernel). For each
-number of workers, medians of `--runs` runs of
+The sweep: `--frames` frames of the scene (at its own spp unless --spp),
+the first light's intensity and the camera's fov changing together (values
+only: one kernel). For each number of workers, medians of `--runs` runs of
 
 * cold: a fresh LocalCluster (worker processes, threads_per_worker=1) with
   an empty Dr.Jit kernel cache (DRJIT_CACHE_DIR in a temporary folder), so
@@ -89,7 +89,8 @@ def main():
     ap.add_argument("--frames", type=int, default=16)
     ap.add_argument("--runs", type=int, default=3)
     ap.add_argument("--workers", type=int, nargs="+", default=[1, 2])
-    ap.add_argument("--spp", type=int, default=1)
+    ap.add_argument("--spp", type=int, default=None,
+                    help="samples per pixel (default: the scene's; the showcase's is 25)")
     args = ap.parse_args()
     import tracer
     scene = tracer.load_scene(args.scene, width=args.width, height=args.height)
@@ -120,7 +121,7 @@ def main():
             cluster.close()
     med = {n: statistics.median(v) for n, v in warm.items()}
     print(f"{os.path.basename(args.scene)} {args.width}x{args.height}, {args.frames} frames, "
-          f"{args.spp} spp, median of {args.runs} runs, {os.cpu_count()} CPU cores, load average "
+          f"{local.frames[0].stats['spp']} spp, median of {args.runs} runs, {os.cpu_count()} CPU cores, load average "
           f"{os.getloadavg()[0]:.1f}; same frames as the local sweep asserted")
     print(f"{'workers':>8} {'start-up s':>11} {'first sweep s':>14} {'compiled':>9} "
           f"{'cold s':>8} {'warm s':>8} {'frames/s':>9} {'x cold':>7} {'x warm':>7}")
