@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 import tracer
-from tracer.sweep import _partition
+from tracer.sweep import _csv, _fmt, _partition, _same
 
 sweep_mod = importlib.import_module("tracer.sweep")     # the module (tracer.sweep is the function)
 
@@ -172,6 +172,19 @@ def test09_partition_keeps_groups_on_one_worker_where_cheap():
     assert _partition([4], 3) == [1, 2, 1]
     assert _partition([2, 2], 8) == [1, 1, 1, 1]          # never an empty chunk
     assert sum(_partition([5, 1, 10], 3)) == 16 and len(_partition([5, 1, 10], 3)) == 3
+
+
+
+def test09b_values_compare_and_print_whatever_their_shape():
+    # vectors from the getters (numpy floats) equal the plain tuples a user gives
+    assert _same((np.float64(1.0), 2.0, 3.0), [1, 2, 3]) and not _same((1, 2, 3), (1, 2, 4))
+    assert not _same(True, 1.0)                          # a flag is not a number
+    v = np.arange(600.0).reshape(200, 3)                 # e.g. a mesh's vertices
+    w = v.copy()
+    w[150, 2] += 1e-9                                    # a change repr would hide ("...")
+    assert _same(v, v.copy()) and not _same(v, w) and not _same(v, v.reshape(300, 2))
+    assert _fmt(v) == "array(200, 3)" and _fmt((0.123456, 1.0, 2.0)) == "[0.1235, 1, 2]"
+    assert json.loads(_csv(v[:2])) == [[0, 1, 2], [3, 4, 5]] and _csv(False) == "false"
 
 
 # --- Dask ---------------------------------------------------------------------------------

@@ -165,7 +165,7 @@ def sweep(scene, changes, *, spp=None, seed=None, grid=False, client=None, progr
             table[i] = row
     columns = ["frame", *plan.keys, "group", "worker", *STAT_COLUMNS]
     varying = [k for k in plan.keys
-               if any(_key_of(plan.shown[i][k]) != _key_of(plan.shown[0][k]) for i in range(plan.n))]
+               if any(not _same(plan.shown[i][k], plan.shown[0][k]) for i in range(plan.n))]
     return Sweep(frames, table, columns, varying, time.perf_counter() - t0)
 
 
@@ -356,22 +356,29 @@ def _set(params, values):
 def _match(params, state):
     """Set the parameters of a (re-)loaded scene that differ from `state`
     (untouched ones keep their loaded values bit for bit)."""
-    _set(params, {k: v for k, v in state.items() if _key_of(params[k]) != _key_of(v)})
+    _set(params, {k: v for k, v in state.items() if not _same(params[k], v)})
 
 
 def _plain(v):
-    """A validated value as plain Python (floats, tuples, bools): picklable, comparable."""
+    """A validated value as plain Python (floats, tuples of floats, bools;
+    arrays of more than one axis, e.g. vertices, as float64 numpy copies):
+    picklable and comparable."""
     if isinstance(v, (bool, np.bool_)):
         return bool(v)
-    if isinstance(v, (tuple, list, np.ndarray)):
-        return tuple(float(x) for x in v)
     if isinstance(v, (int, float, np.number)):
         return float(v)
+    if isinstance(v, (tuple, list, np.ndarray)):
+        a = np.asarray(v)
+        if a.dtype.kind in "biuf":
+            return tuple(float(x) for x in a) if a.ndim == 1 else np.array(a, dtype=np.float64)
     return v
 
 
-def _key_of(v):
-    return repr(_plain(v))
+def _same(a, b):
+    a, b = _plain(a), _plain(b)
+    if isinstance(a, np.ndarray) or isinstance(b, np.ndarray):
+        return np.shape(a) == np.shape(b) and bool(np.array_equal(a, b))
+    return type(a) is type(b) and a == b
 
 
 # --- rendering ------------------------------------------------------------------------
@@ -434,7 +441,11 @@ def _render_dask(client, plan, spp, seed, progress):
         raise ValueError("a distributed sweep loads the scene on each worker from its file or "
                          "dict, and this scene was made from a dict: pass the dict itself")
     t = T()
-    workers = sorted(client.scheduler_info()["workers"])
+    try:
+        info = client.scheduler_info(n_workers=-1)      # all workers (newer Dask lists 5 by default)
+    except TypeError:
+        info = client.scheduler_info()
+    workers = sorted(info["workers"])
     if not workers:
         raise RuntimeError("the Dask cluster has no workers")
     ordered = [(sk, i) for sk, idx in plan.groups for i in idx]
@@ -513,18 +524,22 @@ def _short(key):
 
 
 def _fmt(v):
+    """A value for a label: numbers to 4 digits, short vectors in full, bigger
+    arrays by their shape."""
     if isinstance(v, bool):
         return "true" if v else "false"
     if isinstance(v, float):
         return f"{v:.4g}"
+    if isinstance(v, np.ndarray) or (isinstance(v, (tuple, list)) and len(v) > 4):
+        return f"array{np.shape(v)}"
     if isinstance(v, (tuple, list)):
         return "[" + ", ".join(_fmt(x) for x in v) + "]"
     return str(v) if isinstance(v, (int, str)) else repr(v)
 
 
 def _csv(v):
-    if isinstance(v, (tuple, list)):
-        return json.dumps(list(v))
+    if isinstance(v, (tuple, list, np.ndarray)):
+        return json.dumps(np.asarray(v).tolist())
     if isinstance(v, bool):
         return "true" if v else "false"
     return v
