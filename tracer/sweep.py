@@ -147,7 +147,10 @@ def sweep(scene, changes, *, spp=None, seed=None, grid=False, client=None, progr
     progress : a progress bar over the frames.
 
     Raises SceneError naming the key, the frame and the value before any
-    frame renders if a key is unknown or a value invalid.
+    frame renders if a key is unknown or a value invalid. Values are plain
+    numbers and lists; the sweep reads the scene's values from its host
+    tables, so a Dr.Jit value set earlier through another traverse() (for
+    derivatives) is not seen, and is replaced by the host value if swept.
     """
     t0 = time.perf_counter()
     scene, source = _open(scene)
