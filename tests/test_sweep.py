@@ -111,6 +111,22 @@ def test04_bad_key_or_value_is_named_before_any_frame_renders(scene, monkeypatch
     assert {k: p[k] for k in p.keys()} == before
 
 
+def test04b_geometry_is_swept_and_put_back(scene):
+    ref = tracer.render(scene).numpy().copy()
+    changes = {"scene.shapes[0].center": [[-0.45, -0.1, 1.0], [0.2, 0.0, 1.2], [-0.6, 0.1, 0.8]],
+               "scene.shapes[0].radius": [0.4, 0.3, 0.5]}
+    sw = tracer.sweep(scene, changes)
+    assert len({tuple(f.stats["kernel_hashes"]) for f in sw.frames}) == 1     # one kernel
+    for i in (1, 2):
+        assert np.array_equal(sw.frames[i].numpy(), direct(scene, {k: v[i] for k, v in
+                                                                   changes.items()})), i
+    assert not np.array_equal(sw.frames[0].numpy(), sw.frames[1].numpy())
+    assert np.array_equal(tracer.render(scene).numpy(), ref)
+    assert tracer.traverse(scene)["scene.shapes[0].radius"] == 0.4
+    with pytest.raises(tracer.SceneError, match="frame 1: textures are not swept"):
+        tracer.sweep(scene, [{}, {"scene.shapes[1].material.texture": "textures/ramp.png"}])
+
+
 def test05_malformed_changes_say_what_is_wrong(scene):
     with pytest.raises(ValueError, match=r"different lengths \(.*kd: 2, camera.fov: 3\)"):
         tracer.sweep(scene, {KD: [0.1, 0.2], "camera.fov": [30, 40, 50]})
@@ -202,7 +218,8 @@ def client():
 
 def test10_dask_sweep_is_the_local_sweep_bit_for_bit(client, scene):
     changes = {GLASS: [False, False, True, True], LI: [[1, 1, 1], [0.5, 0.5, 0.5], [1, 0, 0],
-                                                       [0, 1, 0]]}
+                                                       [0, 1, 0]],
+               "scene.shapes[0].radius": [0.4, 0.3, 0.35, 0.45]}      # geometry: BVH refit
     local = tracer.sweep(scene, changes)
     dist = tracer.sweep(scene, changes, client=client)
     assert all(np.array_equal(a.numpy(), b.numpy()) for a, b in zip(local.frames, dist.frames))

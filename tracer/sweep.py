@@ -8,10 +8,12 @@
 
 What changes the kernel, and what does not:
 
-* Values (every key of ``tracer.traverse(scene)``: camera position, lookAt,
+* Values (the keys of ``tracer.traverse(scene)``: camera position, lookAt,
   upVector, fov, exposure; background; light positions and intensities;
-  material values) live in opaque device arrays: a new value re-uses the
-  compiled kernel.
+  material values; geometry: sphere centre and radius, cylinder, triangle
+  and plane values, a mesh's transform, the BVH refit) live in opaque
+  device arrays: a new value re-uses the compiled kernel. Textures are not
+  swept (a texture set through the parameters cannot be undone exactly).
 * Features: a value that decides whether code can be reached at all (making
   a material refractive in a scene without glass, a kd that leaves 0 on
   every material, a mirror's reflectivity reaching 0 or 1; see
@@ -65,6 +67,8 @@ from .types import T, variant
 # Keys that are not parameters but re-load the scene (load_scene overrides).
 STRUCTURAL = {"camera.width": "width", "camera.height": "height", "nbounces": "nbounces",
               "rendermode": "rendermode"}
+# The texture keys of traverse() (not swept: see _Plan).
+TEXTURE_KEY = ".material.texture"
 # Render stats copied into the table, one column each.
 STAT_COLUMNS = ("kernels_compiled", "kernel_cache_hits", "compile_seconds", "execute_seconds",
                 "wall_seconds")
@@ -265,8 +269,9 @@ class _Plan:
     structure of frame i (width, height, nbounces, rendermode); groups : list
     of (structure key, [frame indices]) in render order; scenes : structure
     key -> loaded Scene (the user's own for its structure); state : every
-    parameter of the user's scene at the start (re-loaded scenes are set to
-    it before their frames' values)."""
+    parameter of the user's scene at the start but the textures (re-loaded
+    scenes are set to it before their frames' values; their textures are
+    the file's)."""
 
     def __init__(self, scene, source, raw):
         self.scene, self.source, self.n = scene, source, len(raw)
@@ -281,7 +286,15 @@ class _Plan:
             except KeyError as e:
                 i = next(i for i, f in enumerate(raw) if k in f)
                 raise SceneError(file, k, f"frame {i} (value {_fmt(raw[i][k])}): {e.args[0]}") from None
-        self.state = {k: _plain(params[k]) for k in params.keys()}
+        for k in pkeys:
+            if k.endswith(TEXTURE_KEY):
+                i = next(i for i, f in enumerate(raw) if k in f)
+                raise SceneError(file, k, f"frame {i}: textures are not swept: a texture set "
+                                 f"through the parameters takes a texture slot of its own (and "
+                                 f"an array loses the 8-bit sRGB flag), so the scene could not "
+                                 f"be put back as it was; set it with tracer.traverse instead")
+        # textures (images) stay out of the state: the file's are used on re-load
+        self.state = {k: _plain(params[k]) for k in params.keys() if not k.endswith(TEXTURE_KEY)}
         self.original = {k: self.state[k] for k in pkeys}
         self.values, self.shown, self.overrides = [], [], []
         base = {"width": scene.camera.width, "height": scene.camera.height,
