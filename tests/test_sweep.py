@@ -123,8 +123,33 @@ def test04b_geometry_is_swept_and_put_back(scene):
     assert not np.array_equal(sw.frames[0].numpy(), sw.frames[1].numpy())
     assert np.array_equal(tracer.render(scene).numpy(), ref)
     assert tracer.traverse(scene)["scene.shapes[0].radius"] == 0.4
-    with pytest.raises(tracer.SceneError, match="frame 1: textures are not swept"):
-        tracer.sweep(scene, [{}, {"scene.shapes[1].material.texture": "textures/ramp.png"}])
+
+
+def test04c_textures_are_swept_and_put_back_exactly():
+    """Image paths, arrays and None (no texture) as values; in physical mode,
+    where an 8-bit image is sRGB-decoded, the restored scene renders bit for
+    bit as before (the file is read again with its 8-bit flag)."""
+    from conftest import ROOT
+    checker = os.path.join(ROOT, "assets", "checker.png")
+    brick = os.path.join(ROOT, "assets", "brick.png")
+    shapes = [{"type": "sphere", "center": [-0.6, 0, 0], "radius": 0.5,
+               "material": mat(texture=checker)},
+              {"type": "sphere", "center": [0.6, 0, 0], "radius": 0.5,
+               "material": mat(texture=checker)}]
+    scene = tracer.scene_from_dict(scene_dict(shapes, mode="physical", width=W, height=H,
+                                              lights=[{"type": "pointlight", "position": [1, 2, -2],
+                                                       "intensity": [8, 8, 8]}]))
+    ref = tracer.render(scene).numpy().copy()
+    key = "scene.shapes[0].material.texture"
+    img = np.random.default_rng(1).integers(0, 256, (6, 9, 3), dtype=np.uint8)
+    sw = tracer.sweep(scene, {key: [brick, img, None]})
+    assert np.array_equal(tracer.render(scene).numpy(), ref)      # put back exactly
+    for i, v in enumerate([brick, img, None]):
+        assert np.array_equal(sw.frames[i].numpy(), direct(scene, {key: v})), i
+    assert len({f.numpy().tobytes() for f in sw.frames}) == 3
+    assert sw.table[0][key] == brick and "array(6, 9, 3)" in _csv(sw.table[1][key])
+    with pytest.raises(tracer.SceneError, match="not found"):
+        tracer.sweep(scene, {key: [brick, "no/such.png"]})
 
 
 def test05_malformed_changes_say_what_is_wrong(scene):

@@ -119,7 +119,7 @@ class SceneParameters:
         geo = {k: v for k, v in geo.items() if k[1] != geoparams.TEXTURE}
         vals = {k: self._validate(k, v) for k, v in self._pending.items() if not _geometry_key(k)}
         shapes = geoparams.new_shapes(sc, geo)
-        tex = {i: geoparams.load_texture_value(f"scene.shapes[{i}].{geoparams.TEXTURE}", v)
+        tex = {i: (geoparams.load_texture_value(f"scene.shapes[{i}].{geoparams.TEXTURE}", v), v)
                for i, v in tex.items()}
         self._pending = {}
         if shapes:
@@ -135,7 +135,7 @@ class SceneParameters:
             geoparams.attach_gradients(sc, {_geometry_key(k): v for k, v in self._dr.items()
                                             if _geometry_key(k)})
         if tex:
-            mats = {i: geoparams.set_texture(sc, i, v) for i, v in tex.items()}
+            mats = {i: geoparams.set_texture(sc, i, v, source=src) for i, (v, src) in tex.items()}
             sc.desc = dataclasses.replace(sc.desc, shapes=tuple(
                 dataclasses.replace(s, material=mats[i]) if i in mats else s
                 for i, s in enumerate(sc.desc.shapes)))

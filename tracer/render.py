@@ -7,6 +7,7 @@ opaque, so a new seed or the next pass re-uses the compiled kernel.
 import collections
 import copy
 import functools
+import gc
 import time
 
 import drjit as dr
@@ -343,7 +344,19 @@ def _render_frozen(scene, feats, spp, seed, pattern, integrator, min_weight, pas
         while len(cache) > FROZEN_PER_SCENE:
             cache.popitem(last=False)
         recorded = fn.n_recordings
-        tensor = fn(state, dr.opaque(t.UInt32, seed))
+        # No garbage collection while the frozen function runs: a Dr.Jit
+        # array freed by the collector during a recording (one that wraps a
+        # numpy buffer releases it through a host callback) raised
+        # "RecordThreadState::enqueue_host_func(): this function cannot be
+        # recorded!" inside a destructor, and the process aborted (Dr.Jit
+        # 1.5; seen as a sweep recorded after other scenes became garbage).
+        gc_was_on = gc.isenabled()
+        gc.disable()
+        try:
+            tensor = fn(state, dr.opaque(t.UInt32, seed))
+        finally:
+            if gc_was_on:
+                gc.enable()
     chunk, k = plan_passes(cam.width * cam.height, spp, pass_lanes)
     stats = {"features": feats.names(), "mode": feats.mode, "integrator": integrator,
              "spp": spp, "pattern": pattern, "seed": seed, "width": cam.width,

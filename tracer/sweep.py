@@ -12,8 +12,10 @@ What changes the kernel, and what does not:
   upVector, fov, exposure; background; light positions and intensities;
   material values; geometry: sphere centre and radius, cylinder, triangle
   and plane values, a mesh's transform, the BVH refit) live in opaque
-  device arrays: a new value re-uses the compiled kernel. Textures are not
-  swept (a texture set through the parameters cannot be undone exactly).
+  device arrays: a new value re-uses the compiled kernel. Textures (image
+  paths or (h, w, 3) arrays) too: a new image of any size compiles nothing,
+  but a shape whose image is shared with other shapes gets a texture slot
+  of its own, which adds a texture to the kernel once.
 * Features: a value that decides whether code can be reached at all (making
   a material refractive in a scene without glass, a kd that leaves 0 on
   every material, a mirror's reflectivity reaching 0 or 1; see
@@ -62,13 +64,18 @@ from .errors import SceneError
 from .image import Image
 from .params import traverse
 from .render import render
+from .scene.geoparams import load_texture_value, texture_source
 from .types import T, variant
 
 # Keys that are not parameters but re-load the scene (load_scene overrides).
 STRUCTURAL = {"camera.width": "width", "camera.height": "height", "nbounces": "nbounces",
               "rendermode": "rendermode"}
-# The texture keys of traverse() (not swept: see _Plan).
+# The texture keys of traverse(): values are image paths, arrays or None.
 TEXTURE_KEY = ".material.texture"
+
+
+def _texture_source(scene, key):
+    return texture_source(scene, int(key.split("[")[1].split("]")[0]))
 # Render stats copied into the table, one column each.
 STAT_COLUMNS = ("kernels_compiled", "kernel_cache_hits", "compile_seconds", "execute_seconds",
                 "wall_seconds")
@@ -135,7 +142,8 @@ class Sweep:
         return paths
 
 
-def sweep(scene, changes, *, spp=None, seed=None, grid=False, client=None, progress=False):
+def sweep(scene, changes, *, spp=None, seed=None, grid=False, client=None, progress=False,
+          frozen=True):
     """Render `scene` once per frame of `changes`; returns a :class:`Sweep`.
 
     scene : a Scene (from load_scene or scene_from_dict), a scene file path,
@@ -149,6 +157,9 @@ def sweep(scene, changes, *, spp=None, seed=None, grid=False, client=None, progr
     spp, seed : as for tracer.render (the same for every frame).
     client : a ``dask.distributed.Client``: render on its workers.
     progress : a progress bar over the frames.
+    frozen : render frames with ``render(frozen=True)`` (dr.freeze: a
+    recorded frame replays without tracing Python again, the same image bit
+    for bit; README "Frame overhead"); False traces every frame.
 
     Raises SceneError naming the key, the frame and the value before any
     frame renders if a key is unknown or a value invalid. Values are plain
@@ -161,9 +172,9 @@ def sweep(scene, changes, *, spp=None, seed=None, grid=False, client=None, progr
     with variant(scene.types.backend, scene.types.double):
         plan = _Plan(scene, source, _frames_of(changes, grid))
         if client is None:
-            results = _render_local(plan, spp, seed, progress)
+            results = _render_local(plan, spp, seed, progress, frozen)
         else:
-            results = _render_dask(client, plan, spp, seed, progress)
+            results = _render_dask(client, plan, spp, seed, progress, frozen)
         frames, table = [None] * plan.n, [None] * plan.n
         for i, (img, worker) in results.items():
             frames[i] = img
@@ -286,15 +297,10 @@ class _Plan:
             except KeyError as e:
                 i = next(i for i, f in enumerate(raw) if k in f)
                 raise SceneError(file, k, f"frame {i} (value {_fmt(raw[i][k])}): {e.args[0]}") from None
-        for k in pkeys:
-            if k.endswith(TEXTURE_KEY):
-                i = next(i for i, f in enumerate(raw) if k in f)
-                raise SceneError(file, k, f"frame {i}: textures are not swept: a texture set "
-                                 f"through the parameters takes a texture slot of its own (and "
-                                 f"an array loses the 8-bit sRGB flag), so the scene could not "
-                                 f"be put back as it was; set it with tracer.traverse instead")
-        # textures (images) stay out of the state: the file's are used on re-load
-        self.state = {k: _plain(params[k]) for k in params.keys() if not k.endswith(TEXTURE_KEY)}
+        # textures by what they were set from (a path, an array, None), so that
+        # restoring one re-reads the file with its 8-bit flag (geoparams.texture_source)
+        self.state = {k: (_texture_source(scene, k) if k.endswith(TEXTURE_KEY) else _plain(params[k]))
+                      for k in params.keys()}
         self.original = {k: self.state[k] for k in pkeys}
         self.values, self.shown, self.overrides = [], [], []
         base = {"width": scene.camera.width, "height": scene.camera.height,
@@ -310,6 +316,10 @@ class _Plan:
                     raise SceneError(file, k, f"frame {i}: sweep values are plain numbers and "
                                      f"lists (set Dr.Jit values through tracer.traverse)")
                 try:
+                    if k.endswith(TEXTURE_KEY):          # checked (and read) once here
+                        load_texture_value(k, v)
+                        vals[k] = np.array(v) if isinstance(v, np.ndarray) else v
+                        continue
                     vals[k] = _plain(params._validate(k, v))
                 except SceneError as e:
                     raise SceneError(file, k, f"frame {i}: {e.detail}") from None
@@ -372,7 +382,8 @@ def _set(params, values):
 def _match(params, state):
     """Set the parameters of a (re-)loaded scene that differ from `state`
     (untouched ones keep their loaded values bit for bit)."""
-    _set(params, {k: v for k, v in state.items() if not _same(params[k], v)})
+    cur = lambda k: _texture_source(params.scene, k) if k.endswith(TEXTURE_KEY) else params[k]
+    _set(params, {k: v for k, v in state.items() if not _same(cur(k), v)})
 
 
 def _plain(v):
@@ -399,7 +410,7 @@ def _same(a, b):
 
 # --- rendering ------------------------------------------------------------------------
 
-def _render_frames(scene, frames, spp, seed, state=None, on_frame=None):
+def _render_frames(scene, frames, spp, seed, frozen, state=None, on_frame=None):
     """Render frames = [(index, values)] of `scene` (after matching `state`).
     Returns [(index, Image)]."""
     params = traverse(scene)
@@ -408,19 +419,19 @@ def _render_frames(scene, frames, spp, seed, state=None, on_frame=None):
     out = []
     for i, values in frames:
         _set(params, values)
-        out.append((i, render(scene, spp=spp, seed=seed)))
+        out.append((i, render(scene, spp=spp, seed=seed, frozen=frozen)))
         if on_frame is not None:
             on_frame()
     return out
 
 
-def _render_local(plan, spp, seed, progress):
+def _render_local(plan, spp, seed, progress, frozen):
     bar = _bar(progress, plan.n)
     results = {}
     try:
         for sk, idx in plan.groups:
             s = plan.scenes[sk]
-            for i, img in _render_frames(s, [(i, plan.values[i]) for i in idx], spp, seed,
+            for i, img in _render_frames(s, [(i, plan.values[i]) for i in idx], spp, seed, frozen,
                                          on_frame=bar.update if bar else None):
                 results[i] = (img, "local")
     finally:
@@ -452,7 +463,7 @@ def _partition(sizes, n_workers):
     return [b - a for a, b in zip(bounds, bounds[1:])]
 
 
-def _render_dask(client, plan, spp, seed, progress):
+def _render_dask(client, plan, spp, seed, progress, frozen):
     if plan.source is None:
         raise ValueError("a distributed sweep loads the scene on each worker from its file or "
                          "dict, and this scene was made from a dict: pass the dict itself")
@@ -478,7 +489,7 @@ def _render_dask(client, plan, spp, seed, progress):
                 segs.append((sk, plan.overrides[i], []))
             segs[-1][2].append((i, plan.values[i]))
         futures.append(client.submit(_worker_render, plan.source, plan.state,
-                                     [(ov, fr) for _, ov, fr in segs], spp, seed,
+                                     [(ov, fr) for _, ov, fr in segs], spp, seed, frozen,
                                      workers=[addr], allow_other_workers=False, pure=False))
     bar = _bar(progress, plan.n)
     results = {}
@@ -502,7 +513,7 @@ _WORKER_CACHE_SIZE = 4
 _WORKER_LOCK = threading.Lock()     # one render at a time per process (Dr.Jit uses every core)
 
 
-def _worker_render(source, state, segments, spp, seed):
+def _worker_render(source, state, segments, spp, seed, frozen):
     """On a Dask worker: render segments = [(overrides, [(index, values)])].
     Returns (worker address, [(index, pixels, mode, exposure, stats)])."""
     try:
@@ -518,7 +529,7 @@ def _worker_render(source, state, segments, spp, seed):
             _WORKER_SCENES[key] = scene
             while len(_WORKER_SCENES) > _WORKER_CACHE_SIZE:
                 _WORKER_SCENES.popitem(last=False)
-            for i, img in _render_frames(scene, frames, spp, seed, state=state):
+            for i, img in _render_frames(scene, frames, spp, seed, frozen, state=state):
                 px = np.asarray(dr.detach(img.tensor).numpy()).reshape(img.shape)
                 stats = {k: v for k, v in img.stats.items()}
                 rows.append((i, px, img.mode, img.exposure, stats))
@@ -550,10 +561,14 @@ def _fmt(v):
         return f"array{np.shape(v)}"
     if isinstance(v, (tuple, list)):
         return "[" + ", ".join(_fmt(x) for x in v) + "]"
-    return str(v) if isinstance(v, (int, str)) else repr(v)
+    if isinstance(v, (str, os.PathLike)):
+        return os.path.basename(os.fspath(v))          # a texture file
+    return str(v) if isinstance(v, int) else repr(v)
 
 
 def _csv(v):
+    if isinstance(v, np.ndarray) and v.ndim > 2:       # an image
+        return f"array{v.shape}"
     if isinstance(v, (tuple, list, np.ndarray)):
         return json.dumps(np.asarray(v).tolist())
     if isinstance(v, bool):

@@ -4,7 +4,7 @@ Every triangle of the scene (single triangles, both halves of each quad, mesh
 faces) goes into one triangle table; spheres and cylinders keep analytic
 tables. Each shape of the JSON list has one material; material id = shape id.
 """
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 import math
 
 import numpy as np
@@ -49,6 +49,7 @@ class HostScene:
     tri_leaf_order: bool = False   # triangles only, stored in BVH leaf order
     tri_local: np.ndarray = None   # (nt,) int64: row index within its shape (planes: 0, 1; meshes: kept face)
     meshes: dict = None            # shape id -> (object-space mesh, faces kept): re-placed by a transform
+    texture_sources: dict = field(default_factory=dict)  # texture slot -> the value a parameter set it from
 
     @property
     def n_prims(self):

@@ -74,6 +74,17 @@ def get_texture(scene, i):
     return None if k < 0 else scene.host.texture_images[k][0].copy()
 
 
+def texture_source(scene, i):
+    """What shape i's texture was set from, so that setting it back restores
+    it exactly: the image file's path (re-read with its 8-bit flag), the
+    array or tensor given, or None for no texture."""
+    h = scene.host
+    k = int(h.materials["texture"][i])
+    if k < 0:
+        return None
+    return h.texture_sources.get(k, h.textures[k])     # not set: the scene file's path
+
+
 def _plain(key, value):
     """A detached Python value of a plain or Dr.Jit value (for validation and the host)."""
     if dr.is_array_v(value):
@@ -216,8 +227,10 @@ def load_texture_value(key, value):
     """A texture value -> ((h, w, 3) float32 texels as stored in [0, 1] for 8-bit
     images, is_8bit, name) or a Dr.Jit TensorXf (linear texels, may carry gradients).
     Accepts an image file path, a numpy array (h, w, 3) of floats or uint8, or a
-    TensorXf of shape (h, w, 3)."""
+    TensorXf of shape (h, w, 3); None removes the shape's texture."""
     from .. import tolerances as tol
+    if value is None:
+        return None
     from .texture import read_texture
     hi = tol.validation_limits(T().double).max_radiometric
     if isinstance(value, (str, os.PathLike)):
@@ -254,17 +267,22 @@ def _check_texels(key, a, hi):
         raise SceneError(FILE, key, f"texels must lie in [0, {hi:g}], got [{a.min():.3g}, {a.max():.3g}]")
 
 
-def set_texture(scene, i, tex):
+def set_texture(scene, i, tex, source=None):
     """Bind texture `tex` (from :func:`load_texture_value`) to shape i.
 
     The shape gets its own texture slot: an image shared with other shapes
     (they named the same file) is not changed for them, and a shape
     without a texture gets one. A new slot adds a texture to the kernel (one
     compile); replacing the image of a slot of the same size compiles
-    nothing. Returns the new MaterialDesc."""
+    nothing. `source`: what the value was given as (texture_source).
+    Returns the new MaterialDesc."""
     t = T()
     h = scene.host
     k = int(h.materials["texture"][i])
+    s = scene.desc.shapes[i]
+    if tex is None:                               # unbind
+        h.materials["texture"][i] = -1
+        return dataclasses.replace(s.material, texture=None)
     shared = k >= 0 and int(np.sum(h.materials["texture"] == k)) > 1
     if dr.is_array_v(tex):
         entry, dev, name = (np.asarray(dr.detach(tex).numpy(), np.float32), False), \
@@ -283,5 +301,6 @@ def set_texture(scene, i, tex):
         h.texture_images[k] = entry
         h.textures[k] = name
         scene.textures[k] = dev
-    s = scene.desc.shapes[i]
+    # a path is kept resolved (absolute), so a worker of a distributed sweep finds it
+    h.texture_sources[k] = name if isinstance(source, (str, os.PathLike)) else source
     return dataclasses.replace(s.material, texture=name)
