@@ -292,3 +292,34 @@ def test08_frozen_renders_follow_geometry_changes(swept):
     assert img.stats["frozen"] and img.stats["kernels_compiled"] == 0
     assert np.array_equal(img.numpy(), plain.numpy())
     assert not np.array_equal(img.numpy(), tracer.render(sc, frozen=True).numpy())
+
+
+def test09_texture_tensors_carry_gradients():
+    """A TensorXf texture with gradients: the image is linear in the texels
+    (bilinear lookups), so reverse-mode derivatives equal finite differences."""
+    t = tracer.T()
+    data = base_dict(32, 24)
+    sc = load(data)
+    p = tracer.traverse(sc)
+    key = "scene.shapes[4].material.texture"            # the floor plane
+    rng = np.random.default_rng(5)
+    texels = rng.uniform(0.2, 0.8, (8, 8, 3)).astype(np.float32)
+    tex = t.TensorXf(texels)
+    dr.enable_grad(tex)
+    p[key] = tex
+    p.update()
+    img = tracer.render(sc, integrator="singlepath", spp=1, pattern="center")
+    dr.backward(dr.sum(img.tensor.array))
+    g = dr.grad(tex).numpy()
+    assert np.abs(g).max() > 0
+    for (y, x, c) in [tuple(i) for i in np.argwhere(np.abs(g) > 0.1 * np.abs(g).max())[:3]]:
+        f = []
+        for s in (1, -1):
+            v = texels.copy()
+            v[y, x, c] += s * 0.05
+            p[key] = v
+            p.update()
+            f.append(float(tracer.render(sc, integrator="singlepath", spp=1,
+                                         pattern="center").numpy().sum()))
+        fd = (f[0] - f[1]) / 0.1
+        assert abs(g[y, x, c] - fd) <= 0.02 * abs(fd), (y, x, c, g[y, x, c], fd)
