@@ -15,7 +15,12 @@ tracer.accel.traverse.closest_hit with its default schedule="auto" (packet
 for the coherent rays, persistent for the incoherent ones: the column
 "schedule"). Build times are medians of 3 builds each, measured before any
 rays are traced (Embree's: mi.load_dict of the mesh). Embree is timed with
-ray_intersect_preliminary (traversal only, like ours); --full adds Mitsuba's
+ray_intersect_preliminary (traversal only, like ours) in its best mode for
+the rays: coherent=True for the camera rays (what Mitsuba's own integrators
+pass for them: Embree's stream/packet path), coherent=False for the
+incoherent ones; the "vs default" column is the ratio against
+coherent=False for the camera rays too (the figure this script printed
+before it knew the flag). --full adds Mitsuba's
 ray_intersect (a SurfaceInteraction3f) against our closest_hit followed by
 the surface interaction our shader uses (p, n, shading n, uv, shape).
 """
@@ -114,7 +119,7 @@ def main():
         print("no meshes found under ../shared/real-assets; nothing to measure")
         return
     print(f"{'mesh':>5} {'tris':>8} {'rays':>11} {'schedule':>10} {'ours Mray/s':>12} "
-          f"{'Embree Mray/s':>14} {'ratio':>6} {'our build s':>11} {'Embree build s':>14}"
+          f"{'Embree Mray/s':>14} {'ratio':>6} {'vs default':>10} {'our build s':>11} {'Embree build s':>14}"
           + (f" {'full ours':>10} {'full Embree':>11} {'full ratio':>10}" if args.full else ""))
     tmp = tempfile.mkdtemp()
     t = tracer.T()
@@ -147,8 +152,13 @@ def main():
                 dr.eval(h.t, h.prim_ref, h.b1, h.b2)
                 dr.sync_thread()
 
-            def embree():
-                pi = ms_scene.ray_intersect_preliminary(mray)
+            def embree():                        # its best mode for these rays
+                pi = ms_scene.ray_intersect_preliminary(mray, coherent=coherent)
+                dr.eval(pi.t, pi.prim_index, pi.prim_uv)
+                dr.sync_thread()
+
+            def embree_default():
+                pi = ms_scene.ray_intersect_preliminary(mray, coherent=False)
                 dr.eval(pi.t, pi.prim_index, pi.prim_uv)
                 dr.sync_thread()
 
@@ -169,7 +179,7 @@ def main():
             emb_hits = np.isfinite(ms_scene.ray_intersect_preliminary(mray).t.numpy()).sum()
             if abs(int(ours_hits) - int(emb_hits)) > 1e-3 * len(o):
                 raise SystemExit(f"{label}: ours hit {ours_hits} rays, Embree {emb_hits}: not the same work")
-            fns = (ours, embree) + ((ours_full, embree_full) if args.full else ())
+            fns = (ours, embree, ours, embree_default) + ((ours_full, embree_full) if args.full else ())
             times = [[] for _ in fns]
             for fn in fns:                       # compile / warm up
                 fn()
@@ -186,9 +196,9 @@ def main():
             kind = "coherent" if coherent else "incoherent"
             sched = _schedule("auto", D, n)
             line = (f"{label:>5} {len(F):>8} {kind:>11} {sched:>10} {rate[0]:>12.2f} {rate[1]:>14.2f} "
-                    f"{ratio[0]:>6.2f} {our_build:>11.3f} {emb_build:>14.3f}")
+                    f"{ratio[0]:>6.2f} {ratio[1]:>10.2f} {our_build:>11.3f} {emb_build:>14.3f}")
             if args.full:
-                line += f" {rate[2]:>10.2f} {rate[3]:>11.2f} {ratio[1]:>10.2f}"
+                line += f" {rate[4]:>10.2f} {rate[5]:>11.2f} {ratio[2]:>10.2f}"
             print(line)
 
 

@@ -36,7 +36,7 @@ def test03_bench_traversal():
     out = run("bench_traversal.py", "--quick", "--runs", "1", "--sizes", "10k", "--full")
     rows = [l.split() for l in out.splitlines() if l.startswith("  10k")]
     assert "nothing to measure" in out or (
-        "full ratio" in out and len(rows) == 2 and all(len(r) == 12 for r in rows))
+        "full ratio" in out and len(rows) == 2 and all(len(r) == 13 for r in rows))
 
 
 def test04_sweep_and_fit():
@@ -125,3 +125,14 @@ def test12_bench_dask():
         r = rows[n]
         assert len(r) == 9 and float(r[1]) > 0 and float(r[5]) > 0 and int(r[3]) >= int(n)
     assert float(rows["1"][7]) == 1.0 and float(rows["2"][8]) > 0
+
+
+def test13_bench_render():
+    pytest.importorskip("mitsuba")
+    out = run("bench_render.py", "--scenes", "glass", "--width", "32", "--height", "24",
+              "--spp", "2", "--runs", "1")
+    row = next(l.split() for l in out.splitlines() if l.startswith("glass "))
+    assert float(row[1]) > 0 and float(row[2]) > 0 and float(row[3]) > 0, out
+    stages = [l.split() for l in out.splitlines() if l.startswith(("primary", "+ "))]
+    assert len(stages) == 4 and "lane occupancy" in out
+    assert int(stages[0][-3].replace(",", "")) == 32 * 24 * 2      # camera rays
