@@ -137,6 +137,26 @@ def _light_sum(scene, features, p, p_err, ng, nf, v, kd_cd, ks_cs, exponent, act
     return D, S, ns
 
 
+def _local_shows(scene, features, mat):
+    """Lanes whose direct lighting can show in the Whitted tree's image: no
+    shadow rays for the others (the tree's local shading there is weighted
+    by 0, so the image is the same bit for bit). Glass in physical mode
+    shows only its children; a mirror of reflectivity 1 shows (1 - r) * local
+    = 0; kd = 0 with no specular lobe lights nothing. The last two only where
+    those values carry no gradient (a forward derivative w.r.t. them needs
+    the lighting they multiply)."""
+    t = T()
+    shows = t.Bool(True)
+    if (features.glass or features.refraction) and features.mode == "physical":
+        shows &= ~mat.refractive
+    if (features.mirrors or features.reflection) and not dr.grad_enabled(scene.mat["reflectivity"]):
+        shows &= ~(mat.reflective & (mat.reflectivity >= 1.0))
+    if not (dr.grad_enabled(scene.mat["kd"]) or dr.grad_enabled(scene.mat["ks"])):
+        lobe = (mat.ks > 0) if features.specular and features.mode != "physical" else t.Bool(False)
+        shows &= (mat.kd > 0) | lobe
+    return shows
+
+
 class HitShading:
     """Result of shade_hit. contrib : radiance added at this hit (before the
     ray's weight); kr/kt : weights of the reflected/refracted child (0 where
@@ -170,8 +190,10 @@ def shade_hit(scene, features, si, d, active, light=None):
     else:
         ambient = mat.ka * cd
     if features.shadows and light is None:
+        lights_on = active & _local_shows(scene, features, mat)
         D, S, res.n_shadow = _light_sum(scene, features, si.p, si.p_err, si.n, ns, v,
-                                        mat.kd * cd, mat.ks * mat.specular, mat.exponent, active)
+                                        mat.kd * cd, mat.ks * mat.specular, mat.exponent,
+                                        lights_on)
     elif features.shadows:
         D, S, res.n_shadow = _one_light(scene, features, light, si.p, si.p_err, si.n, ns, v,
                                         mat.kd * cd, mat.ks * mat.specular, mat.exponent,
