@@ -14,6 +14,7 @@ import drjit as dr
 import numpy as np
 
 from .camera import camera_rays, pinhole_rays
+from . import gradients
 from .image import Image
 from .integrators.aov import primary_aov
 from .integrators.singlepath import radiance_singlepath
@@ -187,7 +188,7 @@ def render(scene, spp=None, seed=None, pattern=None, features=None, progress=Fal
     t = T()
     spp, seed, pattern, feats = _resolve(scene, spp, seed, pattern, features)
     _check_options(integrator, pass_lanes, min_weight, count_rays)
-    _check_geometry_gradients(scene, integrator)
+    gradients.check(scene, integrator)
     feats = feats.replace(count_rays=bool(count_rays))
     cam = scene.camera
     fallback = None
@@ -396,17 +397,6 @@ def _render_adaptive(scene, feats, spp, seed, integrator, min_weight, pass_lanes
     return out
 
 
-def _check_geometry_gradients(scene, integrator):
-    """The Whitted tree keeps the traversal's hit (the point stays on the
-    primitive as it moves), which is not the derivative of the image: refuse
-    rather than return a wrong number."""
-    if integrator != "singlepath" and any(dr.grad_enabled(a) for a in
-                                          (scene.tri_f, scene.sph_f, scene.cyl_f)):
-        raise ValueError("the scene's geometry carries gradients (a Dr.Jit value set through "
-                         "traverse()); the Whitted integrator does not differentiate geometry: "
-                         "use integrator='singlepath'")
-
-
 def _check_options(integrator, pass_lanes, min_weight, count_rays=False):
     """The render options by their rules (tracer.schema); ValueError naming the argument."""
     schema.check_arg("integrator", integrator)
@@ -529,7 +519,7 @@ def render_progressive(scene, time_budget=None, target_error=None, batch_spp=4, 
                          '"stratified" or "random"')
     _, seed, pattern, feats = _resolve(scene, batch_spp, seed, pattern, features)
     _check_options(integrator, pass_lanes, min_weight, count_rays)
-    _check_geometry_gradients(scene, integrator)
+    gradients.check(scene, integrator)
     feats = feats.replace(count_rays=bool(count_rays))
     rays = 0 if count_rays else None
     cam = scene.camera

@@ -127,7 +127,7 @@ def _light_sum(scene, features, p, p_err, ng, nf, v, kd_cd, ks_cs, exponent, act
     S = dr.zeros(t.Array3f, n)               # specular (Blinn-Phong) sum
     li = dr.zeros(t.UInt32, n)               # light index
     ns = dr.zeros(t.UInt32, n)               # shadow rays traced
-    while dr.hint(li < scene.n_lights, label="tracer_lights"):
+    while dr.hint(li < scene.n_lights, label="tracer_lights", max_iterations=-1):
         dl, sl, traced = _one_light(scene, features, li, p, p_err, ng, nf, v, kd_cd, ks_cs,
                                     exponent, active)
         D += dl

@@ -74,7 +74,7 @@ def _tree(scene, features, Pending, o, d, active, min_weight):
     live = t.Bool(active)                    # lanes with a ray to trace
     rays = dr.zeros(t.UInt32, n)             # rays traced (features.count_rays)
 
-    while dr.hint(live, label="tracer_whitted"):
+    while dr.hint(live, label="tracer_whitted", max_iterations=-1 if _grads(scene) else None):
         # --- trace and shade the current ray ---
         hit = closest_hit(scene, features, o, d, active=live)
         si = surface_interaction(scene, features, o, d, hit)
@@ -113,3 +113,8 @@ def _tree(scene, features, Pending, o, d, active, min_weight):
 def _hmax(v):
     """Largest of the three components of an Array3f, per lane."""
     return dr.maximum(dr.maximum(v.x, v.y), v.z)
+
+
+def _grads(scene):
+    from .singlepath import _scene_has_gradients
+    return _scene_has_gradients(scene)

@@ -1,0 +1,76 @@
+"""What each scene parameter's derivative is, per integrator, and the checks
+that refuse the wrong ones.
+
+``SUPPORT`` is the one statement of it: render() raises for every "no"
+before tracing, the README's table is checked against it, and
+tests/test_gradient_matrix.py checks every "yes" and "interior" entry
+against central differences (forward and reverse mode) and every "no"
+for its error. Entries:
+
+* "yes": the derivative of the image, forward and reverse mode;
+* "interior": the derivative of the shading inside surfaces. Silhouettes,
+  shadow boundaries and edges seen through glass or in mirrors move too,
+  and that part is not differentiated (a loss over pixels away from them
+  gets the full derivative);
+* "no: ...": refused with that reason and what to use instead.
+"""
+import warnings
+
+import drjit as dr
+
+WHITTED_WEIGHTS = ("the Whitted tree keeps its pending rays in local memory, which Dr.Jit "
+                   "does not differentiate, so values that change ray weights or directions "
+                   "get no or a wrong derivative there: use integrator='singlepath'")
+
+# parameter kind -> {integrator: status}
+SUPPORT = {
+    "camera (position, lookAt, upVector, fov, exposure)": {
+        "whitted": "no: camera parameters take plain numbers", "singlepath":
+        "no: camera parameters take plain numbers"},
+    "backgroundcolor": {"whitted": "yes", "singlepath": "yes"},
+    "light intensity": {"whitted": "yes", "singlepath": "yes"},
+    "light position": {"whitted": "interior", "singlepath": "interior"},
+    "ka, kd, ks, specularexponent": {"whitted": "yes", "singlepath": "yes"},
+    "diffusecolor, specularcolor": {"whitted": "yes", "singlepath": "yes"},
+    "texture (a TensorXf)": {"whitted": "yes", "singlepath": "yes"},
+    "reflectivity": {"whitted": "no: " + WHITTED_WEIGHTS, "singlepath": "yes"},
+    "refractiveindex": {"whitted": "no: " + WHITTED_WEIGHTS, "singlepath": "interior"},
+    "isreflective, isrefractive": {"whitted": "no: flags have no derivative",
+                                   "singlepath": "no: flags have no derivative"},
+    "sphere center, radius": {"whitted": "no: " + WHITTED_WEIGHTS, "singlepath": "interior"},
+    "triangle and plane vertices": {"whitted": "no: " + WHITTED_WEIGHTS, "singlepath": "interior"},
+    "mesh transform.translate": {"whitted": "no: " + WHITTED_WEIGHTS, "singlepath": "interior"},
+    "cylinder values, mesh scale and rotate, triangle uvs": {
+        "whitted": "no: plain numbers only (not differentiated)",
+        "singlepath": "no: plain numbers only (not differentiated)"},
+}
+
+_warned = set()
+
+
+def check(scene, integrator):
+    """Raise ValueError for scene values with gradients whose derivative
+    `integrator` would get wrong; warn (once per kind) where it is the
+    interior derivative only."""
+    g = dr.grad_enabled
+    m = scene.mat
+    for flag in ("isreflective", "isrefractive"):
+        if g(m[flag]):
+            raise ValueError(f"a material's {flag} carries gradients: flags have no derivative "
+                             f"(set True/False)")
+    geometry = any(g(a) for a in (scene.tri_f, scene.sph_f, scene.cyl_f))
+    if integrator != "singlepath":
+        for what, on in (("reflectivity", g(m["reflectivity"])),
+                         ("refractiveindex", g(m["refractiveindex"])),
+                         ("geometry (a sphere, vertices or a mesh's translation)", geometry)):
+            if on:
+                raise ValueError(f"the scene's {what} carries gradients, and {WHITTED_WEIGHTS}")
+    interior = [w for w, on in (("geometry", geometry), ("refractiveindex", g(m["refractiveindex"])),
+                                ("light positions", g(scene.light_p))) if on]
+    for w in interior:
+        if w not in _warned:
+            _warned.add(w)
+            warnings.warn(f"derivatives w.r.t. {w} are those of the shading inside surfaces: "
+                          f"silhouettes, shadow boundaries and edges seen through glass or in "
+                          f"mirrors are not differentiated (README, 'What is differentiable')",
+                          stacklevel=3)
