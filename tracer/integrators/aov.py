@@ -9,9 +9,8 @@ shape : index of the shape in the JSON ``shapes`` list (-1 on a miss)
 """
 import drjit as dr
 
-from ..accel.traverse import closest_hit
-from ..geometry.interaction import surface_interaction
 from ..types import T
+from .shading import trace
 
 AOVS = ("depth", "normal", "uv", "position", "shape")
 
@@ -22,8 +21,7 @@ def primary_aov(scene, features, o, d, name):
     t = T()
     if name not in AOVS:
         raise ValueError(f"unknown AOV {name!r}; valid: {', '.join(AOVS)}")
-    hit = closest_hit(scene, features, o, d)
-    si = surface_interaction(scene, features, o, d, hit)
+    hit, si = trace(scene, features, o, d)
     v = hit.valid
     zero = t.Float(0.0)
     if name == "depth":

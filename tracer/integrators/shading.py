@@ -1,12 +1,15 @@
 """Per-hit work shared by every integrator: local shading at a hit and the
 reflected and refracted children's directions and weights (SCENE_FORMAT.md,
-"Shading"). Keeping it in one function means the ray-tree loop and any other
-loop over the same tree can never disagree."""
+"Shading"), and the trace -> surface interaction -> shade step that every
+integrator's loop repeats (:func:`trace_and_shade`). Keeping it in one place
+means the ray-tree loop and any other loop over the same tree can never
+disagree, and speed work on the step changes one function."""
 import math
 
 import drjit as dr
 
-from ..accel.traverse import any_hit
+from ..accel.traverse import any_hit, closest_hit
+from ..geometry.interaction import surface_interaction
 from ..geometry.offset import spawn_origin, spawn_to
 from ..types import T
 
@@ -217,3 +220,20 @@ def shade_hit(scene, features, si, d, active, light=None):
         res.o_t = spawn_origin(si.p, si.p_err, si.n, res.d_t)
     res.contrib = contrib
     return res
+
+
+def trace(scene, features, o, d, active=True, moving=False):
+    """Closest hit of rays (o, d) and its surface record: (hit : PrelimHit,
+    si : SurfaceInteraction). moving : see surface_interaction."""
+    hit = closest_hit(scene, features, o, d, active=active)
+    return hit, surface_interaction(scene, features, o, d, hit, moving=moving)
+
+
+def trace_and_shade(scene, features, o, d, active=True, moving=False, light=None):
+    """One step of every integrator: trace rays (o, d), describe their hits
+    and shade them. Returns (hit : PrelimHit, si : SurfaceInteraction,
+    sh : HitShading); sh holds values only on active lanes that hit
+    something. moving : see surface_interaction; light : see shade_hit."""
+    hit, si = trace(scene, features, o, d, active, moving)
+    sh = shade_hit(scene, features, si, d, active & hit.valid, light=light)
+    return hit, si, sh

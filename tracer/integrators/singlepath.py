@@ -10,14 +10,13 @@ expectation is exactly the tree's image; its weight is ordinary loop state,
 so Dr.Jit differentiates it in forward and reverse mode (DRJIT_NOTES
 section 10) w.r.t. reflectivity, refractive index, light positions and
 intensities, colours and vertex positions (shading only: visibility is not
-differentiated). The per-hit work is the same shade_hit as the tree's.
+differentiated). The per-hit work is the same trace_and_shade step as the
+tree's.
 """
 import drjit as dr
 
-from ..accel.traverse import closest_hit
-from ..geometry.interaction import surface_interaction
 from ..types import T
-from .shading import shade_hit
+from .shading import trace_and_shade
 from .whitted import radiance
 
 
@@ -58,13 +57,11 @@ def _path(scene, features, o, d, rng, active):
 
     while dr.hint(depth < DONE, label="tracer_singlepath", max_iterations=nb + 1):
         live = depth < DONE
-        # --- trace, pick a light, shade ---
-        hit = closest_hit(scene, features, o, d, active=live)
-        si = surface_interaction(scene, features, o, d, hit, moving=True)
+        # --- pick a light, trace, shade ---
         u_light = t.Float(rng.next_float32())
         u_child = t.Float(rng.next_float32())
         light = dr.minimum(t.UInt32(u_light * scene.n_lights), max(scene.n_lights - 1, 0))
-        sh = shade_hit(scene, features, si, d, live & hit.valid, light=light)
+        hit, _, sh = trace_and_shade(scene, features, o, d, live, moving=True, light=light)
         L += w * dr.select(hit.valid, sh.contrib, scene.background)
 
         # --- follow one child (reflected with probability kr / (kr + kt)) ---

@@ -18,9 +18,8 @@ import drjit as dr
 
 from .. import tolerances as tol
 from ..accel.traverse import closest_hit
-from ..geometry.interaction import surface_interaction
 from ..types import T
-from .shading import shade_hit
+from .shading import trace_and_shade
 
 
 @functools.lru_cache(maxsize=None)
@@ -46,9 +45,7 @@ def radiance(scene, features, o, d, active=True, min_weight=None):
         L = dr.select(hit.valid, t.Array3f(1.0), t.Array3f(0.0))
         return (L, t.UInt32(t.Bool(active) | dr.zeros(t.Bool, n))) if features.count_rays else L
     if not (features.reflection or features.refraction) or features.nbounces == 0:
-        hit = closest_hit(scene, features, o, d, active=active)
-        si = surface_interaction(scene, features, o, d, hit)
-        sh = shade_hit(scene, features, si, d, hit.valid)
+        hit, _, sh = trace_and_shade(scene, features, o, d, active)
         L = dr.select(hit.valid, sh.contrib, scene.background)
         if features.count_rays:
             return L, t.UInt32(t.Bool(active) | dr.zeros(t.Bool, n)) + sh.n_shadow
@@ -76,9 +73,7 @@ def _tree(scene, features, Pending, o, d, active, min_weight):
 
     while dr.hint(live, label="tracer_whitted"):
         # --- trace and shade the current ray ---
-        hit = closest_hit(scene, features, o, d, active=live)
-        si = surface_interaction(scene, features, o, d, hit)
-        sh = shade_hit(scene, features, si, d, live & hit.valid)
+        hit, _, sh = trace_and_shade(scene, features, o, d, live)
         L += w * dr.select(hit.valid, sh.contrib, scene.background)
         if dr.hint(features.count_rays, mode="scalar"):
             rays += 1 + dr.select(hit.valid, sh.n_shadow, 0)
