@@ -9,7 +9,7 @@ import drjit as dr
 from ..geometry import INVALID_REF
 from ..geometry.triangle import RayShear
 from ..types import T
-from .traverse import PrelimHit, intersect_primitive
+from .traverse import PrelimHit, TraversalState, intersect_primitive
 
 
 @dr.syntax
@@ -18,11 +18,12 @@ def _brute(scene, features, refs, n_refs, o, d, tmax):
     n = dr.width(o)
     shear = RayShear(o, d) if features.triangles else None
     ray = (o, d, shear)
-    i = dr.zeros(t.UInt32, n)
-    t_best = t.Float(tmax) + dr.zeros(t.Float, n)
-    ref_best = dr.full(t.UInt32, INVALID_REF, n)
-    b1 = dr.zeros(t.Float, n)
-    b2 = dr.zeros(t.Float, n)
+    # The traversal's start state, walked as one leaf of every primitive. Its
+    # fields are unpacked (as in traverse._step): updating the dataclass's
+    # attributes inside this symbolic loop and `if` gave wrong hits, negative
+    # t among them.
+    st = TraversalState.start(n, tmax, False)
+    i, t_best, ref_best, b1, b2 = st.pi, st.t_best, st.ref_best, st.b1, st.b2
     while i < n_refs:
         ref = dr.gather(t.UInt32, refs, i)
         hit, th, hb1, hb2 = intersect_primitive(scene, features, ray, ref, t_best, i < n_refs)

@@ -11,6 +11,9 @@ traced inside another symbolic loop) and persistent
 batches of incoherent rays); :func:`closest_hit` chooses. Traversal never
 carries gradients; it returns only the preliminary hit (t, prim_ref, b1, b2).
 """
+import dataclasses
+from dataclasses import dataclass
+
 import drjit as dr
 
 from .. import tolerances as tol
@@ -119,15 +122,53 @@ def _inv_dir(d):
     return dr.rcp(dr.select(d == 0, dr.copysign(tol.TINY_DIRECTION, d), d))
 
 
+@dataclass
+class TraversalState:
+    """One ray's traversal state per lane: the loop state of both schedules
+    (and of the brute-force oracle, which walks all primitives as one leaf).
+    A Dr.Jit PyTree, so it can be carried by symbolic loops and ifs. Symbolic
+    code unpacks it into local variables (fields()) and builds a new one at
+    the end: updating its attributes in place inside the @dr.syntax step
+    hung the traversal (lanes never finished) and gave the oracle wrong hits
+    (Dr.Jit 1.5)."""
+    sp: object          # UInt32 stack pointer (full width: DRJIT_NOTES bug 1)
+    node: object        # UInt32 interior node to expand next
+    has_node: object    # Bool, True: expand `node`; False: pop
+    pi: object          # UInt32 cursor in the current leaf
+    pe: object          # UInt32 end of the current leaf
+    t_best: object      # Float, closest hit so far (or tmax)
+    ref_best: object    # UInt32, its primitive (INVALID_REF: none yet)
+    b1: object          # Float, its barycentrics (triangles) or part (cylinders)
+    b2: object
+
+    @classmethod
+    def start(cls, n, tmax, active):
+        """n lanes at the root with no hit closer than tmax; lanes where
+        `active` is False have no node and finish at their first step."""
+        t = T()
+        return cls(sp=dr.zeros(t.UInt32, n), node=dr.zeros(t.UInt32, n),
+                   has_node=t.Bool(active) | dr.zeros(t.Bool, n),
+                   pi=dr.zeros(t.UInt32, n), pe=dr.zeros(t.UInt32, n),
+                   t_best=t.Float(tmax) + dr.zeros(t.Float, n),
+                   ref_best=dr.full(t.UInt32, INVALID_REF, n),
+                   b1=dr.zeros(t.Float, n), b2=dr.zeros(t.Float, n))
+
+    def fields(self):
+        """The fields in declaration order (as the constructor takes them)."""
+        return tuple(getattr(self, f.name) for f in dataclasses.fields(self))
+
+
 @dr.syntax
-def _step(scene, features, ray, inv_d, any_hit: bool, stack, active,
-          sp, node, has_node, pi, pe, t_best, ref_best, b1, b2):
+def _step(scene, features, ray, inv_d, stack, st, active, any_hit: bool):
     """One unit of traversal work per lane: one primitive of the current
     leaf, or both children of the current node (visit the nearer, push the
-    farther) and, where neither is hit, a pop. Returns (done, new state):
-    done where the lane has finished its ray."""
+    farther) and, where neither is hit, a pop. ray : (o, d, RayShear or
+    None), inv_d : _inv_dir(d), stack : the lanes' dr.Local of child
+    references, st : their TraversalState. Returns (done, st): done where
+    the lane has finished its ray."""
     t = T()
     o = ray[0]
+    sp, node, has_node, pi, pe, t_best, ref_best, b1, b2 = st.fields()
     # Scenes of triangles only store them in leaf order: no prim_refs indirection.
     direct = scene.tri_leaf_order and not (features.spheres or features.cylinders)
     done = dr.zeros(t.Bool, dr.width(pi))
@@ -179,7 +220,7 @@ def _step(scene, features, ray, inv_d, any_hit: bool, stack, active,
             first = (child >> LEAF_SHIFT) & OFFSET_MASK
             pi = dr.select(has_node, pi, first)
             pe = dr.select(has_node, pe, first + (child & COUNT_MASK))
-    return done, sp, node, has_node, pi, pe, t_best, ref_best, b1, b2
+    return done, TraversalState(sp, node, has_node, pi, pe, t_best, ref_best, b1, b2)
 
 
 @dr.syntax
@@ -190,23 +231,13 @@ def _traverse(scene, features, o, d, tmax, any_hit: bool, active):
     ray = (o, d, RayShear(o, d) if features.triangles else None)
     inv_d = _inv_dir(d)
     stack = dr.alloc_local(t.UInt32, MAX_DEPTH + 1)  # child references still to visit
-    sp = dr.zeros(t.UInt32, n)                       # stack pointer: full width (DRJIT_NOTES bug 1)
-    node = dr.zeros(t.UInt32, n)                     # interior node to expand next
-    has_node = t.Bool(active) | dr.zeros(t.Bool, n)  # True: expand `node`; False: pop
-    pi = dr.zeros(t.UInt32, n)                       # cursor in the current leaf
-    pe = dr.zeros(t.UInt32, n)                       # end of the current leaf
-    t_best = t.Float(tmax) + dr.zeros(t.Float, n)    # closest hit so far (or tmax)
-    ref_best = dr.full(t.UInt32, INVALID_REF, n)     # its primitive
-    b1 = dr.zeros(t.Float, n)
-    b2 = dr.zeros(t.Float, n)
+    st = TraversalState.start(n, tmax, active)       # traversal state of each lane's ray
     live = t.Bool(active) | dr.zeros(t.Bool, n)      # lanes still traversing
 
     while dr.hint(live, label="tracer_traverse"):
-        done, sp, node, has_node, pi, pe, t_best, ref_best, b1, b2 = _step(
-            scene, features, ray, inv_d, any_hit, stack, live,
-            sp, node, has_node, pi, pe, t_best, ref_best, b1, b2)
+        done, st = _step(scene, features, ray, inv_d, stack, st, live, any_hit)
         live &= ~done
-    return t_best, ref_best, b1, b2
+    return st.t_best, st.ref_best, st.b1, st.b2
 
 
 PERSISTENT_LANES = 4096   # lanes of the persistent kernel
@@ -215,17 +246,18 @@ REFILL_EVERY = 8          # waiting lanes fetch rays every 8th iteration (a powe
 
 
 def _fetch(features, O, D, TMAX, rid):
-    """Ray `rid` (where rid < n) for the persistent loop: (ok, o, d, tmax,
-    the shear constants but o, 1/d). Like the packet loop, d is kept only
-    where spheres or cylinders need it and the shear only for triangles
-    (fewer loop variables)."""
+    """Ray `rid` (where rid < n) for the persistent loop: (ok, o, d, the
+    shear constants but o, 1/d, its TraversalState at the root). Like the
+    packet loop, d is kept only where spheres or cylinders need it and the
+    shear only for triangles (fewer loop variables)."""
     t = T()
     ok = rid < dr.width(O)
     o = dr.gather(t.Array3f, O, rid, ok)
     d = dr.gather(t.Array3f, D, rid, ok)
     keep_d = features.spheres or features.cylinders
     shear = RayShear(o, d).fields()[1:] if features.triangles else ()
-    return ok, o, d if keep_d else None, dr.gather(t.Float, TMAX, rid, ok), shear, _inv_dir(d)
+    st = TraversalState.start(dr.width(rid), dr.gather(t.Float, TMAX, rid, ok), ok)
+    return ok, o, d if keep_d else None, shear, _inv_dir(d), st
 
 
 @dr.syntax
@@ -245,16 +277,8 @@ def _traverse_persistent(scene, features, O, D, TMAX, any_hit: bool):
     queue = dr.opaque(t.UInt32, W, 1)          # next ray to hand out (rays 0..W-1 go first)
 
     rid = dr.arange(t.UInt32, W)
-    ok, o, d, t_best, shear, inv_d = _fetch(features, O, D, TMAX, rid)
+    ok, o, d, shear, inv_d, st = _fetch(features, O, D, TMAX, rid)
     stack = dr.alloc_local(t.UInt32, MAX_DEPTH + 1)
-    sp = dr.zeros(t.UInt32, W)
-    node = dr.zeros(t.UInt32, W)
-    has_node = t.Bool(ok)
-    pi = dr.zeros(t.UInt32, W)
-    pe = dr.zeros(t.UInt32, W)
-    ref_best = dr.full(t.UInt32, INVALID_REF, W)
-    b1 = dr.zeros(t.Float, W)
-    b2 = dr.zeros(t.Float, W)
     busy = t.Bool(ok)                           # tracing ray `rid` (else waiting for one)
     live = t.Bool(ok)                           # the queue still had a ray for this lane
     k = dr.zeros(t.UInt32, W)                   # iteration count (the same in every lane)
@@ -263,24 +287,14 @@ def _traverse_persistent(scene, features, O, D, TMAX, any_hit: bool):
         k += 1
         if busy:
             ray = (o, d, RayShear.from_fields(o, *shear) if shear else None)
-            done, sp, node, has_node, pi, pe, t_best, ref_best, b1, b2 = _step(
-                scene, features, ray, inv_d, any_hit, stack, busy,
-                sp, node, has_node, pi, pe, t_best, ref_best, b1, b2)
+            done, st = _step(scene, features, ray, inv_d, stack, st, busy, any_hit)
             if done:
-                for a, v in zip(out, (t_best, ref_best, b1, b2)):
+                for a, v in zip(out, (st.t_best, st.ref_best, st.b1, st.b2)):
                     dr.scatter(a, v, rid)
                 busy = t.Bool(False)
         if ~busy & ((k & (REFILL_EVERY - 1)) == 0):
             rid = dr.scatter_inc(queue, t.UInt32(0))
-            ok, o, d, t_best, shear, inv_d = _fetch(features, O, D, TMAX, rid)
-            sp = t.UInt32(0)
-            node = t.UInt32(0)
-            has_node = t.Bool(ok)
-            pi = t.UInt32(0)
-            pe = t.UInt32(0)
-            ref_best = t.UInt32(INVALID_REF)
-            b1 = t.Float(0)
-            b2 = t.Float(0)
+            ok, o, d, shear, inv_d, st = _fetch(features, O, D, TMAX, rid)
             busy = t.Bool(ok)
             live = t.Bool(ok)
     dr.eval(out)
