@@ -27,8 +27,8 @@ import numpy as np
 import tracer
 from tracer.accel.traverse import any_hit, closest_hit
 from tracer.geometry import INDEX_MASK
-from tracer.geometry.interaction import surface_interaction
 from tracer.geometry.offset import spawn_origin, spawn_to
+from tracer.integrators import shading
 from tracer.tolerances import unit_roundoff
 
 from conftest import scene_dict
@@ -100,8 +100,7 @@ def trace(scene, o, d, features=None):
     origins)."""
     f = features or scene.features
     O, D = scene.device_rays(o, d)
-    hit = closest_hit(scene, f, O, D)
-    si = surface_interaction(scene, f, O, D, hit)
+    hit, si = shading.trace(scene, f, O, D)
     ref = np.asarray(hit.prim_ref.numpy())
     return dict(t=np.asarray(hit.t.numpy(), np.float64), hit=np.asarray(hit.valid.numpy()),
                 index=ref & INDEX_MASK, shape=np.asarray(si.shape.numpy()),
