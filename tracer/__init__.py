@@ -39,3 +39,7 @@ __all__ += ["study"]
 from .sweep import Sweep, sweep
 
 __all__ += ["Sweep", "sweep"]
+
+from . import opt
+
+__all__ += ["opt"]

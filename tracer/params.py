@@ -105,14 +105,22 @@ class SceneParameters:
             return value
         return schema.check(_reader(), key, value)
 
-    def update(self, rebuild_bvh=False):
+    def update(self, values=None, rebuild_bvh=False):
         """Apply the values set since the last update. Raises SceneError on bad values
         (nothing is applied then).
+
+        values : a mapping {key: value} set first, e.g. a tracer.opt optimizer
+        (``params.update(opt)``); KeyError naming an unknown key, before any is set.
 
         rebuild_bvh : after a geometry change, build the BVH anew instead of
         refitting its boxes (the default; refit keeps the tree, which gets
         slower, never wrong, as shapes move far from where it was built;
         ``last_update`` says which was done and how long it took)."""
+        values = dict((values or {}).items())
+        for k in values:
+            self._check_key(k)
+        for k, v in values.items():
+            self[k] = v
         sc = self.scene
         geo = {_geometry_key(k): v for k, v in self._pending.items() if _geometry_key(k)}
         tex = {i: v for (i, f), v in geo.items() if f == geoparams.TEXTURE}

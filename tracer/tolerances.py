@@ -87,6 +87,9 @@ DEFAULT_PROGRESSIVE_SPP = 1 << 16   # not a limit: the default cap on the sample
                                     # progressive render (render(time_budget=...) without spp)
 ADAPTIVE_FIRST_SPP = 4        # pattern "adaptive": the first pass gives every pixel this many
                               # samples (its error estimate needs a spread), so spp >= this
+OPEN_BOUND_MARGIN = 1e-6      # tracer.opt clamps a value that must stay above (below) an open
+                              # bound to this far inside it, x max(1, |bound|): a refractive
+                              # index stepped to 0 or below becomes 1e-6, which update() accepts
 
 # Files a scene names are regular files read with a size limit: a FIFO would
 # block forever and /dev/zero would be read without end (tracer.scene.files).

@@ -1,0 +1,220 @@
+"""tracer.opt: Adam and SGD over traverse() keys converge on known minima,
+keep every value in its key's range (so params.update accepts each step),
+honour per-key learning rates, reset a key's state when it is re-assigned,
+and compile no kernel after the first steps of a render fit."""
+import warnings
+
+import drjit as dr
+import numpy as np
+import pytest
+
+import tracer
+from conftest import mat, scene_dict
+
+POS = "scene.lightsources[0].position"
+INTENSITY = "scene.lightsources[0].intensity"
+KD = "scene.shapes[0].material.kd"
+REFL = "scene.shapes[0].material.reflectivity"
+ETA = "scene.shapes[0].material.refractiveindex"
+COLOR = "scene.shapes[0].material.diffusecolor"
+RADIUS = "scene.shapes[0].radius"
+TEXTURE = "scene.shapes[0].material.texture"
+
+
+def sphere_scene(width=24, height=16, **material):
+    shapes = [{"type": "sphere", "center": [0, 0, 0.5], "radius": 0.8,
+               "material": mat((0.8, 0.6, 0.4), ks=0.0, **material)},
+              {"type": "plane", "v0": [-3, -0.8, -2], "v1": [3, -0.8, -2], "v2": [3, -0.8, 4],
+               "v3": [-3, -0.8, 4], "material": mat((0.7, 0.7, 0.7), ks=0.0)}]
+    return tracer.scene_from_dict(scene_dict(shapes, width=width, height=height, nbounces=2,
+                                             lights=[{"type": "pointlight", "position": [1, 2, -2],
+                                                      "intensity": [1, 1, 1]}]), file="test_opt")
+
+
+def quadratic(opt, p_min, kd_min):
+    t = tracer.T()
+    return dr.squared_norm(opt[POS] - t.Array3f(*p_min)) + 3 * dr.square(opt[KD] - kd_min)
+
+
+def as_np(v):
+    return np.asarray(v.numpy(), dtype=np.float64).reshape(-1)
+
+
+def jit_compiles(fn):
+    """(how many JIT kernels fn compiled, their hashes) from Dr.Jit's kernel
+    history (the hashes too: a kernel loaded from the on-disk cache is a
+    cache hit, but a value baked in as a literal would change its hash)."""
+    with dr.scoped_set_flag(dr.JitFlag.KernelHistory, True):
+        dr.kernel_history()
+        fn()
+        dr.sync_thread()
+        h = [k for k in dr.kernel_history() if k["type"] == dr.KernelType.JIT]
+    return sum(1 for k in h if not k["cache_hit"]), tuple(k["hash"] for k in h)
+
+
+@pytest.mark.parametrize("make", [lambda: tracer.opt.Adam(lr=0.05),
+                                  lambda: tracer.opt.SGD(lr=0.05, momentum=0.8)],
+                         ids=["adam", "sgd_momentum"])
+def test01_quadratic_converges(make):
+    opt = make()
+    opt[POS] = (1.0, 2.0, -1.0)                  # as params returns it: a tuple
+    opt[KD] = 0.2
+    p_min, kd_min = (0.3, -0.2, 0.5), 0.7
+    for it in range(300):
+        dr.backward(quadratic(opt, p_min, kd_min))
+        opt.step()
+        if it == 150 and isinstance(opt, tracer.opt.Adam):
+            opt.set_learning_rate(0.005)         # Adam's steps are ~lr: a smaller one to settle
+    assert np.allclose(as_np(opt[POS]), p_min, atol=2e-3)
+    assert abs(as_np(opt[KD])[0] - kd_min) < 2e-3
+    assert dr.grad_enabled(opt[POS]) and type(opt[POS]) is tracer.T().Array3f
+
+
+def test02_clamped_to_the_rules_range_and_update_accepts():
+    scene = sphere_scene(isreflective=True, reflectivity=0.9, isrefractive=True,
+                         refractiveindex=0.05)
+    params = tracer.traverse(scene)
+    opt = tracer.opt.SGD(lr=1.0)
+    for k in (REFL, ETA, COLOR, RADIUS, KD):
+        opt[k] = params[k]
+    for _ in range(3):
+        # every gradient pushes its value out of range: reflectivity up, the
+        # rest down (a step of 1 per unit gradient)
+        loss = -opt[REFL] + opt[ETA] + dr.sum(opt[COLOR]) + 5 * opt[RADIUS] + opt[KD]
+        dr.backward(loss)
+        opt.step()
+        params.update(opt)                       # no SceneError
+    assert as_np(opt[REFL])[0] == 1.0
+    assert 0 < as_np(opt[ETA])[0] <= 1e-5
+    assert np.all(as_np(opt[COLOR]) == 0) and as_np(opt[KD])[0] == 0
+    r = as_np(opt[RADIUS])[0]
+    assert 0 < r <= 1e-5
+    assert params[RADIUS] is opt[RADIUS] and abs(scene.desc.shapes[0].params["radius"] - r) < 1e-12
+    img = tracer.render(scene, integrator="singlepath", spp=1, seed=0)
+    assert np.all(np.isfinite(img.numpy()))
+
+
+def test03_texture_values_are_clamped_too():
+    scene = sphere_scene()
+    params = tracer.traverse(scene)
+    opt = tracer.opt.Adam(lr=1.0)
+    opt[TEXTURE] = np.full((4, 8, 3), 0.5, np.float32)
+    dr.backward(dr.sum(opt[TEXTURE].array))
+    opt.step()
+    assert opt[TEXTURE].shape == (4, 8, 3) and np.all(opt[TEXTURE].numpy() == 0)
+    params.update(opt)
+
+
+def test04_per_key_learning_rates():
+    opt = tracer.opt.Adam(lr=0.1, lr_per_key={KD: 0.0})
+    opt[POS] = [1.0, 1.0, 1.0]
+    opt[KD] = 0.2
+    for _ in range(5):
+        dr.backward(quadratic(opt, (0, 0, 0), 0.7))
+        opt.step()
+    assert as_np(opt[KD])[0] == np.float32(0.2)                   # lr 0: stays put
+    assert np.all(as_np(opt[POS]) < 0.6)                          # the default lr moved it
+    opt[KD] = 0.3                                                 # re-assigned: its lr stays 0
+    opt.set_learning_rate({POS: 0})
+    before = as_np(opt[POS])
+    dr.backward(quadratic(opt, (0, 0, 0), 0.7))
+    opt.step()
+    assert np.array_equal(as_np(opt[POS]), before) and as_np(opt[KD])[0] == np.float32(0.3)
+    opt.set_learning_rate({KD: None})                             # back to the default 0.1
+    dr.backward(quadratic(opt, (0, 0, 0), 0.7))
+    opt.step()
+    assert abs(as_np(opt[KD])[0] - 0.4) < 1e-4                    # Adam's first step: lr
+    with pytest.raises(KeyError, match="scene.shapes\\[3\\]"):
+        opt.set_learning_rate({"scene.shapes[3].material.kd": 0.1})
+    with pytest.raises(ValueError):
+        tracer.opt.SGD(lr=-1)
+
+
+def test05_reassigning_a_key_resets_its_state():
+    opt = tracer.opt.Adam(lr=0.05)
+    opt[KD] = 0.2
+    opt[POS] = [0.0, 0.0, 0.0]
+    for _ in range(40):
+        dr.backward(quadratic(opt, (0.5, 0.5, 0.5), 0.7))
+        opt.step()
+    # Adam's first step from fresh moments is lr * sign(g), whatever the
+    # gradient's size: so re-assigned at 5, kd moves to 5 - lr exactly
+    opt[KD] = 5.0
+    dr.backward(quadratic(opt, (0.5, 0.5, 0.5), 0.7))
+    opt.step()
+    assert abs(as_np(opt[KD])[0] - 4.95) < 1e-5
+    assert len(opt) == 2 and KD in opt and set(opt.keys()) == {KD, POS}
+    del opt[POS]
+    assert POS not in opt and len(opt) == 1
+
+
+def test06_no_gradient_stays_put_and_warns_once():
+    opt = tracer.opt.Adam(lr=0.1)
+    opt[KD] = 0.2
+    opt[REFL] = 0.5                       # not in the loss
+    with pytest.warns(RuntimeWarning, match="reflectivity got no gradient"):
+        dr.backward(dr.square(opt[KD] - 0.7))
+        opt.step()
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        dr.backward(dr.square(opt[KD] - 0.7))
+        opt.step()
+    assert as_np(opt[REFL])[0] == 0.5 and as_np(opt[KD])[0] > 0.35
+    # a non-finite gradient component counts as 0 (warned), the finite ones step
+    opt[POS] = [0.0, 0.0, 0.0]
+    t = tracer.T()
+    with pytest.warns(RuntimeWarning, match="non-finite"):
+        dr.backward(dr.sum(opt[POS] * t.Array3f(1.0, float("nan"), 1.0)))
+        opt.step()
+    p = as_np(opt[POS])
+    assert abs(p[0] + 0.1) < 1e-5 and p[1] == 0 and abs(p[2] + 0.1) < 1e-5
+
+
+def test07_bad_keys_and_values():
+    params = tracer.traverse(sphere_scene())
+    opt = tracer.opt.Adam(lr=0.1)
+    with pytest.raises(KeyError, match="kdd"):
+        opt["scene.shapes[0].material.kdd"] = 0.5           # no scene file has this value
+    with pytest.raises(TypeError, match="camera.fov"):
+        opt["camera.fov"] = 40.0
+    with pytest.raises(TypeError, match="isreflective"):
+        opt["scene.shapes[0].material.isreflective"] = True
+    with pytest.raises(tracer.SceneError, match="reflectivity"):
+        opt[REFL] = 1.5                                       # checked by the scene file's rule
+    with pytest.raises(ValueError, match="width 2"):
+        opt[KD] = tracer.T().Float(0.1, 0.2)
+    opt["scene.shapes[7].material.kd"] = 0.5                 # a valid name, but this scene has 2 shapes
+    opt[KD] = 0.4
+    with pytest.raises(KeyError, match=r"scene\.shapes\[7\]\.material\.kd"):
+        params.update(opt)
+    assert params[KD] == 0.9                                  # nothing was set
+
+
+def test08_render_fit_recovers_kd_without_recompiling():
+    scene = sphere_scene()
+    params = tracer.traverse(scene)
+    true_kd = 0.7
+    params[KD] = true_kd
+    params.update()
+    target = tracer.render(scene, integrator="singlepath", spp=32, seed=1000).tensor
+    opt = tracer.opt.Adam(lr=0.05)
+    opt[KD] = 0.3
+    render_compiles, other_compiles, hashes = [], [], []
+    for it in range(20):
+        n_update, h_update = jit_compiles(lambda: params.update(opt))
+        img = tracer.render(scene, integrator="singlepath", spp=8, seed=it)
+
+        def backward_and_step():
+            dr.backward(dr.mean(dr.square(img.tensor.array - target.array)))
+            opt.step()
+        n_step, h_step = jit_compiles(backward_and_step)
+        opt.set_learning_rate(0.05 * 0.92 ** (it + 1))      # a new rate compiles nothing either
+        render_compiles.append(img.stats["kernels_compiled"])
+        other_compiles.append(n_update + n_step)
+        hashes.append((h_update, tuple(img.stats["kernel_hashes"]), h_step))
+    # from the second iteration on: no compile, the same kernels (update, render, backward + step)
+    assert all(n == 0 for n in render_compiles[1:]), render_compiles
+    assert all(n == 0 for n in other_compiles[1:]), other_compiles
+    assert len(set(hashes[1:])) == 1
+    kd = as_np(opt[KD])[0]
+    assert abs(kd - true_kd) < 0.05 * true_kd, kd

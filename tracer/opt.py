@@ -1,0 +1,269 @@
+"""Gradient-descent optimizers over ``tracer.traverse()`` keys, used as ``mi.ad.Adam`` is.
+
+    opt = tracer.opt.Adam(lr=0.02)
+    opt[key] = params[key]               # plain numbers/lists or Dr.Jit values
+    for it in range(n):
+        params.update(opt)               # the optimizer's values reach the scene
+        img = tracer.render(scene, integrator="singlepath", spp=8, seed=it)
+        loss = dr.mean(dr.square(img.tensor.array - target.array))
+        dr.backward(loss)
+        opt.step()
+
+:class:`Adam` and :class:`SGD` are Dr.Jit's own optimizers (``drjit.opt``,
+which ``mi.ad.Adam`` and ``mi.ad.SGD`` are too: ``lr``, ``beta_1``,
+``beta_2``, ``epsilon``, ``momentum``, ``nesterov``, ``mask_updates``,
+``set_learning_rate``, ``reset``, ``keys``/``items``/``len``/``in``/``del``)
+with what a scene's parameters need on top:
+
+* ``opt[key] = v`` takes what ``params[key]`` returns (a number, a tuple of
+  2 or 3) or a width-1 Dr.Jit value, checked by the scene file's rule for
+  the key (:mod:`tracer.schema`; SceneError naming the key), and holds it as
+  an opaque ``Float`` / ``Array2f`` / ``Array3f`` with gradients enabled. A
+  texture key takes an (h, w, 3) float array or TensorXf of linear texels.
+  Camera values, flags and keys no scene file has are refused here
+  (TypeError / KeyError); keys this scene lacks are refused by
+  ``params.update(opt)`` (KeyError naming the key).
+* Re-assigning a key resets its state (moments, step count); its
+  learning rate (``lr_per_key=``, :meth:`set_learning_rate`) is kept.
+* After every step each value is clamped to its rule's range, open bounds
+  moved inside by ``tolerances.OPEN_BOUND_MARGIN`` and the bounds rounded
+  inwards to the scene's precision, so ``params.update`` accepts every step:
+  reflectivity in [0, 1], ka/kd/ks and colours in [0, max radiometric],
+  refractive index in (0, 100], radii and heights >= the minimum length,
+  positions and vertices within the coordinate limit. (Relations between
+  values, e.g. a triangle that folds flat, are not clamped; update() rejects them.)
+* A key whose gradient is 0 everywhere (or not finite) in a step does not
+  move, and its state does not advance; a key that gets no gradient at its
+  first step is warned about once (a render with the Whitted integrator, or
+  the key not reaching the loss). Non-finite gradient components count as 0
+  (warned about once).
+* Values are evaluated (opaque) after each step, so no step compiles a
+  kernel after the first two (the step's own, and the render's).
+"""
+import warnings
+from collections.abc import Mapping
+
+import drjit as dr
+import drjit.opt
+import numpy as np
+
+from . import schema
+from . import tolerances as tol
+from .scene import geoparams
+from .scene.upload import _owned
+from .types import T
+
+FILE = "<optimizer>"
+
+
+def bounds(key, double=False):
+    """(lo, hi, shape) of key's values: the clamp range of each component
+    (inside open bounds, rounded inwards to float32 unless `double`), and
+    ``1``, ``2``, ``3`` (components) or ``"texture"``.
+    KeyError for a name no scene file has; TypeError for values that are not
+    continuous numbers (camera, flags, directions, mesh scale)."""
+    lim = tol.validation_limits(double)
+    if key.endswith("." + geoparams.TEXTURE):
+        return _inward(0.0, lim.max_radiometric, double) + ("texture",)
+    name = schema.rule_name(key)
+    rule = schema.RULES.get(name)
+    if rule is None or not key.startswith(("scene.", "camera.")):
+        raise KeyError(f"{key!r}: not a scene parameter (no scene file value is called {name!r})")
+    if key.startswith("camera."):
+        raise TypeError(f"{key}: camera parameters take plain numbers (no derivatives through "
+                        f"the camera), so an optimizer cannot fit them")
+    if rule.type not in ("number", "vector"):
+        raise TypeError(f"{key}: a {rule.type} value, not a number or vector an optimizer can step")
+    lo = -np.inf if rule.lo is None else float(rule.lo)
+    hi = np.inf if rule.hi is None else float(rule.hi)
+    if rule.lo_open:
+        lo += tol.OPEN_BOUND_MARGIN * max(1.0, abs(lo))
+    if rule.hi_open:
+        hi -= tol.OPEN_BOUND_MARGIN * max(1.0, abs(hi))
+    if rule.kind in ("coord", "length"):
+        lo, hi = max(lo, -lim.max_coord), min(hi, lim.max_coord)
+    if rule.kind == "length":
+        lo = max(lo, lim.min_length)
+    if rule.kind == "radiometric":
+        hi = min(hi, lim.max_radiometric)
+    return _inward(lo, hi, double) + (rule.n if rule.type == "vector" else 1,)
+
+
+def _inward(lo, hi, double):
+    """lo, hi as the device stores them, rounded inwards (float32(1e-9) is
+    below 1e-9, which the length rule would reject)."""
+    if double or not (np.isfinite(lo) or np.isfinite(hi)):
+        return float(lo), float(hi)
+    f = np.float32
+    l, h = f(lo), f(hi)
+    if float(l) < lo:            # compared in float64 (numpy 2 would compare in float32)
+        l = np.nextafter(l, f(np.inf))
+    if float(h) > hi:
+        h = np.nextafter(h, f(-np.inf))
+    return float(l), float(h)
+
+
+def _learning_rate(lr, what="lr"):
+    if isinstance(lr, dr.ArrayBase) or lr is None:
+        return lr
+    if isinstance(lr, bool) or not isinstance(lr, (int, float)) or not lr >= 0:
+        raise ValueError(f"{what} must be a number >= 0, got {lr!r}")
+    return float(lr)
+
+
+class _SceneOptimizer:
+    """What Adam and SGD add to drjit.opt's optimizers (see the module's docstring)."""
+
+    def __init__(self, lr, params=None, *, lr_per_key=None, **kwargs):
+        self._key_lr = {k: _learning_rate(v, f"lr_per_key[{k!r}]")
+                        for k, v in (lr_per_key or {}).items()}
+        self._bounds = {}         # key -> (lo, hi, shape)
+        self._stepped = set()     # keys that have had their first step
+        self._warned = set()      # (reason, key) warned about
+        super().__init__(_learning_rate(lr), params, **kwargs)
+
+    # --- values ---
+
+    def __setitem__(self, key, value):
+        t = T()
+        lo, hi, shape = bounds(key, t.double)
+        value = _texture(key, value, t) if shape == "texture" else _vector(key, value, shape, t)
+        super().__setitem__(key, value)
+        self._bounds[key] = lo, hi, shape
+        self.reset(key)           # a new value: its moments and step count start anew
+
+    def __delitem__(self, key):
+        super().__delitem__(key)
+        del self._bounds[key]
+
+    def _reset(self, key, value, promoted):
+        super()._reset(key, value, promoted)
+        value, promoted, _, extra = self.state[key]
+        dr.make_opaque(extra)     # Adam's step count starts as a literal 0
+        self.state[key] = value, promoted, self._key_lr.get(key), extra
+
+    # --- learning rates ---
+
+    def set_learning_rate(self, value=None, /, **kwargs):
+        """``set_learning_rate(0.01)``: the default; ``set_learning_rate({key: lr})``
+        or ``set_learning_rate(key=lr)``: one key's (None: back to the default).
+        A key's rate is kept when the key is re-assigned. KeyError for a key
+        the optimizer does not hold."""
+        per_key = dict(value) if isinstance(value, Mapping) else {}
+        per_key.update(kwargs)
+        if value is not None and not isinstance(value, Mapping):
+            self.lr = _learning_rate(value)
+        for k, lr in per_key.items():
+            if k not in self.state:
+                raise KeyError(f"{k!r}: the optimizer holds no such key "
+                               f"(it holds {', '.join(self.state) or 'none'})")
+            lr = _learning_rate(lr, f"learning rate of {k!r}")
+            if lr is None:
+                self._key_lr.pop(k, None)
+            else:
+                self._key_lr[k] = lr
+            self.state[k] = (*self.state[k][:2], lr, *self.state[k][3:])
+
+    # --- the step ---
+
+    def step(self):
+        """One step of every key that received a gradient, then the clamp.
+        Reads each key's gradient on the host (a few numbers) to skip the
+        keys that got none."""
+        state = dict(self.state)
+        still = set()
+        for k, (value, *_) in state.items():
+            g = dr.grad(value)
+            g_np = np.asarray(g.numpy(), dtype=np.float64)
+            finite = np.isfinite(g_np)
+            if not finite.all():
+                self._warn("nonfinite", k, f"{k}: non-finite gradient components "
+                                           f"(NaN or inf) were taken as 0")
+                dr.set_grad(value, dr.select(dr.isfinite(g), g, 0))
+            if not np.any(g_np[finite] != 0):
+                still.add(k)
+                dr.clear_grad(value)
+                if k not in self._stepped:
+                    self._warn("nograd", k, f"{k} got no gradient at its first step, so it does "
+                                            f"not move: render with integrator='singlepath' "
+                                            f"(the Whitted tree differentiates only colours and "
+                                            f"intensities, in forward mode), call "
+                                            f"params.update(opt) before the render and "
+                                            f"dr.backward(loss) before opt.step()")
+            self._stepped.add(k)
+        self.state = {k: s for k, s in state.items() if k not in still}
+        super().step(eval=False)
+        stepped = self.state
+        self.state = {}
+        for k, s in state.items():
+            if k in still:
+                self.state[k] = s
+                continue
+            value, promoted, lr, extra = stepped[k]
+            lo, hi, _ = self._bounds[k]
+            value = dr.clip(dr.detach(value), lo, hi)
+            dr.enable_grad(value)
+            self.state[k] = value, promoted, lr, extra
+        dr.eval(self.state)
+        for value, _, _, extra in self.state.values():
+            dr.make_opaque(value, extra)
+
+    def _warn(self, reason, key, msg):
+        if (reason, key) not in self._warned:
+            self._warned.add((reason, key))
+            warnings.warn(f"tracer.opt: {msg}", RuntimeWarning, stacklevel=3)
+
+
+def _vector(key, value, n, t):
+    """A number or n-vector (plain or a width-1 Dr.Jit value), checked by the
+    key's rule, as a fresh Float / Array2f / Array3f (made from Python floats:
+    a width-1 array from numpy changes kernel hashes, DRJIT_NOTES section 11)."""
+    if dr.is_array_v(value):
+        if dr.width(value) != 1:
+            raise ValueError(f"{key}: expected one value (a width-1 Dr.Jit array), "
+                             f"got width {dr.width(value)}")
+        a = np.asarray(dr.detach(value).numpy(), dtype=np.float64).reshape(-1)
+        value = float(a[0]) if a.size == 1 else a.tolist()
+    elif isinstance(value, np.ndarray):
+        value = value.tolist()
+    v = schema.check(schema.Reader(FILE, double=t.double), key, value)
+    if n == 1:
+        return t.Float(float(v))
+    return (t.Array2f if n == 2 else t.Array3f)(*(float(x) for x in v))
+
+
+def _texture(key, value, t):
+    """An (h, w, 3) float array or TensorXf of linear texels, checked like
+    params' texture values, as a TensorXf."""
+    if isinstance(value, np.ndarray) and value.dtype == np.uint8:
+        raise TypeError(f"{key}: 8-bit texels are not continuous; give float texels in [0, 1]")
+    if not (dr.is_array_v(value) or isinstance(value, np.ndarray)):
+        raise TypeError(f"{key}: an optimizer takes an (h, w, 3) float array or TensorXf, "
+                        f"got {type(value).__name__}")
+    if isinstance(value, np.ndarray):
+        geoparams.load_texture_value(key, value)          # shape and range
+        a = np.ascontiguousarray(value, dtype=np.float64 if t.double else np.float32)
+        value = t.TensorXf(_owned(t.Float(a.reshape(-1))), a.shape)   # Dr.Jit's own allocation
+    else:
+        geoparams.load_texture_value(key, value)
+        value = t.TensorXf(value)
+    return value
+
+
+class Adam(_SceneOptimizer, drjit.opt.Adam):
+    """Adam (Kingma and Ba) over traverse() keys: ``Adam(lr, params=None, *,
+    lr_per_key=None, beta_1=0.9, beta_2=0.999, epsilon=1e-8,
+    mask_updates=False, uniform=False, amsgrad=False)``.
+
+    lr : the default learning rate (a step moves a value by about lr);
+    lr_per_key : {key: lr} for keys that need another (kept when a key is
+    re-assigned; :meth:`set_learning_rate` changes either later).
+    params : {key: value} to register at once. The rest is drjit.opt.Adam's.
+    """
+
+
+class SGD(_SceneOptimizer, drjit.opt.SGD):
+    """Gradient descent with optional momentum over traverse() keys:
+    ``SGD(lr, params=None, *, lr_per_key=None, momentum=0.0, nesterov=False,
+    mask_updates=False)``: v = momentum v + g, value -= lr v (torch.optim.SGD's rule).
+    """
