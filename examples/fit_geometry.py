@@ -6,16 +6,18 @@ A textured sphere above a floor, lit by one point light. The target is
 rendered with the sphere at its true centre; the fit starts it elsewhere
 and follows reverse-mode derivatives of the image's mean squared error
 w.r.t. ``scene.shapes[1].center`` through the single-path integrator
-(Adam steps). The derivatives are those of the shading inside surfaces:
-the texture and the light's falloff across the sphere move with it, which
-is what pulls it into place; its outline and its shadow on the floor are
-not differentiated (they add to the loss, not to the gradient).
+(``tracer.opt.Adam``, its step halved every 25 steps). The derivatives
+are those of the shading inside surfaces: the texture and the light's
+falloff across the sphere move with it, which is what pulls it into place;
+its outline and its shadow on the floor are not differentiated (they add
+to the loss, not to the gradient).
 Writes target.png, start.png, fit_NNN.png every 10 steps, final.png and
 loss.png (matplotlib) to --out, and prints the recovered centre.
 """
 import argparse
 import os
 import sys
+import time
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 sys.path.insert(0, ROOT)
@@ -72,17 +74,15 @@ def main():
     on_sphere = lambda: tracer.render_aov(scene, "shape")[..., 0] == 1
     target_mask = on_sphere()
 
-    # Adam on the three coordinates (plain numpy state; values reach the
-    # scene as an opaque Array3f, so no step compiles a kernel)
-    x = np.array(START, dtype=np.float64)
-    m1, m2, b1, b2, eps = np.zeros(3), np.zeros(3), 0.9, 0.999, 1e-8
+    # Adam on the three coordinates (tracer.opt: the value is an opaque
+    # Array3f with gradients, clamped to the coordinate range after each
+    # step, so no step compiles a kernel)
+    opt = tracer.opt.Adam(lr=a.lr)
+    opt[key] = START
     losses, errors, compiled = [], [], 0
+    t0 = time.perf_counter()
     for step in range(a.steps):
-        c = t.Array3f(*(float(v) for v in x))
-        dr.make_opaque(c)
-        dr.enable_grad(c)
-        params[key] = c
-        params.update()
+        params.update(opt)
         img = render()
         compiled += img.stats["kernels_compiled"] if step else 0
         if step == 0:
@@ -96,21 +96,20 @@ def main():
         w = t.Float(np.repeat(both, 3).astype(np.float32) / max(1, 3 * both.sum()))
         loss = dr.sum(dr.square(img.tensor.array - target) * w, axis=None)
         dr.backward(loss)
-        g = np.array([dr.grad(c)[k][0] for k in range(3)], dtype=np.float64)
-        m1 = b1 * m1 + (1 - b1) * g
-        m2 = b2 * m2 + (1 - b2) * g * g
-        lr = a.lr * 0.5 ** (step / 25)          # halve the step every 25 steps
-        x = x - lr * (m1 / (1 - b1 ** (step + 1))) / (np.sqrt(m2 / (1 - b2 ** (step + 1))) + eps)
+        opt.set_learning_rate(a.lr * 0.5 ** (step / 25))     # halve the step every 25 steps
+        opt.step()
+        x = np.asarray(opt[key].numpy(), dtype=np.float64).reshape(-1)
         losses.append(float(loss[0]))
         errors.append(float(np.linalg.norm(x - TRUE)))
         if step % 10 == 0 or step == a.steps - 1:
             print(f"step {step:3d} loss {losses[-1]:.3e} centre ({x[0]:.4f}, {x[1]:.4f}, {x[2]:.4f}) "
                   f"distance to the truth {errors[-1]:.4f}")
+    per_step = (time.perf_counter() - t0) / max(1, a.steps)
     params[key] = x.tolist()
     params.update()
     render().save(os.path.join(a.out, "final.png"))
     _plot(losses, errors, os.path.join(a.out, "loss.png"))
-    print(f"kernels compiled after the first step: {compiled}")
+    print(f"kernels compiled after the first step: {compiled}; {per_step:.3f} s per step")
     print(f"recovered centre {tuple(round(float(v), 4) for v in x)} (true {TRUE}), "
           f"error {errors[-1]:.4f} (start {np.linalg.norm(np.subtract(START, TRUE)):.4f})")
     print(f"wrote target.png, start.png, final.png, loss.png to {a.out}")

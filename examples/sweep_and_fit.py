@@ -1,18 +1,19 @@
 """Parameter sweeps re-use the compiled kernel; gradients fit a parameter.
 
     .venv/bin/python examples/sweep_and_fit.py [--scene scenes/06_reflection.json] [--width 96]
-                                               [--steps 40] [--out out/sweep]
+                                               [--steps 40] [--lr 0.08] [--out out/sweep]
 
 1. Sweep: renders the scene for several light intensities and mirror
    reflectivities, printing kernels compiled per render (0 after the first).
 2. Fit: hides the mirror sphere's reflectivity, then recovers it from a
    target image by gradient descent on the mean squared error, with
-   reverse-mode derivatives through the single-path estimator (sign-gradient
-   descent with a decaying step).
+   reverse-mode derivatives through the single-path estimator
+   (``tracer.opt.Adam`` with a decaying step; --out also gets fit_loss.png).
 """
 import argparse
 import os
 import sys
+import time
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 sys.path.insert(0, ROOT)
@@ -23,7 +24,9 @@ def main():
     ap.add_argument("--scene", default=os.path.join(ROOT, "scenes", "06_reflection.json"))
     ap.add_argument("--width", type=int, default=96)
     ap.add_argument("--steps", type=int, default=40)
-    ap.add_argument("--out", default=None, help="folder for the sweep images (optional)")
+    ap.add_argument("--lr", type=float, default=0.08, help="Adam's first step size")
+    ap.add_argument("--out", default=None,
+                    help="folder for the sweep images and the fit's loss plot (optional)")
     args = ap.parse_args()
     import drjit as dr
     import tracer
@@ -43,27 +46,57 @@ def main():
         if args.out:
             img.save(os.path.join(args.out, f"sweep_{k}.png"))
 
-    t = tracer.T()
     params[light] = [0.8, 0.8, 0.8]
     params[refl] = 0.8
     params.update()
     target = tracer.render(scene, spp=16, integrator="singlepath", seed=1).tensor
-    r = 0.2
+    # Adam from 0.2 (tracer.opt: reflectivity is clamped to [0, 1] after each
+    # step, and no step compiles a kernel), its step size decaying. Short
+    # moment memories: Adam's steps are ~lr whatever the gradient's size, and
+    # with the default beta_1 = 0.9 the first steps' momentum carried the
+    # value to 0.87 before it turned (it settles, but not in 30 steps)
+    opt = tracer.opt.Adam(lr=args.lr, beta_1=0.7, beta_2=0.9)
+    opt[refl] = 0.2
+    losses, values = [], []
+    t0 = time.perf_counter()
     for step in range(args.steps):
-        x = t.Float(r)
-        dr.enable_grad(x)
-        params[refl] = x
-        params.update()
+        params.update(opt)
         img = tracer.render(scene, spp=4, integrator="singlepath", seed=100 + step)
         loss = dr.mean(dr.square(img.tensor.array - target.array))
         dr.backward(loss)
-        g = float(dr.grad(x)[0])
-        # sign-gradient descent with a decaying step: robust to the gradient's scale
-        r = min(1.0, max(0.0, r - 0.1 * 0.9 ** step * (1 if g > 0 else -1)))
+        opt.set_learning_rate(args.lr * 0.95 ** step)
+        opt.step()
+        r = float(opt[refl][0])
+        losses.append(float(loss[0]))
+        values.append(r)
         if step % 10 == 0 or step == args.steps - 1:
-            print(f"fit: step {step:3d} reflectivity {r:.4f} loss {float(loss[0]):.3e}")
+            print(f"fit: step {step:3d} reflectivity {r:.4f} loss {losses[-1]:.3e}")
+    print(f"fit: {(time.perf_counter() - t0) / max(1, args.steps):.3f} s per step")
+    if args.out:
+        _plot(losses, values, os.path.join(args.out, "fit_loss.png"))
+        print(f"fit: wrote {os.path.join(args.out, 'fit_loss.png')}")
     print(f"fit: recovered reflectivity {r:.3f} (true 0.800)")
 
+
+def _plot(losses, values, path):
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    fig, ax = plt.subplots(figsize=(6, 3.5))
+    ax.semilogy(losses, label="image MSE")
+    ax.set_xlabel("step")
+    ax.set_ylabel("loss")
+    ax2 = ax.twinx()
+    ax2.plot(values, color="C1", label="reflectivity")
+    ax2.axhline(0.8, color="C1", linestyle=":", label="true reflectivity")
+    ax2.set_ylabel("reflectivity")
+    h1, l1 = ax.get_legend_handles_labels()
+    h2, l2 = ax2.get_legend_handles_labels()
+    ax.legend(h1 + h2, l1 + l2, loc="center right")
+    ax.set_title("sweep_and_fit: mirror reflectivity by gradient descent")
+    fig.tight_layout()
+    fig.savefig(path, dpi=100)
+    plt.close(fig)
 
 if __name__ == "__main__":
     main()
