@@ -80,8 +80,9 @@ def main():
     opt = tracer.opt.Adam(lr=a.lr)
     opt[key] = START
     losses, errors, compiled = [], [], 0
-    t0 = time.perf_counter()
     for step in range(a.steps):
+        if step == 1:
+            t0 = time.perf_counter()      # the first step compiles the kernels
         params.update(opt)
         img = render()
         compiled += img.stats["kernels_compiled"] if step else 0
@@ -104,12 +105,12 @@ def main():
         if step % 10 == 0 or step == a.steps - 1:
             print(f"step {step:3d} loss {losses[-1]:.3e} centre ({x[0]:.4f}, {x[1]:.4f}, {x[2]:.4f}) "
                   f"distance to the truth {errors[-1]:.4f}")
-    per_step = (time.perf_counter() - t0) / max(1, a.steps)
+    per_step = (time.perf_counter() - t0) / (a.steps - 1) if a.steps > 1 else float("nan")
     params[key] = x.tolist()
     params.update()
     render().save(os.path.join(a.out, "final.png"))
     _plot(losses, errors, os.path.join(a.out, "loss.png"))
-    print(f"kernels compiled after the first step: {compiled}; {per_step:.3f} s per step")
+    print(f"kernels compiled after the first step: {compiled}; {per_step:.3f} s per step after it")
     print(f"recovered centre {tuple(round(float(v), 4) for v in x)} (true {TRUE}), "
           f"error {errors[-1]:.4f} (start {np.linalg.norm(np.subtract(START, TRUE)):.4f})")
     print(f"wrote target.png, start.png, final.png, loss.png to {a.out}")

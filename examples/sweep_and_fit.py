@@ -58,8 +58,9 @@ def main():
     opt = tracer.opt.Adam(lr=args.lr, beta_1=0.7, beta_2=0.9)
     opt[refl] = 0.2
     losses, values = [], []
-    t0 = time.perf_counter()
     for step in range(args.steps):
+        if step == 1:
+            t0 = time.perf_counter()      # the first step compiles the kernels
         params.update(opt)
         img = tracer.render(scene, spp=4, integrator="singlepath", seed=100 + step)
         loss = dr.mean(dr.square(img.tensor.array - target.array))
@@ -71,7 +72,8 @@ def main():
         values.append(r)
         if step % 10 == 0 or step == args.steps - 1:
             print(f"fit: step {step:3d} reflectivity {r:.4f} loss {losses[-1]:.3e}")
-    print(f"fit: {(time.perf_counter() - t0) / max(1, args.steps):.3f} s per step")
+    if args.steps > 1:
+        print(f"fit: {(time.perf_counter() - t0) / (args.steps - 1):.3f} s per step after the first")
     if args.out:
         _plot(losses, values, os.path.join(args.out, "fit_loss.png"))
         print(f"fit: wrote {os.path.join(args.out, 'fit_loss.png')}")
