@@ -29,7 +29,7 @@ with what a scene's parameters need on top:
   moved inside by ``tolerances.OPEN_BOUND_MARGIN`` and the bounds rounded
   inwards to the scene's precision, so ``params.update`` accepts every step:
   reflectivity in [0, 1], ka/kd/ks and colours in [0, max radiometric],
-  refractive index in (0, 100], radii and heights >= the minimum length,
+  refractive index in [1e-6, 100], radii and heights >= the minimum length,
   positions and vertices within the coordinate limit. (Relations between
   values, e.g. a triangle that folds flat, are not clamped; update() rejects them.)
 * A key whose gradient is 0 everywhere (or not finite) in a step does not
@@ -76,16 +76,16 @@ def bounds(key, double=False):
         raise TypeError(f"{key}: a {rule.type} value, not a number or vector an optimizer can step")
     lo = -np.inf if rule.lo is None else float(rule.lo)
     hi = np.inf if rule.hi is None else float(rule.hi)
-    if rule.lo_open:
+    # the precision's bound of the kind of value (a length's lower one is > 0
+    # already, so a radius of a tiny scene keeps its scale: no margin there)
+    k_lo, k_hi = {"coord": (-lim.max_coord, lim.max_coord),
+                  "length": (lim.min_length, lim.max_coord),
+                  "radiometric": (-np.inf, lim.max_radiometric)}.get(rule.kind, (-np.inf, np.inf))
+    if rule.lo_open and not k_lo > lo:
         lo += tol.OPEN_BOUND_MARGIN * max(1.0, abs(lo))
-    if rule.hi_open:
+    if rule.hi_open and not k_hi < hi:
         hi -= tol.OPEN_BOUND_MARGIN * max(1.0, abs(hi))
-    if rule.kind in ("coord", "length"):
-        lo, hi = max(lo, -lim.max_coord), min(hi, lim.max_coord)
-    if rule.kind == "length":
-        lo = max(lo, lim.min_length)
-    if rule.kind == "radiometric":
-        hi = min(hi, lim.max_radiometric)
+    lo, hi = max(lo, k_lo), min(hi, k_hi)
     return _inward(lo, hi, double) + (rule.n if rule.type == "vector" else 1,)
 
 
