@@ -115,6 +115,19 @@ def _box_test(lo, hi, o, inv_d, tmax):
     return t_near <= t_far, t_near
 
 
+def _node_words(scene, node):
+    """Words 0-13 of node record `node` (bvh.device_nodes: 12 box floats, 2
+    child references) as UInt32, read by 7 gathers of 64-bit words: half the
+    gather instructions of 14 32-bit ones, and the step is bound by its
+    gathers (SPEED_NOTES 1). Measured on the 100k dragon, same hits,
+    paired runs in one process: coherent camera rays 1.12x (1.07-1.21),
+    incoherent 1.01x (0.90-1.12)."""
+    t = T()
+    w = gather_row(scene.node_w, node, NODE_WORDS // 2, 7, dtype=t.UInt64)
+    return [t.UInt32(x & 0xFFFFFFFF) if half == 0 else t.UInt32(x >> 32)
+            for x in w for half in range(2)]
+
+
 def _inv_dir(d):
     # Zero direction components become a tiny value of the same sign: 1/0 = inf
     # would give 0*inf = NaN for a ray in a slab's plane (found by the
@@ -192,7 +205,7 @@ def _step(scene, features, ray, inv_d, stack, st, active, any_hit: bool):
         child = t.UInt32(0)
         if has_node:
             # --- both children of `node`: visit the nearer, push the farther ---
-            w = gather_row(scene.node_u, node, NODE_WORDS, 14, dtype=t.UInt32)  # 64-byte record
+            w = _node_words(scene, node)
             g = [t.Float(dr.reinterpret_array(t.Float32, x)) for x in w[:12]]
             h0, tn0 = _box_test(t.Array3f(g[0], g[1], g[2]), t.Array3f(g[3], g[4], g[5]),
                                 o, inv_d, t_best)

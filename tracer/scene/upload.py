@@ -56,6 +56,13 @@ def _uint(a):
     return _owned(T().UInt32(a))
 
 
+def _words64(u32):
+    """A uint32 table as UInt64 words (pairs of 32-bit words, little-endian:
+    the first of a pair is the low half), for 64-bit gathers."""
+    u32 = np.ascontiguousarray(u32, dtype=np.uint32)
+    return _owned(T().UInt64(u32.view(np.uint64)))
+
+
 def _vec3(a):
     a = _pad(a, 3)
     x = T().Array3f(*(_float(a[:, i]) for i in range(3)))
@@ -95,8 +102,8 @@ class Scene:
 
     Attributes are Dr.Jit arrays indexed by primitive, shape or light id;
     each primitive module of tracer.geometry documents its table (``tri_f``,
-    ``tri_nf``, ``sph_f``, ``cyl_f``); ``node_u`` holds the BVH's 16-word node
-    records (:func:`tracer.accel.bvh.device_nodes`). Positions are relative
+    ``tri_nf``, ``sph_f``, ``cyl_f``); ``node_w`` holds the BVH's 16-word node
+    records as 8 64-bit words each (:func:`tracer.accel.bvh.device_nodes`). Positions are relative
     to ``origin`` (the camera's world position at load).
     """
 
@@ -138,10 +145,10 @@ class Scene:
         self.n_prims = host.n_prims
         self.tri_leaf_order = host.tri_leaf_order
         if host.bvh is not None:
-            self.node_u = _uint(device_nodes(host.bvh))
+            self.node_w = _words64(device_nodes(host.bvh))
             self.prim_refs = _uint(host.prim_refs)
         else:
-            self.node_u, self.prim_refs = _uint(np.zeros(NODE_WORDS)), _uint([])
+            self.node_w, self.prim_refs = _words64(np.zeros(NODE_WORDS, np.uint32)), _uint([])
 
     def _texture(self, img, eight_bit):
         """Texture2f of one image: bilinear, repeat wrap. In physical mode
