@@ -201,3 +201,26 @@ def test10_variant_block_restores_the_previous_variant():
         with tracer.variant(double=True):
             raise RuntimeError("boom")
     assert not tracer.T().double
+
+
+def test11_scene_of_another_variant_is_refused_with_the_fix():
+    """A scene keeps the arrays of the variant it was loaded under; after
+    set_variant its render, render_aov and traverse say to reload it
+    (Dr.Jit itself said "drjit.gather(): unsupported dtype!")."""
+    scene = tracer.scene_from_dict(scene_dict([{"type": "sphere", "center": [0, 0, 0], "radius": 1,
+                                                "material": {}}], width=8, height=6))
+    assert scene.types.name == "llvm_ad_single"
+    with tracer.variant(double=True):
+        for call in (lambda: tracer.render(scene), lambda: tracer.render_aov(scene, "depth"),
+                     lambda: tracer.traverse(scene), lambda: tracer.primary_rays(scene),
+                     lambda: tracer.render(scene, spp=4, time_budget=1.0)):
+            with pytest.raises(tracer.VariantError, match=r"loaded under variant 'llvm_ad_single' "
+                               r"but the current variant is 'llvm_ad_double'.*load the scene again"):
+                call()
+    params = tracer.traverse(scene)             # back under its own variant: all works
+    params["scene.shapes[0].material.kd"] = 0.5
+    with tracer.variant(double=True):
+        with pytest.raises(tracer.VariantError, match="SceneParameters.update"):
+            params.update()
+    params.update()
+    assert tracer.render(scene).numpy().shape == (6, 8, 3)

@@ -16,11 +16,11 @@ if "DRJIT_LIBLLVM_PATH" not in _os.environ:
     if _lib:
         _os.environ["DRJIT_LIBLLVM_PATH"] = _lib
 
-from .errors import SceneError, TracerSetupError
+from .errors import SceneError, TracerSetupError, VariantError
 from .types import T, set_variant, variant
 from .scene import Features, Scene, load_scene, scene_from_dict
 
-__all__ = ["SceneError", "TracerSetupError", "T", "set_variant", "variant", "Features", "Scene",
+__all__ = ["SceneError", "TracerSetupError", "VariantError", "T", "set_variant", "variant", "Features", "Scene",
            "load_scene", "scene_from_dict"]
 
 from .image import Image

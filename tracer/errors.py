@@ -19,3 +19,8 @@ class SceneError(ValueError):
 
 class TracerSetupError(RuntimeError):
     """The machine lacks something tracer needs (for example libLLVM >= 16)."""
+
+
+class VariantError(RuntimeError):
+    """A scene loaded under one variant (tracer.set_variant: backend and
+    precision) is used under another; its arrays are of the old types."""

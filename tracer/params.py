@@ -32,6 +32,7 @@ from .types import T
 
 class SceneParameters:
     def __init__(self, scene):
+        scene.check_variant("tracer.traverse")
         self.scene = scene
         self._pending = {}
         d = scene.desc
@@ -114,6 +115,7 @@ class SceneParameters:
         slower, never wrong, as shapes move far from where it was built;
         ``last_update`` says which was done and how long it took)."""
         sc = self.scene
+        sc.check_variant("tracer.SceneParameters.update")
         geo = {_geometry_key(k): v for k, v in self._pending.items() if _geometry_key(k)}
         tex = {i: v for (i, f), v in geo.items() if f == geoparams.TEXTURE}
         geo = {k: v for k, v in geo.items() if k[1] != geoparams.TEXTURE}

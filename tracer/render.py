@@ -174,6 +174,7 @@ def render(scene, spp=None, seed=None, pattern=None, features=None, progress=Fal
     pass_lanes) the render is the plain one; ``stats["frozen"]`` says which ran and
     ``stats["frozen_fallback"]`` why not.
     """
+    scene.check_variant("tracer.render")
     if time_budget is not None or target_error is not None:
         img = render_progressive(scene, time_budget, target_error, batch_spp=batch_spp,
                                  max_spp=spp, seed=seed, pattern=pattern, features=features,
@@ -510,6 +511,7 @@ def render_progressive(scene, time_budget=None, target_error=None, batch_spp=4, 
     pattern : "stratified" (default; within each batch) or "random"; a
     deterministic pattern ("center") has no variance to estimate.
     """
+    scene.check_variant("tracer.render_progressive")
     check_llvm()
     t = T()
     if time_budget is None and target_error is None:
@@ -607,6 +609,7 @@ def _centre_rays(scene):
 def primary_rays(scene):
     """The rays render_aov traces (one per pixel centre, pinhole, row-major):
     (o, d) as (H*W, 3) float32 numpy arrays."""
+    scene.check_variant("tracer.primary_rays")
     o, d = _centre_rays(scene)
     dr.eval(o, d)
     o_w = np.stack([np.asarray(c.numpy(), dtype=np.float64) for c in o], axis=1) + scene.origin
@@ -619,6 +622,7 @@ def render_aov(scene, name, features=None):
 
     One ray per pixel centre. depth and shape have C = 1, the others C = 3.
     """
+    scene.check_variant("tracer.render_aov")
     check_llvm()
     cam = scene.camera
     o, d = _centre_rays(scene)

@@ -68,7 +68,9 @@ _current = None
 def set_variant(backend="llvm", double=False):
     """Select the backend ("llvm" or "cuda") and precision of all kernels.
 
-    Scenes loaded before the switch keep their arrays; load them again.
+    Scenes loaded before the switch keep their arrays (``scene.types``);
+    load them again: render(), render_aov(), traverse() and
+    SceneParameters.update() of such a scene raise tracer.VariantError.
     """
     global _current
     if backend not in ("llvm", "cuda"):

@@ -8,6 +8,7 @@ that a kernel compiled with a feature forced on still finds its arrays.
 import numpy as np
 import drjit as dr
 
+from ..errors import VariantError
 from ..types import T
 from ..accel.bvh import NODE_WORDS, device_nodes
 from ..geometry import cylinder, sphere, triangle
@@ -163,6 +164,18 @@ class Scene:
         d = np.asarray(d, dtype=np.float64).reshape(-1, 3)
         return (t.Array3f(*(t.Float(np.ascontiguousarray(o[:, k], dtype=dt)) for k in range(3))),
                 t.Array3f(*(t.Float(np.ascontiguousarray(d[:, k], dtype=dt)) for k in range(3))))
+
+    def check_variant(self, what):
+        """Raise VariantError unless the current variant (tracer.T()) is the
+        one this scene was loaded under (``self.types``): its device arrays
+        are of that variant's types, and Dr.Jit cannot mix them with the
+        current one's. `what` names the call in the message."""
+        cur = T()
+        if cur.name != self.types.name:
+            raise VariantError(
+                f"{what}: this scene was loaded under variant {self.types.name!r} but the current "
+                f"variant is {cur.name!r} (tracer.set_variant was called after loading); load the "
+                f"scene again under the current variant, or switch back to {self.types.name!r}")
 
     def derive_features(self):
         return Features.of(self.desc, has_normals=bool(np.any(self.host.tri_n)))
