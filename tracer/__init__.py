@@ -23,10 +23,10 @@ from .scene import Features, Scene, load_scene, scene_from_dict
 __all__ = ["SceneError", "TracerSetupError", "VariantError", "T", "set_variant", "variant", "Features", "Scene",
            "load_scene", "scene_from_dict"]
 
-from .image import Image
+from .image import Image, load_image, save_aov
 from .render import primary_rays, render, render_aov
 
-__all__ += ["Image", "primary_rays", "render", "render_aov"]
+__all__ += ["Image", "load_image", "save_aov", "primary_rays", "render", "render_aov"]
 
 from .params import SceneParameters, traverse
 
