@@ -277,3 +277,19 @@ def test12_dask_workers_render_in_the_scenes_precision(client):
         assert all(np.array_equal(np.asarray(a.tensor.numpy()), b) for a, b in zip(local.frames, px))
     single = tracer.sweep(tracer.load_scene(REFL, width=24, height=16), changes)
     assert not np.array_equal(single.frames[0].numpy(), local.frames[0].numpy())   # it matters
+
+
+def test13_named_shapes_and_lights_sweep_by_their_alias_keys():
+    d = scene_dict([{"type": "sphere", "name": "ball", "center": [0, 0, 0], "radius": 0.8,
+                     "material": {}}], width=12, height=9)
+    d["scene"]["lightsources"][0]["name"] = "key"
+    sc = tracer.scene_from_dict(d)
+    sw = tracer.sweep(sc, {"shapes.ball.material.kd": [0.2, 0.8],
+                           "lights.key.intensity": [[1, 1, 1], [1, 0, 0]]})
+    assert sw.varying == ["scene.shapes[0].material.kd", "scene.lightsources[0].intensity"]
+    a, b = (f.numpy() for f in sw.frames)
+    assert b[4, 6, 1] < a[4, 6, 1] - 0.05 < b[4, 6, 0]      # the second frame's light is red
+    with pytest.raises(tracer.SceneError, match="names the same parameter as"):
+        tracer.sweep(sc, {"shapes.ball.material.kd": [0.2], "scene.shapes[0].material.kd": [0.3]})
+    with pytest.raises(tracer.SceneError, match="the shapes' names: ball"):
+        tracer.sweep(sc, {"shapes.bal.material.kd": [0.2]})

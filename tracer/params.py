@@ -16,21 +16,51 @@ uploaded again, so the kernel stays the same.
 A change that needs code the kernel lacks (say, making a material
 refractive in a scene without glass) updates ``scene.features`` and so
 compiles a new kernel on the next render.
+
+Shapes and lights with a ``"name"`` in the scene file have alias keys:
+``params["shapes.floor.material.kd"]`` is ``scene.shapes[i].material.kd``
+of the shape named "floor", ``params["lights.key.intensity"]`` that of a
+light; both spellings work wherever a key is taken. ``print(params)``
+shows every key with its type, value and the integrators that
+differentiate it (:meth:`SceneParameters.differentiable`).
 """
 import dataclasses
+import numbers
+import os
 import re
 
 import drjit as dr
 import numpy as np
 
 from . import schema
+from .errors import SceneError
 from .scene import geoparams
 from .scene.build import MATERIAL_COLORS, MATERIAL_FLAGS, MATERIAL_SCALARS
 from .scene.upload import _float, _vec3
 from .types import T
 
 
+# Which integrators differentiate a value (SceneParameters.differentiable).
+# The Whitted tree does so in forward mode only, and only for values that do
+# not change ray weights or directions; the single-path estimator in both
+# modes, also through reflectivity, refraction, light positions, textures
+# and the geometry of geoparams.DIFFERENTIABLE (shading inside surfaces,
+# not visibility).
+BOTH = ("whitted", "singlepath")
+SINGLEPATH = ("singlepath",)
+MATERIAL_DIFFERENTIABLE = {"ka": BOTH, "kd": BOTH, "ks": BOTH, "specularexponent": BOTH,
+                           "diffusecolor": BOTH, "specularcolor": BOTH,
+                           "reflectivity": SINGLEPATH, "refractiveindex": SINGLEPATH}
+LIGHT_DIFFERENTIABLE = {"intensity": BOTH, "position": SINGLEPATH}
+
+VALUE_CHARS = 36     # the value column of print(params) is cut to this many characters
+
+
 class SceneParameters:
+    """The parameters of a scene (``tracer.traverse``): a mapping from keys
+    (the scene file's JSON paths, or a named shape's or light's alias) to
+    current values. Set values, then :meth:`update` to apply them."""
+
     def __init__(self, scene):
         scene.check_variant("tracer.traverse")
         self.scene = scene
@@ -45,26 +75,70 @@ class SceneParameters:
                      for k in MATERIAL_SCALARS + MATERIAL_COLORS + MATERIAL_FLAGS]
         keys += geoparams.keys(d) + geoparams.texture_keys(d)
         self._keys = keys
+        self._key_set = set(keys)
+        # aliases: "shapes.<name>" -> "scene.shapes[i]", "lights.<name>" -> "scene.lightsources[i]"
+        self._names = {"shapes": {s.name: i for i, s in enumerate(d.shapes) if s.name},
+                       "lights": {l.name: i for i, l in enumerate(d.lights) if l.name}}
         self.last_update = {}    # what the last update did to the BVH: {"bvh": "refit", "seconds": s}
         self._dr = {}            # key -> Dr.Jit value last set (kept for AD)
 
+    # --- the mapping ---
+
     def keys(self):
+        """The canonical keys (``scene.shapes[i]...``), in a fixed order."""
         return list(self._keys)
 
+    def values(self):
+        return [self[k] for k in self._keys]
+
+    def items(self):
+        return [(k, self[k]) for k in self._keys]
+
+    def __len__(self):
+        return len(self._keys)
+
     def __contains__(self, key):
-        return key in self._keys
+        try:
+            self.canonical(key)
+        except KeyError:
+            return False
+        return True
 
     def __iter__(self):
         return iter(self._keys)
 
+    def canonical(self, key):
+        """The canonical key of `key` (a canonical key, or an alias
+        ``shapes.<name>.…`` / ``lights.<name>.…``); KeyError naming what
+        is unknown (and the names there are) otherwise."""
+        if not isinstance(key, str):
+            raise KeyError(f"scene parameter keys are strings, got {type(key).__name__} {key!r}")
+        m = re.fullmatch(r"(shapes|lights)\.([^.\[\]]+)\.(.+)", key)
+        if m:
+            kind, name, rest = m.groups()
+            names = self._names[kind]
+            what = "shape" if kind == "shapes" else "light"
+            if name not in names:
+                listed = ", ".join(names) if names else \
+                    f"none (a {what} gets one from its 'name' key in the scene file)"
+                hint = f"; by index: scene.{'shapes' if kind == 'shapes' else 'lightsources'}" \
+                       f"[{name}].{rest}" if name.isdigit() else ""
+                raise KeyError(f"unknown {what} name {name!r} in {key!r}; the {what}s' names: "
+                               f"{listed}{hint}")
+            key = (f"scene.shapes[{names[name]}]." if kind == "shapes" else
+                   f"scene.lightsources[{names[name]}].") + rest
+        self._check_key(key)
+        return key
+
     def _check_key(self, key):
-        if key not in self._keys:
+        if key not in self._key_set:
             near = [k for k in self._keys if k.split(".")[-1] == key.split(".")[-1]][:3]
             raise KeyError(f"unknown scene parameter {key!r}" +
                            (f"; similar: {', '.join(near)}" if near else ""))
+        return key
 
     def __getitem__(self, key):
-        self._check_key(key)
+        key = self.canonical(key)
         if key in self._pending:
             return self._pending[key]
         if key in self._dr:
@@ -86,29 +160,106 @@ class SceneParameters:
         m = re.fullmatch(r"scene\.lightsources\[(\d+)\]\.(\w+)", key)
         if m:
             if m.group(2) == "position":          # host positions are camera-relative
-                return tuple(h.light_p[int(m.group(1))] + h.origin)
-            return tuple(h.light_i[int(m.group(1))])
+                return tuple(float(x) for x in h.light_p[int(m.group(1))] + h.origin)
+            return tuple(float(x) for x in h.light_i[int(m.group(1))])
         m = re.fullmatch(r"scene\.shapes\[(\d+)\]\.material\.(\w+)", key)
         v = h.materials[m.group(2)][int(m.group(1))]
-        return tuple(v) if np.ndim(v) else (bool(v) if m.group(2) in MATERIAL_FLAGS else float(v))
+        return tuple(float(x) for x in v) if np.ndim(v) else \
+            (bool(v) if m.group(2) in MATERIAL_FLAGS else float(v))
 
     def __setitem__(self, key, value):
-        self._check_key(key)
-        self._pending[key] = value
+        self._pending[self.canonical(key)] = value
+
+    # --- what a person reads ---
+
+    def differentiable(self, key):
+        """The integrators that differentiate `key` as a tuple: ("whitted",
+        "singlepath") for colours, ka/kd/ks, the specular exponent, light
+        intensities and the background (the Whitted tree in forward mode
+        only); ("singlepath",) for reflectivity, refractive index, light
+        positions, textures (TensorXf) and the geometry of
+        geoparams.DIFFERENTIABLE; () for the camera, the flags
+        (isreflective, isrefractive: they choose code) and other geometry."""
+        key = self.canonical(key)
+        if key == "scene.backgroundcolor":
+            return BOTH
+        m = re.fullmatch(r"scene\.lightsources\[\d+\]\.(\w+)", key)
+        if m:
+            return LIGHT_DIFFERENTIABLE[m.group(1)]
+        m = re.fullmatch(r"scene\.shapes\[(\d+)\]\.material\.(\w+)", key)
+        if m and m.group(2) != "texture":
+            return MATERIAL_DIFFERENTIABLE.get(m.group(2), ())
+        g = _geometry_key(key)
+        if g:
+            i, f = g
+            if f == geoparams.TEXTURE:
+                return SINGLEPATH
+            typ = self.scene.desc.shapes[i].type
+            return SINGLEPATH if f in geoparams.DIFFERENTIABLE.get(typ, ()) else ()
+        return ()                                          # the camera
+
+    def _type_name(self, key):
+        g = _geometry_key(key)
+        if g and g[1] == geoparams.TEXTURE:
+            return "texture"
+        rule = schema.RULES[schema.rule_name(key)]
+        return {"vector": f"vec{rule.n}", "number": "float", "integer": "int", "boolean": "bool",
+                "direction": "unit vec3", "scale": "scale"}.get(rule.type, rule.type)
+
+    def __str__(self):
+        rows = [("key", "type", "value", "differentiable")]
+        for k in self._keys:
+            d = self.differentiable(k)
+            diff = ", ".join("whitted (forward)" if x == "whitted" else x for x in d) or "-"
+            rows.append((k, self._type_name(k), _short(self[k]), diff))
+        w = [max(len(r[c]) for r in rows) for c in range(3)]
+        lines = [f"{r[0]:<{w[0]}}  {r[1]:<{w[1]}}  {r[2]:<{w[2]}}  {r[3]}".rstrip() for r in rows]
+        lines.insert(1, "  ".join("-" * x for x in w + [len("differentiable")]))
+        names = [f"shapes.{n} = scene.shapes[{i}]" for n, i in self._names["shapes"].items()] + \
+                [f"lights.{n} = scene.lightsources[{i}]" for n, i in self._names["lights"].items()]
+        head = f"{len(self)} parameters of {self.scene.desc.file}"
+        if self._pending:
+            head += f" ({len(self._pending)} set, not yet applied: call update())"
+        out = [head] + (["names: " + ", ".join(names)] if names else []) + lines
+        return "\n".join(out)
+
+    def __repr__(self):
+        return f"SceneParameters({self.scene.desc.file!r}: {len(self)} parameters)"
+
+    # --- applying values ---
 
     def _validate(self, key, value):
         """Plain values -> Python floats/tuples, checked by the scene file's
         rule for the key's last name (tracer.schema) with the loader's
-        limits; Dr.Jit values pass through."""
-        if dr.is_array_v(value):
-            if "camera." in key:
-                raise TypeError(f"{key}: camera parameters take plain numbers, not Dr.Jit arrays")
-            return value
-        return schema.check(_reader(), key, value)
+        limits. Dr.Jit values pass through once checked to be one value
+        (width 1) that converts to the key's device type."""
+        if not dr.is_array_v(value):
+            return schema.check(_reader(), key, value)
+        if "camera." in key:
+            raise SceneError(_reader().file, key, "camera parameters take plain numbers, "
+                                                 "not Dr.Jit arrays")
+        field = key.rsplit(".", 1)[1]
+        if field in MATERIAL_FLAGS:
+            raise SceneError(_reader().file, key, f"{field} takes true or false, not a Dr.Jit "
+                                                 f"array (it selects the code compiled)")
+        if dr.width(value) != 1:
+            raise SceneError(_reader().file, key, f"expected one value (a width-1 Dr.Jit array), "
+                                                 f"got width {dr.width(value)}")
+        vec = key == "scene.backgroundcolor" or "lightsources" in key or field in MATERIAL_COLORS
+        typ = T().Array3f if vec else T().Float
+        try:
+            typ(value)
+        except (TypeError, RuntimeError) as e:
+            raise SceneError(_reader().file, key, f"expected a Dr.Jit value convertible to "
+                                                 f"{typ.__name__}, got {type(value).__name__} "
+                                                 f"({e})") from None
+        return value
 
     def update(self, rebuild_bvh=False):
-        """Apply the values set since the last update. Raises SceneError on bad values
-        (nothing is applied then).
+        """Apply the values set since the last update, all or nothing: every
+        value is checked first (SceneError naming the key on a bad one), and
+        then all are applied. After a rejected update every parameter keeps
+        its value and nothing stays pending (set the values again).
 
         rebuild_bvh : after a geometry change, build the BVH anew instead of
         refitting its boxes (the default; refit keeps the tree, which gets
@@ -116,16 +267,38 @@ class SceneParameters:
         ``last_update`` says which was done and how long it took)."""
         sc = self.scene
         sc.check_variant("tracer.SceneParameters.update")
-        geo = {_geometry_key(k): v for k, v in self._pending.items() if _geometry_key(k)}
+        pending, self._pending = self._pending, {}     # also when a value is rejected
+        plan = self._check_all(pending)
+        self._apply(plan, rebuild_bvh)
+
+    def _check_all(self, pending):
+        """Every pending value checked and converted, nothing changed: a dict
+        of what _apply needs. Raises SceneError naming the key."""
+        sc = self.scene
+        geo = {_geometry_key(k): v for k, v in pending.items() if _geometry_key(k)}
         tex = {i: v for (i, f), v in geo.items() if f == geoparams.TEXTURE}
         geo = {k: v for k, v in geo.items() if k[1] != geoparams.TEXTURE}
-        vals = {k: self._validate(k, v) for k, v in self._pending.items() if not _geometry_key(k)}
+        vals = {k: self._validate(k, v) for k, v in pending.items() if not _geometry_key(k)}
         shapes = geoparams.new_shapes(sc, geo)
+        rows = geoparams.new_rows(sc, shapes) if shapes else {}
         tex = {i: (geoparams.load_texture_value(f"scene.shapes[{i}].{geoparams.TEXTURE}", v), v)
                for i, v in tex.items()}
-        self._pending = {}
+        camera = None
+        if any(k.startswith("camera.") for k in vals):
+            c = sc.camera
+            get = vals.get
+            camera = (get("camera.position", c.position_h), get("camera.lookAt", c.look_at_h),
+                      get("camera.upVector", c.up_h), get("camera.fov", c.fov_h),
+                      get("camera.exposure", c.exposure_h))
+            schema.check_view(_reader(), *camera[:3])
+        return {"geo": geo, "shapes": shapes, "rows": rows, "tex": tex, "vals": vals,
+                "camera": camera}
+
+    def _apply(self, plan, rebuild_bvh):
+        sc = self.scene
+        geo, shapes, tex, vals = plan["geo"], plan["shapes"], plan["tex"], plan["vals"]
         if shapes:
-            self.last_update = geoparams.apply(sc, shapes, rebuild=rebuild_bvh)
+            self.last_update = geoparams.apply(sc, shapes, rebuild=rebuild_bvh, rows=plan["rows"])
             for (i, f), v in geo.items():
                 key = f"scene.shapes[{i}].{f}"
                 if dr.is_array_v(v):
@@ -143,17 +316,13 @@ class SceneParameters:
                 for i, s in enumerate(sc.desc.shapes)))
             self._upload("texture")
         h, d = sc.host, sc.desc
-        cam_keys = [k for k in vals if k.startswith("camera.")]
-        if cam_keys:
-            c = sc.camera
-            get = lambda k, dflt: vals.get(k, dflt)
-            pos, look, up = get("camera.position", c.position_h), get("camera.lookAt", c.look_at_h), \
-                get("camera.upVector", c.up_h)
-            schema.check_view(_reader(), pos, look, up)
-            c.set(pos, look, up, get("camera.fov", c.fov_h), get("camera.exposure", c.exposure_h))
+        if plan["camera"] is not None:
+            sc.camera.set(*plan["camera"])
         shapes = list(d.shapes)
         dirty = set()
         for k, v in vals.items():
+            if k.startswith("camera."):
+                continue
             if k == "scene.backgroundcolor":
                 if dr.is_array_v(v):
                     sc.background = T().Array3f(v)
@@ -213,6 +382,30 @@ class SceneParameters:
             setattr(sc, field, arr)
         else:
             sc.mat[field] = arr
+
+
+def _short(v):
+    """A value as print(params) shows it, at most VALUE_CHARS characters."""
+    if v is None:
+        s = "none"
+    elif dr.is_array_v(v):
+        a = np.asarray(dr.detach(v).numpy(), dtype=np.float64).reshape(-1)
+        grad = ", grad" if dr.grad_enabled(v) else ""
+        s = f"{_short(tuple(a) if len(a) > 1 else float(a[0]))} ({type(v).__name__}{grad})" \
+            if a.size <= 4 else f"{type(v).__name__} of shape {tuple(getattr(v, 'shape', a.shape))}{grad}"
+    elif isinstance(v, np.ndarray) and v.ndim == 3:
+        s = f"{v.shape[1]}x{v.shape[0]} image"
+    elif isinstance(v, (str, os.PathLike)):
+        s = os.path.basename(os.fspath(v))
+    elif isinstance(v, (bool, np.bool_)):
+        s = "true" if v else "false"
+    elif isinstance(v, (tuple, list, np.ndarray)):
+        s = "[" + ", ".join(_short(x) for x in v) + "]"
+    elif isinstance(v, numbers.Real):
+        s = f"{float(v):.4g}"
+    else:
+        s = schema.show(v)
+    return s if len(s) <= VALUE_CHARS else s[:VALUE_CHARS - 3] + "..."
 
 
 def _geometry_key(key):

@@ -41,6 +41,7 @@ CAMERA_TYPES = ("pinhole", "thinlens")
 LIGHT_TYPES = ("pointlight",)
 PATTERNS = ("center", "random", "stratified", "adaptive")
 INTEGRATORS = ("whitted", "singlepath")
+NAME_RE = re.compile(r"[A-Za-z0-9_-]+")     # "name" of shapes and lights (traverse aliases)
 
 
 # --- vectors (host, float64) ---------------------------------------------------------------------
@@ -246,6 +247,14 @@ class Reader:
             self.fail(path, f"expected a non-empty string, got {show(v)}")
         return v
 
+    def identifier(self, v, path):
+        """A name of a shape or light: letters, digits, '_' and '-', not all
+        digits (``shapes.3`` would read as an index)."""
+        if not isinstance(v, str) or not NAME_RE.fullmatch(v) or v.isdigit():
+            self.fail(path, f"expected a name of letters, digits, '_' and '-', not all digits "
+                            f"(e.g. \"floor\", \"key-light\"), got {show(v)}")
+        return v
+
     def scale(self, v, path, kind=None):
         """A mesh scale: one number or a 3-vector, every factor non-zero. Returns a 3-tuple."""
         if isinstance(v, (list, tuple, np.ndarray)):
@@ -279,8 +288,9 @@ class Rule:
 
     type : "number", "integer", "vector" (of `n` numbers), "direction" (a
     non-zero 3-vector, returned normalised), "boolean", "choice" (one of
-    `choices`), "string" (non-empty) or "scale" (a number or a 3-vector,
-    non-zero).
+    `choices`), "string" (non-empty), "scale" (a number or a 3-vector,
+    non-zero) or "identifier" (a shape's or light's name, NAME_RE, not all
+    digits).
     lo, hi, lo_open, hi_open : the range of a number or of each component
     (None: unbounded; open: the bound itself is excluded).
     kind : the precision's bound that also applies (Reader.kind): "coord",
@@ -312,6 +322,8 @@ class Rule:
             return r.string(v, path)
         if t == "scale":
             return r.scale(v, path, kind=self.kind)
+        if t == "identifier":
+            return r.identifier(v, path)
         raise AssertionError(f"rule of unknown type {t!r}")
 
 
@@ -347,6 +359,7 @@ RULES = {
     "backgroundcolor": _COLOUR,
     # --- shapes ---
     "shapes.type": Rule("choice", choices=SHAPE_TYPES),
+    "name": Rule("identifier"),                              # shapes and lights, optional
     "center": _COORD,
     "radius": _LENGTH,
     "axis": Rule("direction"),

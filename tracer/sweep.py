@@ -291,12 +291,21 @@ class _Plan:
         pkeys = [k for k in self.keys if k not in STRUCTURAL]
         params = traverse(scene)
         self.params = params
+        canon = {}
         for k in pkeys:
             try:
-                params._check_key(k)
+                canon[k] = params.canonical(k)      # "shapes.floor.…" -> "scene.shapes[i].…"
             except KeyError as e:
                 i = next(i for i, f in enumerate(raw) if k in f)
                 raise SceneError(file, k, f"frame {i} (value {_fmt(raw[i][k])}): {e.args[0]}") from None
+        for k, c in canon.items():
+            other = next((o for o in canon if o != k and canon[o] == c), None)
+            if other is not None:
+                raise SceneError(file, k, f"names the same parameter as {other!r} ({c}); "
+                                          f"give its values once")
+        raw = [{canon.get(k, k): v for k, v in f.items()} for f in raw]
+        self.keys = [canon.get(k, k) for k in self.keys]
+        pkeys = [canon[k] for k in pkeys]
         # textures by what they were set from (a path, an array, None), so that
         # restoring one re-reads the file with its 8-bit flag (geoparams.texture_source)
         self.state = {k: (_texture_source(scene, k) if k.endswith(TEXTURE_KEY) else _plain(params[k]))

@@ -31,12 +31,14 @@ class ShapeDesc:
     params: dict             # geometry, validated (see parse.py for the keys of each type)
     material: MaterialDesc
     path: str                # JSON path, e.g. "scene.shapes[3]", for later error messages
+    name: Optional[str] = None   # "name" in the file: traverse() keys "shapes.<name>. ..."
 
 
 @dataclass(frozen=True)
 class LightDesc:
     position: Vec3
     intensity: Vec3
+    name: Optional[str] = None   # "name" in the file: traverse() keys "lights.<name>. ..."
 
 
 @dataclass(frozen=True)

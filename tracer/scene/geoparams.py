@@ -137,9 +137,10 @@ def new_shapes(scene, changes):
     return out
 
 
-def apply(scene, shapes, rebuild=False):
-    """Write the rows of the changed shapes {i: ShapeDesc} into the host tables
-    and refit (or rebuild) the BVH. Returns {"bvh": "refit" | "rebuild", "seconds": s}."""
+def new_rows(scene, shapes):
+    """The table rows of the changed shapes {i: ShapeDesc}, computed (and a
+    mesh's triangles checked) without changing anything. Returns {i: rows}
+    for :func:`apply`; SceneError naming the key."""
     h = scene.host
     double = T().double
     rows_of = {}
@@ -152,6 +153,16 @@ def apply(scene, shapes, rebuild=False):
                              f"triangles of the mesh degenerate than its file's transform did; the "
                              f"mesh's triangles must stay the same (reload the scene instead)")
         rows_of[i] = rows
+    return rows_of
+
+
+def apply(scene, shapes, rebuild=False, rows=None):
+    """Write the rows of the changed shapes {i: ShapeDesc} (`rows`: from
+    :func:`new_rows`, which checks them first) into the host tables and
+    refit (or rebuild) the BVH. Returns {"bvh": "refit" | "rebuild", "seconds": s}."""
+    h = scene.host
+    double = T().double
+    rows_of = new_rows(scene, shapes) if rows is None else rows
     o = h.origin
     for i, rows in rows_of.items():
         if rows[0] == "sph":

@@ -146,7 +146,7 @@ def _shape(r, s, path, scene_dir):
            "plane": ("v0", "v1", "v2", "v3"),
            "trianglemesh": ("file",)}[typ]
     optional = {"triangle": ("uv0", "uv1", "uv2"), "trianglemesh": ("transform",)}.get(typ, ())
-    r.keys(s, path, ("type", "material") + geo + optional, required=geo + ("material",))
+    r.keys(s, path, ("type", "name", "material") + geo + optional, required=geo + ("material",))
     p = {k: _check(r, s, path, k) for k in geo if k != "file"}
     if typ in ("triangle", "plane"):
         tris = [("v0", "v1", "v2")] if typ == "triangle" else [("v0", "v1", "v2"), ("v0", "v2", "v3")]
@@ -177,7 +177,8 @@ def _shape(r, s, path, scene_dir):
         p["file"] = found
         p["transform"] = _transform(r, s.get("transform", {}), f"{path}.transform")
     mat = _material(r, s["material"], f"{path}.material", scene_dir)
-    return ShapeDesc(type=typ, params=p, material=mat, path=path)
+    name = _check(r, s, path, "name") if "name" in s else None
+    return ShapeDesc(type=typ, params=p, material=mat, path=path, name=name)
 
 
 def _transform(r, t, path):
@@ -254,16 +255,31 @@ def parse_scene_dict(data, file="<dict>", scene_dir=None, double=False):
     for i, l in enumerate(lights_js):
         p = f"scene.lightsources[{i}]"
         r.obj(l, p)
-        r.keys(l, p, ("type", "position", "intensity"), required=("position", "intensity"))
+        r.keys(l, p, ("type", "name", "position", "intensity"), required=("position", "intensity"))
         _check(r, l, p, "type", "pointlight")
         lights.append(LightDesc(position=_check(r, l, p, "position"),
-                                intensity=_check(r, l, p, "intensity")))
+                                intensity=_check(r, l, p, "intensity"),
+                                name=_check(r, l, p, "name") if "name" in l else None))
     shapes_js = sc.get("shapes", [])
     if not isinstance(shapes_js, list):
         r.fail("scene.shapes", f"expected a list, got {_show(shapes_js)}")
     shapes = tuple(_shape(r, s, f"scene.shapes[{i}]", scene_dir) for i, s in enumerate(shapes_js))
+    _unique_names(r, lights, "scene.lightsources", "light")
+    _unique_names(r, shapes, "scene.shapes", "shape")
     return SceneDesc(file=str(file), nbounces=nb, rendermode=mode, camera=cam, sampling=samp,
                      background=bg, lights=tuple(lights), shapes=shapes)
+
+
+def _unique_names(r, items, path, what):
+    """Each "name" once among the shapes (or the lights): traverse() keys use them."""
+    seen = {}
+    for i, x in enumerate(items):
+        if x.name is None:
+            continue
+        if x.name in seen:
+            r.fail(f"{path}[{i}].name", f"{x.name!r} is already the name of {path}[{seen[x.name]}]; "
+                                        f"{what} names must be unique")
+        seen[x.name] = i
 
 
 def apply_overrides(data, overrides, file):
