@@ -1,8 +1,10 @@
 """The command line and the LLVM guard."""
+import json
 import os
 import subprocess
 import sys
 
+import numpy as np
 import pytest
 
 import tracer
@@ -97,3 +99,108 @@ def test07_sweep_bad_setting_exits_2_naming_the_key(tmp_path, setting, message):
             "--set", setting, "--width", "8", "--height", "6", "-q")
     assert r.returncode == 2 and message in r.stderr, r.stderr
     assert "Traceback" not in r.stderr and not (tmp_path / "sheet.png").exists()
+
+
+SCENE = os.path.join(SCENES, "05_blinn_phong.json")
+
+
+@pytest.fixture
+def no_render(monkeypatch):
+    """tracer.render replaced by a failure: what is checked before rendering never gets there."""
+    def fail(*a, **k):
+        raise AssertionError("rendered before the output was checked")
+    monkeypatch.setattr(tracer, "render", fail)
+
+
+@pytest.mark.parametrize("out, message", [
+    ("x.jpg", "unknown image extension '.jpg' (use .png, .exr or .ppm)"),
+    ("x", "unknown image extension '(none)'"),
+    ("adir", "it is a directory"),
+    ("afile/x.png", "afile' is a file, not a folder"),
+])
+def test08_render_checks_the_output_before_rendering(tmp_path, capsys, no_render, out, message):
+    from tracer.cli import main
+    (tmp_path / "adir").mkdir()
+    (tmp_path / "afile").write_text("")
+    assert main(["render", SCENE, "-o", str(tmp_path / out), "-q"]) == 2
+    err = capsys.readouterr().err
+    assert err.startswith("tracer: error: cannot save") and message in err, err
+
+
+def test09_a_failed_write_ends_as_an_error_not_a_traceback(tmp_path, capsys, monkeypatch):
+    import errno
+    from tracer.cli import main
+
+    def full(self, path):
+        raise OSError(errno.ENOSPC, "No space left on device", os.fspath(path))
+    monkeypatch.setattr(tracer.Image, "save", full)
+    out = tmp_path / "x.png"
+    assert main(["render", SCENE, "-o", str(out), "--width", "8", "--height", "6", "-q"]) == 2
+    err = capsys.readouterr().err
+    assert err == f"tracer: error: {out}: No space left on device\n"
+
+
+def test10_bad_arguments_exit_2_with_tracer_error(capsys):
+    from tracer.cli import main
+    with pytest.raises(SystemExit) as e:
+        main(["render", SCENE, "-o", "x.png", "--spp", "many"])
+    assert e.value.code == 2
+    assert "tracer: error: argument --spp: invalid int value: 'many'" in capsys.readouterr().err
+    assert main(["render", SCENE, "-o", "x.png", "--spp", "0", "--width", "8", "--height", "6"]) == 2
+    assert "tracer: error: spp must be an integer >= 1" in capsys.readouterr().err
+
+
+def test11_version_and_defaults_in_help():
+    from importlib.metadata import version
+    r = run("--version")
+    assert r.returncode == 0 and r.stdout.strip() == f"tracer {version('tracer')}"
+    assert tracer.__version__ == version("tracer")
+    h = " ".join(run("compare", "--help").stdout.split())     # unwrapped
+    assert "(default: 256)" in h and "(default: 16)" in h and "--mode" in h
+    h = " ".join(run("render", "--help").stdout.split())
+    assert "(default: whitted)" in h and "(default: None)" not in h
+
+
+@pytest.mark.parametrize("spp, batches, message", [
+    (16, 1, "batches must be an integer >= 2"),
+    (16, 0, "batches must be an integer >= 2"),
+    (8, 32, "spp must be >= batches (at least one sample per batch), got spp 8 with 32 batches"),
+    (0, 4, "spp must be an integer >= 1"),
+])
+def test12_compare_refuses_batches_and_spp_it_cannot_render(tmp_path, capsys, spp, batches, message):
+    from tracer.cli import main
+    assert main(["compare", SCENE, "-o", str(tmp_path), "--spp", str(spp),
+                 "--batches", str(batches), "--width", "8", "--height", "6"]) == 2
+    err = capsys.readouterr().err
+    assert err.startswith("tracer: error: ") and message in err and "Traceback" not in err
+
+
+def test13_compare_reports_the_spp_it_rendered_the_times_and_the_background_caveat(
+        tmp_path, capsys, monkeypatch):
+    """Both renderers faked (no Mitsuba needed): what the command passes them and prints."""
+    from tracer import reference
+    from tracer.cli import main
+    calls = []
+
+    def fake(name):
+        def render(scene, spp, batches, seed):
+            calls.append((name, spp, batches, scene.desc.rendermode))
+            h, w = scene.camera.height, scene.camera.width
+            return np.full((h, w, 3), 0.5), np.full((h, w, 3), 0.01)
+        return render
+    monkeypatch.setattr(reference, "render_ours", fake("ours"))
+    monkeypatch.setattr(reference, "render_mitsuba", fake("mitsuba"))
+    scene = tmp_path / "bg.json"
+    data = json.load(open(SCENE))
+    data["scene"]["backgroundcolor"] = [0.1, 0.1, 0.1]
+    scene.write_text(json.dumps(data))
+    assert main(["compare", str(scene), "-o", str(tmp_path / "out"), "--spp", "50",
+                 "--batches", "4", "--width", "8", "--height", "6", "--mode", "physical"]) == 0
+    out = capsys.readouterr().out
+    assert calls == [("ours", 48, 4, "physical"), ("mitsuba", 48, 4, "physical")]
+    assert "--spp 50 is not a multiple of --batches 4; rendering 48 spp (4 batches of 12)" in out
+    assert "48 spp in 4 batches of 12 each" in out
+    assert "is not black; Mitsuba gets it as a constant emitter" in out
+    assert "'physical' mode only" not in out                  # --mode physical took effect
+    assert "render time: tracer" in out and "Mitsuba" in out
+    assert (tmp_path / "out" / "side_by_side.png").exists()

@@ -7,6 +7,12 @@
 """
 import os as _os
 
+try:
+    from importlib.metadata import PackageNotFoundError as _NotFound, version as _version
+    __version__ = _version("tracer")
+except _NotFound:             # run from a checkout that was never installed
+    __version__ = "unknown (not installed)"
+
 from .llvm import find_libllvm as _find_libllvm
 
 # Dr.Jit picks the newest libLLVM it finds; pin it explicitly to one >= 16

@@ -1,6 +1,11 @@
 """Command line: ``tracer render SCENE -o OUT [--spp N] [--width W --height H] [--mode M]``,
 ``tracer compare SCENE -o DIR``, ``tracer study SCENE -o DIR [--budget SECONDS]``,
-``tracer sweep SCENE -o DIR --set KEY=V1,V2,... [--set ...] [--grid]``."""
+``tracer sweep SCENE -o DIR --set KEY=V1,V2,... [--set ...] [--grid]``, ``tracer --version``.
+
+Every error a user can cause (bad arguments, a bad scene, an output path
+that cannot be written, a full disk) ends as ``tracer: error: ...`` on
+stderr with exit status 2; outputs are checked before anything is rendered.
+"""
 import argparse
 import json
 import os
@@ -8,9 +13,44 @@ import sys
 import time
 
 
+def version():
+    """tracer.__version__: the installed package's version (importlib.metadata)."""
+    import tracer
+    return tracer.__version__
+
+
+class _Help(argparse.HelpFormatter):
+    """Help with each option's default appended, where it has one (not None
+    or False) and its help does not already say it."""
+
+    def _get_help_string(self, action):
+        h = action.help or ""
+        if "%(default)" not in h and "default" not in h and action.option_strings and \
+                action.default not in (None, False, argparse.SUPPRESS):
+            h += " (default: %(default)s)"
+        return h
+
+
+class _Parser(argparse.ArgumentParser):
+    """argparse, with errors as ``tracer: error: ...`` (after the usage line)."""
+
+    def error(self, message):
+        self.print_usage(sys.stderr)
+        self.exit(2, f"tracer: error: {message}\n")
+
+
+def _check_folder(path):
+    from tracer.image import check_folder
+    if os.path.exists(path) and not os.path.isdir(path):
+        raise ValueError(f"-o {path!r}: it is a file; the output here is a folder")
+    check_folder(path, f"-o {path!r}")
+
+
 def _render(args):
     import tracer
+    from tracer.image import check_output_path
     from tracer.scene import load_scene
+    check_output_path(args.output)            # before the render, not after
     overrides = {k: v for k, v in (("width", args.width), ("height", args.height),
                                    ("rendermode", args.mode), ("nbounces", args.nbounces))
                  if v is not None}
@@ -40,18 +80,29 @@ def _render(args):
 def _compare(args):
     from tracer import reference
     from tracer.scene import load_scene
-    overrides = {k: v for k, v in (("width", args.width), ("height", args.height)) if v is not None}
+    _check_folder(args.output)
+    per, actual = reference.check_batches(args.spp, args.batches)
+    overrides = {k: v for k, v in (("width", args.width), ("height", args.height),
+                                   ("rendermode", args.mode)) if v is not None}
     scene = load_scene(args.scene, **overrides)
+    if actual != args.spp:
+        print(f"note: --spp {args.spp} is not a multiple of --batches {args.batches}; rendering "
+              f"{actual} spp ({args.batches} batches of {per})")
     if scene.desc.rendermode != "physical":
         print(f"note: {args.scene} is in {scene.desc.rendermode!r} mode; Mitsuba renders radiance, so "
-              f"the comparison is meaningful in 'physical' mode only")
-    res = reference.compare(scene, spp=args.spp, batches=args.batches, out_dir=args.output)
+              f"the comparison is meaningful in 'physical' mode only (try --mode physical)")
+    if any(c > 0 for c in scene.desc.background):
+        print(f"note: the background {list(scene.desc.background)} is not black; Mitsuba gets it as "
+              f"a constant emitter, which also lights diffuse surfaces (Whitted shading does not), "
+              f"so the images differ by design; compare with a black background")
+    res = reference.compare(scene, spp=actual, batches=args.batches, out_dir=args.output)
     print(f"wrote ours.png/.exr, mitsuba.png/.exr, diff.png, side_by_side.png to {args.output}")
     return res
 
 
 def _study(args):
     import tracer
+    _check_folder(args.output)
     rows = tracer.study(args.scene, args.output, budget=args.budget, width=args.width,
                         height=args.height, max_spp=args.max_spp, ref_max_spp=args.ref_max_spp,
                         quiet=args.quiet)
@@ -90,6 +141,7 @@ def _sweep(args):
         if k in changes:
             raise ValueError(f"--set {k}: given twice; list all its values in one --set")
         changes[k] = v
+    _check_folder(args.output)
     overrides = {k: v for k, v in (("width", args.width), ("height", args.height)) if v is not None}
     t0 = time.perf_counter()
     scene = load_scene(args.scene, **overrides)
@@ -128,19 +180,24 @@ def _sweep(args):
 def main(argv=None):
     from tracer.schema import INTEGRATORS, RENDER_MODES
     from tracer.tolerances import MIN_RAY_WEIGHT
-    ap = argparse.ArgumentParser(prog="tracer", description="JIT-compiled Whitted ray tracer")
-    sub = ap.add_subparsers(dest="cmd", required=True)
-    r = sub.add_parser("render", help="render a scene file to an image")
+    ap = _Parser(prog="tracer", description="JIT-compiled Whitted ray tracer", formatter_class=_Help)
+    ap.add_argument("--version", action="version", version=f"tracer {version()}")
+    sub = ap.add_subparsers(dest="cmd", required=True, parser_class=_Parser)
+    r = sub.add_parser("render", help="render a scene file to an image", formatter_class=_Help)
     r.add_argument("scene", help="scene file (.json)")
     r.add_argument("-o", "--output", required=True, help="output image (.png, .exr or .ppm)")
-    r.add_argument("--spp", type=int, help="samples per pixel (overrides the scene's sampling)")
-    r.add_argument("--seed", type=int, help="random seed of the samples")
+    r.add_argument("--spp", type=int, help="samples per pixel (default: the scene's sampling.spp, "
+                   "1 if absent)")
+    r.add_argument("--seed", type=int, help="random seed of the samples (default: the scene's "
+                   "sampling.seed, 0 if absent)")
     r.add_argument("--width", type=int, help="image width (overrides camera.width)")
     r.add_argument("--height", type=int, help="image height (overrides camera.height)")
-    r.add_argument("--mode", choices=RENDER_MODES, help="render mode")
-    r.add_argument("--nbounces", type=int, help="max depth of the ray tree")
+    r.add_argument("--mode", choices=RENDER_MODES, help="render mode (default: the scene's "
+                   "rendermode)")
+    r.add_argument("--nbounces", type=int, help="max depth of the ray tree (default: the scene's "
+                   "nbounces, 8 if absent)")
     r.add_argument("--integrator", choices=INTEGRATORS, default="whitted",
-                   help="the Whitted tree (default) or its single-path estimator")
+                   help="the Whitted tree or its single-path estimator")
     r.add_argument("--min-weight", type=float, help="do not trace children whose RGB weight "
                    f"is at most this (default {MIN_RAY_WEIGHT:g})")
     r.add_argument("--time-budget", type=float, metavar="SECONDS",
@@ -150,15 +207,21 @@ def main(argv=None):
                         "image is below E (--spp then caps the samples)")
     r.add_argument("-q", "--quiet", action="store_true", help="no progress bar")
     r.set_defaults(fn=_render)
-    c = sub.add_parser("compare", help="render with tracer and Mitsuba 3 and compare")
+    c = sub.add_parser("compare", help="render with tracer and Mitsuba 3 and compare",
+                       formatter_class=_Help)
     c.add_argument("scene", help="scene file (.json), best in physical mode")
     c.add_argument("-o", "--output", required=True, help="output folder")
-    c.add_argument("--spp", type=int, default=256, help="samples per pixel of each renderer")
-    c.add_argument("--batches", type=int, default=16, help="independent batches (for the z-test)")
-    c.add_argument("--width", type=int)
-    c.add_argument("--height", type=int)
+    c.add_argument("--spp", type=int, default=256, help="samples per pixel of each renderer, "
+                   "at least --batches; rounded down to a multiple of it")
+    c.add_argument("--batches", type=int, default=16, help="independent batches (for the z-test), "
+                   "at least 2")
+    c.add_argument("--width", type=int, help="image width (overrides camera.width)")
+    c.add_argument("--height", type=int, help="image height (overrides camera.height)")
+    c.add_argument("--mode", choices=RENDER_MODES, help="render mode (overrides rendermode; "
+                   "Mitsuba's images are 'physical')")
     c.set_defaults(fn=_compare)
-    st = sub.add_parser("study", help="error vs. time over a grid of render settings")
+    st = sub.add_parser("study", help="error vs. time over a grid of render settings",
+                        formatter_class=_Help)
     st.add_argument("scene", help="scene file (.json)")
     st.add_argument("-o", "--output", required=True, help="output folder (study.csv, pareto.png, "
                     "report.md; the reference cache in cache/)")
@@ -171,7 +234,8 @@ def main(argv=None):
                     help="the most samples the float64 reference may take")
     st.add_argument("-q", "--quiet", action="store_true", help="no progress bar")
     st.set_defaults(fn=_study)
-    sw = sub.add_parser("sweep", help="render a scene for a list (or grid) of parameter values")
+    sw = sub.add_parser("sweep", help="render a scene for a list (or grid) of parameter values",
+                        formatter_class=_Help)
     sw.add_argument("scene", help="scene file (.json)")
     sw.add_argument("-o", "--output", required=True, help="output folder (frame_0000.png .., "
                     "sheet.png, sweep.gif, sweep.csv)")
@@ -191,11 +255,15 @@ def main(argv=None):
     sw.add_argument("-q", "--quiet", action="store_true", help="no progress bar")
     sw.set_defaults(fn=_sweep)
     args = ap.parse_args(argv)
-    from tracer.errors import SceneError, TracerSetupError
+    from tracer.errors import SceneError, TracerSetupError, VariantError
     try:
         args.fn(args)
-    except (SceneError, TracerSetupError, ValueError) as e:
+    except (SceneError, TracerSetupError, VariantError, ValueError) as e:
         print(f"tracer: error: {e}", file=sys.stderr)
+        return 2
+    except OSError as e:                      # writing an output: a full disk, a vanished folder
+        where = f"{e.filename}: " if e.filename else ""
+        print(f"tracer: error: {where}{e.strerror or e}", file=sys.stderr)
         return 2
     return 0
 

@@ -45,20 +45,27 @@ def check_output_path(path, allowed=IMAGE_EXTENSIONS, what="image"):
     can be created: no part of it is a file) and is writable. Returns the
     extension; ValueError saying what is wrong otherwise."""
     path = os.fspath(path)
-    ext = _extension(path, allowed, what)
     if os.path.isdir(path):
-        raise ValueError(f"cannot save {path!r}: it is a directory")
-    parent = os.path.dirname(os.path.abspath(path))
-    p = parent
-    while not os.path.exists(p):          # the first existing ancestor
-        p = os.path.dirname(p)
-    if not os.path.isdir(p):
-        raise ValueError(f"cannot save {path!r}: {p!r} is a file, not a folder")
-    if not os.access(p, os.W_OK | os.X_OK):
-        raise ValueError(f"cannot save {path!r}: folder {p!r} is not writable")
+        raise ValueError(f"cannot save {path!r}: it is a directory (give a file name, e.g. "
+                         f"{os.path.join(path, 'out' + allowed[0])!r})")
+    ext = _extension(path, allowed, what)
+    check_folder(os.path.dirname(os.path.abspath(path)), f"cannot save {path!r}")
     if os.path.exists(path) and not os.access(path, os.W_OK):
         raise ValueError(f"cannot save {path!r}: the file exists and is not writable")
     return ext
+
+
+def check_folder(folder, what):
+    """Check that `folder` is, or can be created as, a writable folder: its
+    first existing ancestor is a folder (not a file) and writable.
+    ValueError starting with `what` otherwise."""
+    p = os.path.abspath(os.fspath(folder))
+    while not os.path.exists(p):          # the first existing ancestor
+        p = os.path.dirname(p)
+    if not os.path.isdir(p):
+        raise ValueError(f"{what}: {p!r} is a file, not a folder")
+    if not os.access(p, os.W_OK | os.X_OK):
+        raise ValueError(f"{what}: folder {p!r} is not writable")
 
 
 def _write_exr(path, channels):

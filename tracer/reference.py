@@ -265,26 +265,60 @@ def z_test(mean_a, se_a, mean_b, se_b, alpha=0.01, dof=None, abs_tol=None):
     return np.all(ok, axis=-1), alpha_1, z
 
 
+def check_batches(spp, batches):
+    """The samples compare() takes: `batches` (an integer >= 2: the z-test
+    needs a variance across batches) of spp // batches samples each (`spp`
+    an integer >= batches). Returns (samples per batch, spp rendered =
+    batches * samples per batch, which is `spp` rounded down to a multiple
+    of `batches`). ValueError naming the argument."""
+    from . import schema
+    spp = schema.check_arg("spp", spp)
+    if isinstance(batches, bool) or not isinstance(batches, int) or batches < 2:
+        raise ValueError(f"batches must be an integer >= 2 (the z-test estimates each pixel's "
+                         f"variance across batches), got {batches!r}")
+    if spp < batches:
+        raise ValueError(f"spp must be >= batches (at least one sample per batch), got spp {spp} "
+                         f"with {batches} batches")
+    per = spp // batches
+    return per, per * batches
+
+
 def compare(scene, spp=64, batches=8, out_dir=None, seed=0, quiet=False):
     """Render `scene` (physical mode) with tracer and Mitsuba; report errors.
 
+    Each renderer takes `batches` independent batches of spp // batches
+    samples (:func:`check_batches`: spp is rounded down to a multiple of
+    batches). A non-black background differs by design: to_mitsuba makes
+    it a constant emitter, which also lights diffuse surfaces.
+
     Returns a dict: mean_abs_error, max_abs_error, pass_rate (z-test),
-    alpha_per_pixel; with out_dir, writes ours.png/exr, mitsuba.png/exr,
-    diff.png (signed: red = ours brighter, blue = Mitsuba brighter) and
-    side_by_side.png.
+    alpha_per_pixel, spp (as rendered), spp_requested, batches,
+    ours_seconds, mitsuba_seconds (wall time of each renderer's batches,
+    compilation included); with out_dir, writes ours.png/exr,
+    mitsuba.png/exr, diff.png (signed: red = ours brighter, blue = Mitsuba
+    brighter) and side_by_side.png.
     """
-    ours, se_o = render_ours(scene, spp, batches, seed)
-    ref, se_m = render_mitsuba(scene, spp, batches, seed + 1)
+    import time
+    per, actual = check_batches(spp, batches)
+    t0 = time.perf_counter()
+    ours, se_o = render_ours(scene, actual, batches, seed)
+    t1 = time.perf_counter()
+    ref, se_m = render_mitsuba(scene, actual, batches, seed + 1)
+    t2 = time.perf_counter()
     ok, alpha_1, z = z_test(ours, se_o, ref, se_m, dof=batches - 1)
     err = np.abs(ours - ref)
     res = {"mean_abs_error": float(err.mean()), "max_abs_error": float(err.max()),
-           "pass_rate": float(ok.mean()), "alpha_per_pixel": alpha_1, "spp": spp, "batches": batches}
+           "pass_rate": float(ok.mean()), "alpha_per_pixel": alpha_1, "spp": actual,
+           "spp_requested": spp, "batches": batches, "ours_seconds": t1 - t0,
+           "mitsuba_seconds": t2 - t1}
     if out_dir:
         _write(scene, ours, ref, out_dir)
     if not quiet:
         print(f"{scene.desc.file}: mean |error| {res['mean_abs_error']:.5f}, max {res['max_abs_error']:.4f}, "
               f"z-test pass {100 * res['pass_rate']:.2f}% of pixels (Sidak alpha 0.01 -> "
-              f"{alpha_1:.2e} per test, {spp} spp in {batches} batches each)")
+              f"{alpha_1:.2e} per test, {actual} spp in {batches} batches of {per} each)")
+        print(f"render time: tracer {res['ours_seconds']:.3f} s, Mitsuba {res['mitsuba_seconds']:.3f} s "
+              f"(wall, {batches} batches each, compilation included)")
     return res
 
 
