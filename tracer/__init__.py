@@ -7,6 +7,12 @@
 """
 import os as _os
 
+try:
+    from importlib.metadata import PackageNotFoundError as _NotFound, version as _version
+    __version__ = _version("tracer")
+except _NotFound:             # run from a checkout that was never installed
+    __version__ = "unknown (not installed)"
+
 from .llvm import find_libllvm as _find_libllvm
 
 # Dr.Jit picks the newest libLLVM it finds; pin it explicitly to one >= 16
@@ -16,17 +22,17 @@ if "DRJIT_LIBLLVM_PATH" not in _os.environ:
     if _lib:
         _os.environ["DRJIT_LIBLLVM_PATH"] = _lib
 
-from .errors import SceneError, TracerSetupError
+from .errors import SceneError, TracerSetupError, VariantError
 from .types import T, set_variant, variant
 from .scene import Features, Scene, load_scene, scene_from_dict
 
-__all__ = ["SceneError", "TracerSetupError", "T", "set_variant", "variant", "Features", "Scene",
+__all__ = ["SceneError", "TracerSetupError", "VariantError", "T", "set_variant", "variant", "Features", "Scene",
            "load_scene", "scene_from_dict"]
 
-from .image import Image
+from .image import Image, load_image, save_aov
 from .render import primary_rays, render, render_aov
 
-__all__ += ["Image", "primary_rays", "render", "render_aov"]
+__all__ += ["Image", "load_image", "save_aov", "primary_rays", "render", "render_aov"]
 
 from .params import SceneParameters, traverse
 

@@ -45,6 +45,38 @@ SUPPORT = {
         "singlepath": "no: plain numbers only (not differentiated)"},
 }
 
+_MATERIAL_KIND = {"ka": "ka, kd, ks, specularexponent", "kd": "ka, kd, ks, specularexponent",
+                  "ks": "ka, kd, ks, specularexponent",
+                  "specularexponent": "ka, kd, ks, specularexponent",
+                  "diffusecolor": "diffusecolor, specularcolor",
+                  "specularcolor": "diffusecolor, specularcolor",
+                  "texture": "texture (a TensorXf)", "reflectivity": "reflectivity",
+                  "refractiveindex": "refractiveindex",
+                  "isreflective": "isreflective, isrefractive",
+                  "isrefractive": "isreflective, isrefractive"}
+_GEOMETRY_KIND = {("sphere", "center"): "sphere center, radius",
+                  ("sphere", "radius"): "sphere center, radius",
+                  ("trianglemesh", "transform.translate"): "mesh transform.translate"}
+
+
+def kind_of(key, shape_type=None):
+    """The SUPPORT entry of a canonical traverse() key (shape_type: the type
+    of the shape a scene.shapes[i] key belongs to)."""
+    if key.startswith("camera."):
+        return "camera (position, lookAt, upVector, fov, exposure)"
+    if key == "scene.backgroundcolor":
+        return "backgroundcolor"
+    if key.startswith("scene.lightsources["):
+        return "light " + key.rsplit(".", 1)[1]
+    field = key.split("].", 1)[1]
+    if field.startswith("material."):
+        return _MATERIAL_KIND[field.split(".", 1)[1]]
+    if shape_type in ("triangle", "plane") and field in ("v0", "v1", "v2", "v3"):
+        return "triangle and plane vertices"
+    return _GEOMETRY_KIND.get((shape_type, field),
+                              "cylinder values, mesh scale and rotate, triangle uvs")
+
+
 _warned = set()
 
 
