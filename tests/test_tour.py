@@ -40,5 +40,5 @@ def test02_the_notebook_runs_and_shows_images(tmp_path):
     assert len(pngs) == 5                       # render, mirrored, side by side, gradient, normals
     text = "".join(o.get("text", "") for c in code for o in c.outputs)
     assert "(24, 32, 3) float32" in text and "same bytes: True" in text
-    assert "whitted (forward), singlepath" in text
+    assert "whitted, singlepath" in text
     assert (tmp_path / "tour" / "depth.exr").exists() and (tmp_path / "tour" / "shape.png").exists()
