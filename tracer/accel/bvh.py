@@ -468,23 +468,21 @@ def refit(bvh, lo, hi):
     Leaf boxes are rounded outwards to float32 like the build's; interior
     boxes are unions of float32 boxes, which is exact. Returns a new BVH.
     """
-    lo = np.asarray(lo, dtype=np.float64)[bvh.prim_order]
-    hi = np.asarray(hi, dtype=np.float64)[bvh.prim_order]
+    return refit_slots(bvh, np.asarray(lo, dtype=np.float64)[bvh.prim_order],
+                       np.asarray(hi, dtype=np.float64)[bvh.prim_order])
+
+
+def refit_slots(bvh, lo, hi):
+    """:func:`refit` with the bounds given per leaf slot (lo[k] bounds the
+    primitive of slot k)."""
     f32 = lambda a, d: np.nextafter(a.astype(np.float32), d)
     u = bvh.node_u.reshape(-1, 4).astype(np.int64)
     f = bvh.node_f.reshape(-1, 12).copy()
+    starts, leaves = _leaf_plan(bvh)
     np_err = np.seterr(over="ignore")        # float64 scenes: boxes beyond float32 become inf
-    # Leaves: a leaf slot covers prim slots [offset, offset + count); the
-    # leaves tile the slots (a one-primitive root references one leaf from
-    # both slots), so one reduceat over the distinct starts gives every box.
-    off, cnt = u[:, 0::2], u[:, 1::2]
-    leaf = cnt > 0
-    starts = np.unique(off[leaf])
     blo = np.minimum.reduceat(lo, starts, axis=0)
     bhi = np.maximum.reduceat(hi, starts, axis=0)
-    for k in range(2):
-        m = leaf[:, k]
-        j = np.searchsorted(starts, off[m, k])
+    for k, (m, j) in enumerate(leaves):
         f[m, 6 * k:6 * k + 3] = f32(blo[j], -np.inf)
         f[m, 6 * k + 3:6 * k + 6] = f32(bhi[j], np.inf)
     np.seterr(**np_err)
@@ -496,5 +494,24 @@ def refit(bvh, lo, hi):
             f[sel, 6 * k:6 * k + 3] = np.minimum(f[c, 0:3], f[c, 6:9])
             f[sel, 6 * k + 3:6 * k + 6] = np.maximum(f[c, 3:6], f[c, 9:12])
     out = BVH(f.reshape(-1), bvh.node_u, bvh.prim_order, depth=bvh.depth, n_leaves=bvh.n_leaves)
-    out._levels = node_levels(bvh)
+    out._levels, out._leaves = node_levels(bvh), _leaf_plan(bvh)
     return out
+
+
+def _leaf_plan(bvh):
+    """(starts, [(mask, index) per child slot]): the leaves' first prim slots,
+    sorted, and for each child slot k the nodes whose child k is a leaf with
+    the index of its start. A leaf covers prim slots [offset, offset +
+    count); the leaves tile the slots (a one-primitive root references one
+    leaf from both slots), so one reduceat over the starts gives every box.
+    Cached on the BVH like :func:`node_levels`."""
+    plan = getattr(bvh, "_leaves", None)
+    if plan is None:
+        u = bvh.node_u.reshape(-1, 4).astype(np.int64)
+        off, cnt = u[:, 0::2], u[:, 1::2]
+        leaf = cnt > 0
+        starts = np.unique(off[leaf])
+        plan = (starts, [(leaf[:, k], np.searchsorted(starts, off[leaf[:, k], k]))
+                         for k in range(2)])
+        bvh._leaves = plan
+    return plan

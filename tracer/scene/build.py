@@ -206,17 +206,16 @@ def refit_accel(h):
     """Refit h.bvh to the host tables' current positions (same nodes and
     leaves, :func:`tracer.accel.bvh.refit`). Returns the seconds it took."""
     import time
-    from ..accel.bvh import refit
+    from ..accel.bvh import refit_slots
     t0 = time.perf_counter()
     lo, hi, refs = prim_bounds(h)
-    # prim_bounds is indexed by ref order; the BVH by its build input, which
-    # prim_refs (leaf slot -> ref) links: boxes per slot, then back to input order
-    pos = _ref_position(h, refs)
-    slot_lo, slot_hi = lo[pos], hi[pos]
-    inp_lo = np.empty_like(slot_lo); inp_hi = np.empty_like(slot_hi)
-    inp_lo[h.bvh.prim_order] = slot_lo
-    inp_hi[h.bvh.prim_order] = slot_hi
-    h.bvh = refit(h.bvh, inp_lo, inp_hi)
+    # prim_bounds is in ref order (triangles, spheres, cylinders); the leaf
+    # slots hold prim_refs: the bounds of each slot's primitive
+    if h.tri_leaf_order:
+        pos = None                  # triangles only, stored in slot order
+    else:
+        pos = _ref_position(h, refs)
+    h.bvh = refit_slots(h.bvh, lo if pos is None else lo[pos], hi if pos is None else hi[pos])
     return time.perf_counter() - t0
 
 

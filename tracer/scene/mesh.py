@@ -154,7 +154,20 @@ def read_mesh(scene_file, shape, double=None):
                                             f"{lim.max_coord:g} ({lim.name} limit)")
     if N is not None and not np.all(np.isfinite(N)):
         N = None
-    return V, F, UV, N
+    return MeshData(V, F, UV, N)
+
+
+class MeshData(tuple):
+    """(V, F, UV, N) of a mesh in object space, plus the last placement's
+    linear part (`placed`: the 3x3 matrix and everything that depends only
+    on it), so a sweep that only translates a mesh re-places it with one
+    add and one gather: the normals, the degenerate check and the kept faces
+    are those of the same matrix."""
+
+    def __new__(cls, V, F, UV, N):
+        self = super().__new__(cls, (V, F, UV, N))
+        self.placed = None
+        return self
 
 
 def place_mesh(scene_file, shape, obj, double=None, warn=True):
@@ -171,14 +184,17 @@ def place_mesh(scene_file, shape, obj, double=None, warn=True):
     path = shorten(shape.params["file"])
     where = f"{shape.path}.file"
     M, tr = world_from_object(shape.params["transform"])
+    cached = getattr(obj, "placed", None)
+    if cached is not None and np.array_equal(cached[0], M):
+        _, VM, tuv, tn, kept, Fk = cached        # only the translation changed
+        with np.errstate(over="ignore", invalid="ignore"):
+            V = VM + tr
+        _check_extent(scene_file, where, path, V, lim, double)
+        return V[Fk], tuv, tn, kept
     with np.errstate(over="ignore", invalid="ignore"):
-        V = V @ M.T + tr
-    big = np.abs(V).max() if np.all(np.isfinite(V)) else np.inf
-    if big > lim.max_coord:
-        hint = "" if double else "; use tracer.set_variant('llvm', double=True) for larger scenes"
-        raise SceneError(scene_file, where,
-                         f"mesh {path} after its transform has a vertex coordinate of {big:.3g}; "
-                         f"expected |x| <= {lim.max_coord:g} ({lim.name} coordinates){hint}")
+        VM = V @ M.T
+        V = VM + tr
+    _check_extent(scene_file, where, path, V, lim, double)
     if N is not None:
         with np.errstate(over="ignore", invalid="ignore", divide="ignore", under="ignore"):
             N = N @ np.linalg.inv(M)        # normals transform by the inverse transpose
@@ -206,4 +222,15 @@ def place_mesh(scene_file, shape, obj, double=None, warn=True):
     tuv = UV[F] if UV is not None else np.broadcast_to(
         np.array([[0.0, 0.0], [1.0, 0.0], [0.0, 1.0]]), (len(F), 3, 2)).copy()
     tn = N[F] if N is not None else None
+    if isinstance(obj, MeshData):
+        obj.placed = (M, VM, tuv, tn, kept, F)
     return V[F], tuv, tn, kept
+
+
+def _check_extent(scene_file, where, path, V, lim, double):
+    big = np.abs(V).max() if np.all(np.isfinite(V)) else np.inf
+    if big > lim.max_coord:
+        hint = "" if double else "; use tracer.set_variant('llvm', double=True) for larger scenes"
+        raise SceneError(scene_file, where,
+                         f"mesh {path} after its transform has a vertex coordinate of {big:.3g}; "
+                         f"expected |x| <= {lim.max_coord:g} ({lim.name} coordinates){hint}")
