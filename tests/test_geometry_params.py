@@ -323,3 +323,19 @@ def test09_texture_tensors_carry_gradients():
                                          pattern="center").numpy().sum()))
         fd = (f[0] - f[1]) / 0.1
         assert abs(g[y, x, c] - fd) <= 0.02 * abs(fd), (y, x, c, g[y, x, c], fd)
+
+
+def test10_translating_after_a_rotation_uses_the_new_rotation(swept):
+    """The placement cache (mesh.MeshData.placed) is keyed by the linear part."""
+    sc, p = swept
+    r, tr = "scene.shapes[2].transform.rotate", "scene.shapes[2].transform.translate"
+    old = p[r], p[tr]
+    p[r] = CHANGES[r]
+    p.update()
+    p[tr] = CHANGES[tr]
+    p.update()
+    img = tracer.render(sc).numpy()
+    both = with_value(with_value(base_dict(), r, CHANGES[r]), tr, CHANGES[tr])
+    p[r], p[tr] = old
+    p.update()
+    assert np.array_equal(img, tracer.render(load(both)).numpy())
