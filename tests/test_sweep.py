@@ -251,6 +251,9 @@ def test10_dask_sweep_is_the_local_sweep_bit_for_bit(client, scene):
     w = [r["worker"] for r in dist.table]
     assert w[0] == w[1] != w[2] == w[3] and w[0].startswith("tcp://")   # one group per worker
     assert not scene.features.glass
+    # the two workers share this machine: each Dr.Jit takes half its cores
+    cores = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count()
+    assert {f.stats["threads"] for f in dist.frames} == {max(1, cores // 2)}
 
 
 def test11_dask_structural_and_dict_scenes(client):

@@ -489,6 +489,10 @@ def _render_dask(client, plan, spp, seed, progress, frozen):
     for n in _partition([len(idx) for _, idx in plan.groups], len(workers)):
         chunks.append(ordered[start:start + n])
         start += n
+    # Workers that share a machine share its cores: each Dr.Jit gets its
+    # part (one Dr.Jit spreads a render over every core it is given).
+    host = lambda a: info["workers"][a].get("host", a)
+    sharing = collections.Counter(host(a) for a in workers)
     futures = []
     for addr, chunk in zip(workers, chunks):
         # segments of one structure each: (overrides, [(index, values)])
@@ -499,7 +503,7 @@ def _render_dask(client, plan, spp, seed, progress, frozen):
             segs[-1][2].append((i, plan.values[i]))
         futures.append(client.submit(_worker_render, plan.source, plan.state,
                                      [(ov, fr) for _, ov, fr in segs], spp, seed, frozen,
-                                     workers=[addr], allow_other_workers=False, pure=False))
+                                     sharing[host(addr)], workers=[addr], allow_other_workers=False, pure=False))
     bar = _bar(progress, plan.n)
     results = {}
     from distributed import as_completed
@@ -522,9 +526,12 @@ _WORKER_CACHE_SIZE = 4
 _WORKER_LOCK = threading.Lock()     # one render at a time per process (Dr.Jit uses every core)
 
 
-def _worker_render(source, state, segments, spp, seed, frozen):
-    """On a Dask worker: render segments = [(overrides, [(index, values)])].
-    Returns (worker address, [(index, pixels, mode, exposure, stats)])."""
+def _worker_render(source, state, segments, spp, seed, frozen, share=1):
+    """On a Dask worker: render segments = [(overrides, [(index, values)])],
+    with Dr.Jit on this machine's cores / `share` threads (the workers on
+    the machine). Returns (worker address, [(index, pixels, mode, exposure, stats)])."""
+    cores = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count()
+    dr.set_thread_count(max(1, (cores or 1) // max(1, share)))
     try:
         from distributed import get_worker
         addr = get_worker().address
@@ -541,6 +548,7 @@ def _worker_render(source, state, segments, spp, seed, frozen):
             for i, img in _render_frames(scene, frames, spp, seed, frozen, state=state):
                 px = np.asarray(dr.detach(img.tensor).numpy()).reshape(img.shape)
                 stats = {k: v for k, v in img.stats.items()}
+                stats["threads"] = dr.thread_count()
                 rows.append((i, px, img.mode, img.exposure, stats))
     return addr, rows
 
