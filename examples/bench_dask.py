@@ -17,8 +17,9 @@ only: one kernel). For each number of workers, medians of `--runs` runs of
   cached on the workers, kernel compiled): rendering plus result transfer.
 
 "local" is tracer.sweep without a client (warm), for scale. Every Dask
-sweep's frames are checked bit for bit against the local sweep's. Each
-worker's Dr.Jit uses all cores (its default), so on a small machine two
+sweep's frames are checked bit for bit against the local sweep's. Workers
+on one machine divide its cores (tracer.sweep sets each worker's Dr.Jit
+thread count to cores / workers on the host), so on a small machine two
 workers share the cores one worker had.
 """
 import argparse
