@@ -109,31 +109,14 @@ def main():
     params[key] = x.tolist()
     params.update()
     render().save(os.path.join(a.out, "final.png"))
-    _plot(losses, errors, os.path.join(a.out, "loss.png"))
+    tracer.opt.plot_history(os.path.join(a.out, "loss.png"), losses, errors,
+                            "distance to the true centre",
+                            "fit_geometry: sphere centre by gradient descent")
     print(f"kernels compiled after the first step: {compiled}; {per_step:.3f} s per step after it")
     print(f"recovered centre {tuple(round(float(v), 4) for v in x)} (true {TRUE}), "
           f"error {errors[-1]:.4f} (start {np.linalg.norm(np.subtract(START, TRUE)):.4f})")
     print(f"wrote target.png, start.png, final.png, loss.png to {a.out}")
 
-
-def _plot(losses, errors, path):
-    import matplotlib
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-    fig, ax = plt.subplots(figsize=(6, 3.5))
-    ax.semilogy(losses, label="image MSE")
-    ax.set_xlabel("step")
-    ax.set_ylabel("loss")
-    ax2 = ax.twinx()
-    ax2.plot(errors, color="C1", label="|centre - true centre|")
-    ax2.set_ylabel("distance to the true centre")
-    h1, l1 = ax.get_legend_handles_labels()
-    h2, l2 = ax2.get_legend_handles_labels()
-    ax.legend(h1 + h2, l1 + l2, loc="upper right")
-    ax.set_title("fit_geometry: sphere centre by gradient descent")
-    fig.tight_layout()
-    fig.savefig(path, dpi=100)
-    plt.close(fig)
 
 
 if __name__ == "__main__":

@@ -75,30 +75,13 @@ def main():
     if args.steps > 1:
         print(f"fit: {(time.perf_counter() - t0) / (args.steps - 1):.3f} s per step after the first")
     if args.out:
-        _plot(losses, values, os.path.join(args.out, "fit_loss.png"))
+        tracer.opt.plot_history(os.path.join(args.out, "fit_loss.png"), losses, values,
+                                "reflectivity", "sweep_and_fit: mirror reflectivity by gradient "
+                                "descent", truth=0.8, legend="center right")
         print(f"fit: wrote {os.path.join(args.out, 'fit_loss.png')}")
     print(f"fit: recovered reflectivity {r:.3f} (true 0.800)")
 
 
-def _plot(losses, values, path):
-    import matplotlib
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-    fig, ax = plt.subplots(figsize=(6, 3.5))
-    ax.semilogy(losses, label="image MSE")
-    ax.set_xlabel("step")
-    ax.set_ylabel("loss")
-    ax2 = ax.twinx()
-    ax2.plot(values, color="C1", label="reflectivity")
-    ax2.axhline(0.8, color="C1", linestyle=":", label="true reflectivity")
-    ax2.set_ylabel("reflectivity")
-    h1, l1 = ax.get_legend_handles_labels()
-    h2, l2 = ax2.get_legend_handles_labels()
-    ax.legend(h1 + h2, l1 + l2, loc="center right")
-    ax.set_title("sweep_and_fit: mirror reflectivity by gradient descent")
-    fig.tight_layout()
-    fig.savefig(path, dpi=100)
-    plt.close(fig)
 
 if __name__ == "__main__":
     main()

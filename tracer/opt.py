@@ -267,3 +267,27 @@ class SGD(_SceneOptimizer, drjit.opt.SGD):
     ``SGD(lr, params=None, *, lr_per_key=None, momentum=0.0, nesterov=False,
     mask_updates=False)``: v = momentum v + g, value -= lr v (torch.optim.SGD's rule).
     """
+
+
+def plot_history(path, losses, values, value_label, title, truth=None, legend="upper right"):
+    """A fit's loss (log scale) and one value per step (second axis), with
+    the true value as a dotted line if given, written to `path` (matplotlib)."""
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    fig, ax = plt.subplots(figsize=(6, 3.5))
+    ax.semilogy(losses, label="image MSE")
+    ax.set_xlabel("step")
+    ax.set_ylabel("loss")
+    ax2 = ax.twinx()
+    ax2.plot(values, color="C1", label=value_label)
+    if truth is not None:
+        ax2.axhline(truth, color="C1", linestyle=":", label=f"true {value_label}")
+    ax2.set_ylabel(value_label)
+    h1, l1 = ax.get_legend_handles_labels()
+    h2, l2 = ax2.get_legend_handles_labels()
+    ax.legend(h1 + h2, l1 + l2, loc=legend)
+    ax.set_title(title)
+    fig.tight_layout()
+    fig.savefig(path, dpi=100)
+    plt.close(fig)
