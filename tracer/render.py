@@ -140,7 +140,8 @@ def plan_passes(n_pix, spp, pass_lanes=PASS_LANES):
 
 def render(scene, spp=None, seed=None, pattern=None, features=None, progress=False,
            pass_lanes=PASS_LANES, integrator="whitted", min_weight=None,
-           time_budget=None, target_error=None, batch_spp=4, count_rays=False, frozen=False):
+           time_budget=None, target_error=None, batch_spp=4, count_rays=False, frozen=False,
+           edge_samples=None):
     """Render `scene` to an :class:`Image`.
 
     spp, seed, pattern override the scene's "sampling" block (default: one
@@ -174,6 +175,12 @@ def render(scene, spp=None, seed=None, pattern=None, features=None, progress=Fal
     the adaptive pattern, time_budget/target_error, more pixels than
     pass_lanes) the render is the plain one; ``stats["frozen"]`` says which ran and
     ``stats["frozen_fallback"]`` why not.
+    edge_samples : with integrator "singlepath" and triangle or sphere values
+    carrying gradients (pinhole camera), the derivatives of the silhouettes
+    seen by the camera are added by edge sampling (:mod:`tracer.edges`):
+    this many samples per pixel of silhouette length on the screen (default
+    edges.DEFAULT_EDGE_SAMPLES = 32; two extra primary rays each); 0 turns
+    the term off. The image is bit for bit the same either way.
     """
     scene.check_variant("tracer.render")
     if time_budget is not None or target_error is not None:
@@ -209,15 +216,42 @@ def render(scene, spp=None, seed=None, pattern=None, features=None, progress=Fal
                                              min_weight, pass_lanes, ks, bar)
         if bar is not None:
             bar.close()
-        tensor = _to_image(cam, acc * (1.0 / spp) if spp > 1 else acc)
+        img_acc = acc * (1.0 / spp) if spp > 1 else acc
+        edge_stats = _add_edge_term(scene, feats, integrator, seed, edge_samples, min_weight)
+        if edge_stats is not None:
+            dr.eval(img_acc)
+            img_acc = dr.replace_grad(img_acc, img_acc + edge_stats.pop("term"))
+        tensor = _to_image(cam, img_acc)
+        ks.collect()
     stats = {"features": feats.names(), "mode": feats.mode, "integrator": integrator,
-             "spp": spp, "pattern": pattern,
+             "edges": edge_stats, "spp": spp, "pattern": pattern,
              "seed": seed, "width": cam.width, "height": cam.height, "passes": n_passes,
              "samples_per_pass": k, "estimated_error": None, "rays": rays,
              "frozen": False, "frozen_fallback": fallback, **ks.as_dict()}
     img = Image(tensor, feats.mode, cam.exposure_h, stats)
     img.kernel_history = ks.history     # Dr.Jit's records (with IR) of this render's kernels
     return img
+
+
+def _add_edge_term(scene, feats, integrator, seed, edge_samples, min_weight):
+    """The primary-silhouette term (tracer.edges) as {"term": Array3f in tile
+    order, stats...}, or None where it does not apply."""
+    from . import edges
+    density = edges.DEFAULT_EDGE_SAMPLES if edge_samples is None else float(edge_samples)
+    if not density > 0 or integrator != "singlepath" or feats.mode == "binary":
+        return None
+    if not (dr.grad_enabled(scene.tri_f) or dr.grad_enabled(scene.sph_f)):
+        return None
+    cam = scene.camera
+    t0 = time.perf_counter()
+    tile_order(cam)
+    term, st = edges.primary_edge_term(scene, feats, seed, density, min_weight,
+                                       tile_inverse=cam._tile_order[4])
+    if term is None:
+        return None
+    st["term"] = term
+    st["seconds"] = time.perf_counter() - t0
+    return st
 
 
 # ---- frozen renders (dr.freeze) ---------------------------------------------

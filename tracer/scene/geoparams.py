@@ -195,6 +195,8 @@ def attach_gradients(scene, ad_values):
     the device tables (after :func:`apply` uploaded the host values)."""
     t = T()
     h = scene.host
+    # the shapes whose silhouettes move with a derivative (tracer.edges)
+    scene._ad_shapes = frozenset(i for i, _ in ad_values)
     for (i, field), v in ad_values.items():
         s = scene.desc.shapes[i]
         n = 1 if field == "radius" else 3

@@ -1,0 +1,192 @@
+"""Primary-visibility derivatives by edge sampling (tracer.edges): the
+derivative of a silhouette-dominated loss (the sum of the image of a shape
+over a black background) agrees with central differences of the Whitted
+image, and the edge term leaves the primal image bit for bit unchanged."""
+import os
+import warnings
+
+import drjit as dr
+import numpy as np
+import pytest
+
+import tracer
+
+from conftest import ROOT, mat, scene_dict
+
+CLOCK = os.path.join(ROOT, "assets", "clock.ply")
+LIGHT = [{"type": "pointlight", "position": [-3, 1, -2], "intensity": [1, 1, 1]}]
+
+
+def sphere_scene(cx=0.1, **m):
+    return tracer.scene_from_dict(scene_dict(
+        [{"type": "sphere", "center": [cx, 0.05, 0], "radius": 0.7,
+          "material": mat((0.8, 0.6, 0.4), ks=0.0, **m)}], lights=LIGHT, width=64, height=64))
+
+
+def sphere_at_border():
+    """Its right part outside the image: moving it along x moves one visible
+    silhouette (the full sphere's d/dx is a near-cancellation of the
+    interior and silhouette terms, see test03)."""
+    return sphere_scene(cx=1.0)
+
+
+def triangle_scene():
+    return tracer.scene_from_dict(scene_dict(
+        [{"type": "triangle", "v0": [-0.8, -0.6, 0.2], "v1": [0.9, -0.5, 0.0], "v2": [0.1, 0.8, 0.3],
+          "material": mat((0.3, 0.7, 0.5), ks=0.0)}], lights=LIGHT, width=64, height=64))
+
+
+def mesh_scene():
+    return tracer.scene_from_dict(scene_dict(
+        [{"type": "trianglemesh", "file": CLOCK,
+          "transform": {"scale": 1.5, "rotate": [20, 30, 0], "translate": [0.1, 0.0, 0.0]},
+          "material": mat((0.8, 0.5, 0.3), ks=0.0)}], lights=LIGHT, width=64, height=64))
+
+
+def plane_scene():
+    return tracer.scene_from_dict(scene_dict(
+        [{"type": "plane", "v0": [-0.7, -0.6, 0.3], "v1": [0.8, -0.5, 0.3], "v2": [0.7, 0.6, 0.3],
+          "v3": [-0.6, 0.5, 0.3], "material": mat((0.7, 0.7, 0.7), ks=0.0)}],
+        lights=LIGHT, width=64, height=64))
+
+
+def _value(t, v):
+    return t.Array3f(*v.tolist()) if len(v) == 3 else t.Float(float(v[0]))
+
+
+def _set(p, key, v):
+    p[key] = v.tolist() if len(v) == 3 else float(v[0])
+    p.update()
+
+
+def reverse(scene, key, comp, spp=16, edge_samples=None):
+    """d sum(image) / d key[comp] by reverse mode (single-path integrator)."""
+    t = tracer.T()
+    p = tracer.traverse(scene)
+    base = np.atleast_1d(np.array(p[key], dtype=np.float64))
+    x = _value(t, base)
+    dr.enable_grad(x)
+    p[key] = x
+    p.update()
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        img = tracer.render(scene, integrator="singlepath", spp=spp, seed=1,
+                            edge_samples=edge_samples)
+    dr.backward(dr.sum(img.tensor.array))
+    g = dr.grad(x)
+    _set(p, key, base)
+    return (g[comp][0] if len(base) == 3 else g[0]), img
+
+
+def central(scene, key, comp, h=1e-2, spp=256):
+    """Central differences of the Whitted image's sum. h = 1e-2 (0.3 px at
+    64x64): with h = 1e-3 the silhouette moves by 0.03 px and the count of
+    stratified samples it crosses makes the differences noisy by ~+-400."""
+    p = tracer.traverse(scene)
+    base = np.atleast_1d(np.array(p[key], dtype=np.float64))
+    f = []
+    for s in (1, -1):
+        b = base.copy()
+        b[comp] += s * h
+        _set(p, key, b)
+        f.append(float(tracer.render(scene, spp=spp, pattern="stratified").numpy().sum()))
+    _set(p, key, base)
+    return (f[0] - f[1]) / (2 * h)
+
+
+CASES = [(sphere_scene, "scene.shapes[0].radius", 0),
+         (sphere_at_border, "scene.shapes[0].center", 0),
+         (sphere_scene, "scene.shapes[0].center", 2),
+         (triangle_scene, "scene.shapes[0].v0", 0),
+         (triangle_scene, "scene.shapes[0].v2", 1),
+         (plane_scene, "scene.shapes[0].v1", 0),
+         (mesh_scene, "scene.shapes[0].transform.translate", 0),
+         (mesh_scene, "scene.shapes[0].transform.translate", 1),
+         (mesh_scene, "scene.shapes[0].transform.translate", 2)]
+
+
+@pytest.mark.parametrize("maker,key,comp", CASES, ids=[f"{m.__name__}-{k.split('.', 2)[2]}-{c}"
+                                                       for m, k, c in CASES])
+def test01_silhouette_derivatives_match_central_differences(maker, key, comp):
+    scene = maker()
+    g, img = reverse(scene, key, comp, edge_samples=64)
+    interior, _ = reverse(scene, key, comp, edge_samples=0)
+    fd = central(scene, key, comp)
+    assert img.stats["edges"]["edge_samples"] > 100
+    assert abs(fd) > 50
+    assert abs(g - fd) <= 0.1 * abs(fd), (g, interior, fd)
+    # the interior derivative alone is far off: the silhouette term matters here
+    assert abs(interior - fd) > 0.2 * abs(fd), (g, interior, fd)
+
+
+@pytest.mark.parametrize("maker,key", [(sphere_scene, "scene.shapes[0].center"),
+                                       (triangle_scene, "scene.shapes[0].v1"),
+                                       (mesh_scene, "scene.shapes[0].transform.translate")])
+def test02_primal_image_is_bit_identical(maker, key):
+    scene = maker()
+    t = tracer.T()
+    plain = tracer.render(scene, integrator="singlepath", spp=4, seed=3).numpy()
+    p = tracer.traverse(scene)
+    x = t.Array3f(*p[key])
+    dr.enable_grad(x)
+    p[key] = x
+    p.update()
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        on = tracer.render(scene, integrator="singlepath", spp=4, seed=3)
+        off = tracer.render(scene, integrator="singlepath", spp=4, seed=3, edge_samples=0)
+    assert on.stats["edges"] is not None and off.stats["edges"] is None
+    assert np.array_equal(on.numpy(), off.numpy())
+    if maker is not mesh_scene:
+        # (a mesh whose translation carries gradients renders 1 ulp off in a
+        # few pixels with or without the edge term: the single-path kernel
+        # with gradient-carrying vertices rounds some hit points differently)
+        assert np.array_equal(on.numpy(), plain)
+
+
+def test03_thin_lens_gets_no_edge_term():
+    """The edge term needs the single-path integrator and a pinhole camera."""
+    scene = sphere_scene()
+    p = tracer.traverse(scene)
+    x = tracer.T().Float(0.7)
+    dr.enable_grad(x)
+    p["scene.shapes[0].radius"] = x
+    p.update()
+    feats = scene.features.replace(lens=True)
+    with warnings.catch_warnings(record=True):
+        warnings.simplefilter("always")
+        img = tracer.render(scene, integrator="singlepath", spp=4, features=feats)
+    assert img.stats["edges"] is None
+
+
+def test04_sphere_edge_term_is_the_projected_area_derivative():
+    """A flat-coloured sphere (ambient only: no interior derivative): the
+    derivative of the image sum is the colour times the derivative of the
+    projected silhouette's area (a 20000-gon, differenced with h = 1e-4),
+    within 1% for every centre component and the radius. This holds for the
+    full sphere's d/dx too, which test01 cannot check against central
+    differences of the lit sphere (the interior and silhouette terms nearly
+    cancel there, and the interior estimate near grazing hits converges
+    slowly: 1534, 1540, 1550 at 16, 64, 256 spp against about 1562)."""
+    from tracer import edges
+    scene = sphere_scene(ka=1.0, kd=0.0)
+    colour = float(tracer.render(scene, spp=1).numpy()[32, 32].sum())
+    view = edges._View(scene.camera)
+    c0, r0 = np.array(scene.host.sph_c[0], float), float(scene.host.sph_r[0])
+
+    def area(c, r):
+        circ = edges._sphere_circle(view, c, r)
+        x = view.project(edges._circle_points(circ, np.linspace(0, 2 * np.pi, 20001)))
+        return 0.5 * abs(np.sum(x[:-1, 0] * x[1:, 1] - x[1:, 0] * x[:-1, 1]))
+
+    h = 1e-4
+    for comp in range(4):
+        e = np.zeros(3)
+        if comp < 3:
+            e[comp] = h
+            exact = colour * (area(c0 + e, r0) - area(c0 - e, r0)) / (2 * h)
+            g, _ = reverse(scene, "scene.shapes[0].center", comp, edge_samples=64)
+        else:
+            exact = colour * (area(c0, r0 + h) - area(c0, r0 - h)) / (2 * h)
+            g, _ = reverse(scene, "scene.shapes[0].radius", 0, edge_samples=64)
+        assert abs(g - exact) <= 0.01 * abs(exact) + 0.5, (comp, g, exact)

@@ -1,0 +1,422 @@
+"""Primary-visibility (silhouette) derivatives by edge sampling (Li et al.
+2018, "Differentiable Monte Carlo ray tracing through edge sampling").
+
+A pixel is ``I = ∫_P L(y) dy`` (box filter, pixel area 1 in pixel units).
+Where a silhouette Γ moves, Reynolds' theorem adds to the interior
+derivative (what AD of the samples gives) the boundary term
+``∫_{Γ∩P} (L⁻ − L⁺) v_n dl``: n is Γ's screen normal, L± the radiance just
+on either side (y ± eps n), v_n the normal velocity of Γ on the screen.
+
+Per render (single-path integrator, pinhole camera, some triangle or
+sphere table carrying gradients) this module:
+
+* finds on the host the candidate silhouette edges of the shapes whose
+  values carry gradients, as seen from the camera: triangle edges shared by
+  a front- and a back-facing triangle and boundary edges (one triangle:
+  single triangles, planes' outer edges, open meshes), and each sphere's
+  silhouette circle (the tangent circle of the view cone, K chords for the
+  sampling measure; every sample is moved onto the exact circle and
+  weighted by its Jacobian, so the discretisation adds no bias);
+* clips them to the image, and draws N stratified samples uniform in the
+  total screen length (seeded);
+* traces two detached primary rays per sample at ``x ± eps n`` with the
+  Whitted radiance (the single-path estimator's expectation: no noise in
+  the jump); an edge hidden behind something gives L⁺ = L⁻ by itself;
+* computes the sample's screen position differentiably, gathering the edge
+  endpoints (or the sphere's centre and radius) from ``scene.tri_f`` /
+  ``scene.sph_f`` and projecting as tracer.camera does, and scatter-adds
+  ``(L⁻ − L⁺) · n·(x − detach(x)) · length / N`` into the pixel holding x.
+
+The term is exactly 0 in value (``x − detach(x)``); render() adds it with
+``dr.replace_grad``, so the primal image is bit for bit the one without it.
+Not covered: shadow boundaries, edges seen in mirrors or through glass,
+and shading discontinuities (creases of flat-shaded meshes, texture or
+material edges).
+"""
+import math
+import warnings
+
+import drjit as dr
+import numpy as np
+
+from .camera import pinhole_rays
+from .integrators.whitted import radiance
+from .scene.build import camera_frame
+from .types import T
+
+DEFAULT_EDGE_SAMPLES = 32.0  # samples per pixel of silhouette length on the screen (README: noise)
+MAX_EDGE_SAMPLES = 1 << 21   # at most this many per render (2 rays each)
+EPS_PX = 1e-3                # L± are taken this far (pixels) on either side of the edge
+SPHERE_CHORDS = 64           # chords of a sphere's silhouette circle (the sampling measure)
+Z_NEAR = 1e-6                # edges are clipped to this depth in front of the camera
+
+_warned = set()
+
+
+def _warn(msg):
+    if msg not in _warned:
+        _warned.add(msg)
+        warnings.warn(msg, stacklevel=4)
+
+
+class _View:
+    """The camera's projection on the host (float64) and on the device."""
+
+    def __init__(self, cam):
+        self.W, self.H = cam.width, cam.height
+        f, r, u, th = camera_frame(cam.position_h, cam.look_at_h, cam.up_h, cam.fov_h)
+        self.o = np.asarray(cam.position_h, np.float64) - cam.origin_w
+        self.f, self.r, self.u, self.th = f, r, u, th
+        self.sx = self.W / (2.0 * th * self.W / self.H)
+        self.sy = self.H / (2.0 * th)
+
+    def depth(self, P):
+        return (P - self.o) @ self.f
+
+    def project(self, P):
+        """(..., 3) device-frame points -> (..., 2) pixel coordinates (col, row)."""
+        q = P - self.o
+        z = q @ self.f
+        return np.stack([(q @ self.r) / z * self.sx + self.W / 2,
+                         self.H / 2 - (q @ self.u) / z * self.sy], axis=-1)
+
+    def project_ad(self, P):
+        """The same for an Array3f that may carry gradients."""
+        t = T()
+        c = lambda v: t.Array3f(*[float(x) for x in v])
+        q = P - c(self.o)
+        z = dr.dot(q, c(self.f))
+        return (dr.dot(q, c(self.r)) / z * self.sx + self.W / 2,
+                self.H / 2 - dr.dot(q, c(self.u)) / z * self.sy)
+
+
+def _clip_box(a, b, W, H):
+    """Liang-Barsky: (t0, t1) of segments a->b ((n, 2) each) inside [0,W]x[0,H];
+    t0 > t1 where a segment misses it."""
+    d = b - a
+    t0, t1 = np.zeros(len(a)), np.ones(len(a))
+    for k, hi in ((0, W), (1, H)):
+        for p, q in ((-d[:, k], a[:, k]), (d[:, k], hi - a[:, k])):
+            with np.errstate(divide="ignore", invalid="ignore"):
+                r = q / p
+            par = p == 0
+            t0 = np.where(~par & (p < 0), np.maximum(t0, r), t0)
+            t1 = np.where(~par & (p > 0), np.minimum(t1, r), t1)
+            t1 = np.where(par & (q < 0), -1.0, t1)
+    return t0, t1
+
+
+def triangle_edges(scene, view, shapes):
+    """Silhouette and boundary edges of the triangles of `shapes` (None: all).
+    Returns (rows, slot_a, slot_b) int arrays: edge from vertex slot_a to
+    slot_b of table row `rows`."""
+    h = scene.host
+    rows = np.arange(len(h.tri_v)) if shapes is None else \
+        np.flatnonzero(np.isin(h.tri_shape, list(shapes)))
+    if len(rows) == 0:
+        return (np.zeros(0, np.int64),) * 3
+    V = np.asarray(h.tri_v[rows], np.float64)                    # (m, 3, 3)
+    sa, sb, sc = np.array([0, 1, 2]), np.array([1, 2, 0]), np.array([2, 0, 1])
+    a = V[:, sa].reshape(-1, 3)
+    b = V[:, sb].reshape(-1, 3)
+    c = V[:, sc].reshape(-1, 3)                                  # the vertex opposite
+    diff = a - b
+    first = np.argmax(diff != 0, axis=1)
+    swap = diff[np.arange(len(a)), first] > 0
+    a, b = np.where(swap[:, None], b, a), np.where(swap[:, None], a, b)   # canonical order
+    key = np.ascontiguousarray(np.concatenate([a, b], 1))
+    key = key.view(np.dtype((np.void, key.dtype.itemsize * 6))).ravel()
+    _, inv, counts = np.unique(key, return_inverse=True, return_counts=True)
+    inv = inv.reshape(-1)
+    # Which side of the plane through the camera and the edge each triangle
+    # lies on (independent of the winding): an edge is a silhouette where
+    # both triangles lie on the same side, i.e. one faces the camera and
+    # the other away.
+    f = np.sign(np.einsum("ij,ij->i", np.cross(a - view.o, b - view.o), c - view.o))
+    fmin = np.full(len(counts), np.inf)
+    fmax = np.full(len(counts), -np.inf)
+    np.minimum.at(fmin, inv, f)
+    np.maximum.at(fmax, inv, f)
+    keep_group = (counts == 1) | ((counts == 2) & (fmin == fmax)) | (counts > 2)
+    # Creases: the shading jumps across an edge whose two triangles have
+    # different normals there (split vertex normals, or flat-shaded
+    # triangles at an angle) or belong to different shapes; it moves with
+    # the surface like a silhouette, and the same sampling covers it.
+    N = np.asarray(h.tri_n[rows], np.float64)
+    flat = ~np.any(N != 0, axis=(1, 2))
+    fn = np.cross(V[:, 1] - V[:, 0], V[:, 2] - V[:, 0])
+    nrm_unit = fn / np.maximum(np.linalg.norm(fn, axis=1), 1e-300)[:, None]
+    na = np.where(swap[:, None], N[:, sb].reshape(-1, 3), N[:, sa].reshape(-1, 3))
+    nb = np.where(swap[:, None], N[:, sa].reshape(-1, 3), N[:, sb].reshape(-1, 3))
+    flat3 = np.repeat(flat, 3)
+    face3 = np.repeat(nrm_unit, 3, axis=0)
+    shape3 = np.repeat(np.asarray(h.tri_shape)[rows], 3)
+    order = np.argsort(inv, kind="stable")
+    start = np.searchsorted(inv[order], np.arange(len(counts)))
+    pair = np.flatnonzero(counts == 2)
+    i, j = order[start[pair]], order[start[pair] + 1]
+    differ = (flat3[i] != flat3[j]) | (shape3[i] != shape3[j])
+    both_flat = flat3[i] & flat3[j]
+    differ |= both_flat & (np.abs(np.einsum("ij,ij->i", face3[i], face3[j])) < 1 - 1e-9)
+    differ |= ~both_flat & (np.any(na[i] != na[j], axis=1) | np.any(nb[i] != nb[j], axis=1))
+    keep_group[pair[differ]] = True
+    # one representative per kept group: its first member
+    firsts = order[start[np.flatnonzero(keep_group)]]
+    tri, e = np.divmod(firsts, 3)
+    return rows[tri], sa[e], sb[e]
+
+
+def _segments_of_edges(view, A, B):
+    """Clip 3-D edges A->B ((n, 3)) to the near depth and the image. Returns
+    (keep, s0, s1, xa, xb, t0, t1): the 3-D parameter range kept, its
+    screen end points and the screen parameter range inside the image."""
+    za, zb = view.depth(A), view.depth(B)
+    keep = (za > Z_NEAR) | (zb > Z_NEAR)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        sc = (Z_NEAR - za) / (zb - za)
+    s0 = np.where(za > Z_NEAR, 0.0, sc)
+    s1 = np.where(zb > Z_NEAR, 1.0, sc)
+    s0, s1 = np.where(keep, s0, 0.0), np.where(keep, s1, 1.0)
+    A2 = A + s0[:, None] * (B - A)
+    B2 = A + s1[:, None] * (B - A)
+    xa, xb = view.project(A2), view.project(B2)
+    xa, xb = np.where(keep[:, None], xa, 0.0), np.where(keep[:, None], xb, 0.0)
+    t0, t1 = _clip_box(xa, xb, view.W, view.H)
+    keep &= t1 > t0
+    return keep, s0, s1, xa, xb, t0, t1, view.depth(A2), view.depth(B2)
+
+
+class _Samples:
+    """Host-side samples: screen point x (n, 2), normal n (n, 2), weight (n,)
+    (length / N, with any Jacobian), and what the device needs to rebuild x."""
+
+
+def _stratified(lengths, n, rng):
+    """n stratified positions along the concatenation of `lengths`: (edge
+    index, position within the edge as a fraction)."""
+    cum = np.cumsum(lengths)
+    u = (np.arange(n) + rng.random(n)) / n * cum[-1]
+    k = np.minimum(np.searchsorted(cum, u, side="right"), len(lengths) - 1)
+    start = cum[k] - lengths[k]
+    frac = np.clip((u - start) / np.maximum(lengths[k], 1e-300), 0.0, 1.0)
+    return k, frac
+
+
+def sample_edges(scene, density=DEFAULT_EDGE_SAMPLES, seed=0, shapes=None):
+    """The host part: candidate edges -> samples. Returns a dict of numpy
+    arrays, or None when no edge is on the screen."""
+    h = scene.host
+    view = _View(scene.camera)
+    W, H = view.W, view.H
+    pieces = []     # (kind, records..., length)
+    # --- triangle edges ---
+    tri_on = dr.grad_enabled(scene.tri_f)
+    if tri_on and len(h.tri_v):
+        rows, sa, sb = triangle_edges(scene, view, shapes)
+        if len(rows):
+            V = np.asarray(h.tri_v[rows], np.float64)
+            A, B = V[np.arange(len(rows)), sa], V[np.arange(len(rows)), sb]
+            keep, s0, s1, xa, xb, t0, t1, za, zb = _segments_of_edges(view, A, B)
+            L = np.linalg.norm(xb - xa, axis=1) * (t1 - t0)
+            keep &= L > 0
+            if keep.any():
+                k = np.flatnonzero(keep)
+                pieces.append(("tri", dict(rows=rows[k], sa=sa[k], sb=sb[k], s0=s0[k], s1=s1[k],
+                                           xa=xa[k], xb=xb[k], t0=t0[k], t1=t1[k], za=za[k],
+                                           zb=zb[k]), L[k]))
+    # --- sphere silhouette circles ---
+    if dr.grad_enabled(scene.sph_f) and len(h.sph_r):
+        ks = np.arange(len(h.sph_r)) if shapes is None else \
+            np.flatnonzero(np.isin(h.sph_shape, list(shapes)))
+        for k in ks:
+            circ = _sphere_circle(view, np.asarray(h.sph_c[k], np.float64), abs(float(h.sph_r[k])))
+            if circ is None:
+                continue
+            P, phi = circ["points"], circ["phi"]
+            if np.any(view.depth(P) <= Z_NEAR):
+                continue                       # the camera's plane cuts the circle: skipped
+            x = view.project(P)
+            xa, xb = x[:-1], x[1:]
+            t0, t1 = _clip_box(xa, xb, W, H)
+            chord = np.linalg.norm(xb - xa, axis=1)
+            L = chord * np.maximum(t1 - t0, 0.0)
+            keep = L > 0
+            if keep.any():
+                j = np.flatnonzero(keep)
+                pieces.append(("sph", dict(sphere=np.full(len(j), k), phi0=phi[j],
+                                           dphi=phi[j + 1] - phi[j], t0=t0[j], t1=t1[j],
+                                           chord=chord[j], circ=circ), L[j]))
+    if not pieces:
+        return None
+    lengths = np.concatenate([p[2] for p in pieces])
+    total = float(lengths.sum())
+    n = int(min(MAX_EDGE_SAMPLES, max(1, math.ceil(density * total))))
+    rng = np.random.default_rng([int(seed) & 0xFFFFFFFF, 0x5EED])
+    which, frac = _stratified(lengths, n, rng)
+    out = {"tri": None, "sph": None, "total_length": total, "n": n}
+    base = 0
+    for kind, rec, L in pieces:
+        sel = (which >= base) & (which < base + len(L))
+        e = which[sel] - base
+        f = frac[sel]
+        base += len(L)
+        if not sel.any():
+            continue
+        t = rec["t0"][e] + f * (rec["t1"][e] - rec["t0"][e])      # screen parameter
+        w = np.full(len(e), total / n)
+        if kind == "tri":
+            xa, xb = rec["xa"][e], rec["xb"][e]
+            x = xa + t[:, None] * (xb - xa)
+            za, zb = rec["za"][e], rec["zb"][e]
+            sp = t * za / ((1 - t) * zb + t * za)                   # perspective-correct
+            s = rec["s0"][e] + sp * (rec["s1"][e] - rec["s0"][e])
+            tan = xb - xa
+            out["tri"] = dict(rows=rec["rows"][e], sa=rec["sa"][e], sb=rec["sb"][e], s=s,
+                              x=x, tangent=tan, w=w)
+        else:
+            circ = rec["circ"]
+            phi = rec["phi0"][e] + t * rec["dphi"][e]
+            x = view.project(_circle_points(circ, phi))
+            dl = 1e-6
+            dx = (view.project(_circle_points(circ, phi + dl)) -
+                  view.project(_circle_points(circ, phi - dl))) / (2 * dl)
+            speed = np.linalg.norm(dx, axis=1)
+            w = w * speed * np.abs(rec["dphi"][e]) / rec["chord"][e]  # arc / chord Jacobian
+            inside = (x[:, 0] >= 0) & (x[:, 0] < W) & (x[:, 1] >= 0) & (x[:, 1] < H)
+            d = dict(sphere=rec["sphere"][e], phi=phi, a=np.repeat(circ["a"][None], len(e), 0),
+                     x=x, tangent=dx, w=w)
+            d = {kk: v[inside] for kk, v in d.items()}
+            prev = out["sph"]
+            out["sph"] = d if prev is None else {kk: np.concatenate([prev[kk], d[kk]])
+                                                   for kk in d}
+    return out
+
+
+def _sphere_circle(view, c, r):
+    """The silhouette circle of sphere (c, r) from the camera, None if the
+    camera is inside it."""
+    q = c - view.o
+    d = float(np.linalg.norm(q))
+    if d <= r * (1 + 1e-9):
+        return None
+    w = q / d
+    a = np.zeros(3)
+    a[int(np.argmin(np.abs(w)))] = 1.0
+    e1 = a - (a @ w) * w
+    e1 /= np.linalg.norm(e1)
+    e2 = np.cross(w, e1)
+    circ = dict(cs=c - (r * r / d) * w, rho=r * math.sqrt(1 - (r / d) ** 2), e1=e1, e2=e2, a=a)
+    circ["phi"] = np.linspace(0.0, 2 * math.pi, SPHERE_CHORDS + 1)
+    circ["points"] = _circle_points(circ, circ["phi"])
+    return circ
+
+
+def _circle_points(circ, phi):
+    return circ["cs"] + circ["rho"] * (np.cos(phi)[:, None] * circ["e1"] +
+                                       np.sin(phi)[:, None] * circ["e2"])
+
+
+def _f(a):
+    t = T()
+    return t.Float(np.ascontiguousarray(a, dtype=np.float64 if t.double else np.float32))
+
+
+def _u(a):
+    return T().UInt32(np.ascontiguousarray(a, dtype=np.uint32))
+
+
+def primary_edge_term(scene, feats, seed, density=DEFAULT_EDGE_SAMPLES, min_weight=None,
+                      tile_inverse=None):
+    """The boundary term of the image (Array3f per pixel, in tile order when
+    `tile_inverse` (row-major pixel -> tile position, numpy) is given, else
+    row-major), 0 in value with the derivative of the primary silhouettes;
+    None when nothing applies. Also returns a stats dict."""
+    t = T()
+    if feats.lens:
+        _warn("silhouette derivatives (edge sampling) need a pinhole camera: the thin-lens "
+              "render gets the interior derivatives only")
+        return None, None
+    shapes = getattr(scene, "_ad_shapes", None)
+    smp = sample_edges(scene, density, seed, shapes)
+    if smp is None:
+        return None, None
+    view = _View(scene.camera)
+    W, H = view.W, view.H
+    parts = []
+    for kind in ("tri", "sph"):
+        s = smp[kind]
+        if s is None or len(s["w"]) == 0:
+            continue
+        m = len(s["w"])
+        tan = s["tangent"] / np.linalg.norm(s["tangent"], axis=1)[:, None]
+        nrm = np.stack([-tan[:, 1], tan[:, 0]], axis=1)
+        x = s["x"]
+        pix = np.clip(np.floor(x[:, 1]), 0, H - 1).astype(np.int64) * W + \
+            np.clip(np.floor(x[:, 0]), 0, W - 1).astype(np.int64)
+        if tile_inverse is not None:
+            pix = np.asarray(tile_inverse)[pix]
+        # --- the differentiable screen position ---
+        if kind == "tri":
+            base_a = s["rows"].astype(np.int64) * 9 + 3 * s["sa"]
+            base_b = s["rows"].astype(np.int64) * 9 + 3 * s["sb"]
+            g = lambda base: t.Array3f(*[dr.gather(t.Float, scene.tri_f, _u(base + c))
+                                         for c in range(3)])
+            A, B = g(base_a), g(base_b)
+            sv = _f(s["s"])
+            P = A + sv * (B - A)
+        else:
+            k = s["sphere"].astype(np.int64) * 4
+            c = t.Array3f(*[dr.gather(t.Float, scene.sph_f, _u(k + i)) for i in range(3)])
+            r = dr.abs(dr.gather(t.Float, scene.sph_f, _u(k + 3)))
+            o = t.Array3f(*[float(v) for v in view.o])
+            q = c - o
+            d = dr.norm(q)
+            w = q / d
+            a = t.Array3f(_f(s["a"][:, 0]), _f(s["a"][:, 1]), _f(s["a"][:, 2]))
+            e1 = dr.normalize(a - dr.dot(a, w) * w)
+            e2 = dr.cross(w, e1)
+            phi = _f(s["phi"])
+            P = c - (r * r / d) * w + r * dr.sqrt(1 - dr.square(r / d)) * \
+                (dr.cos(phi) * e1 + dr.sin(phi) * e2)
+        px, py = view.project_ad(P)
+        vn = (px - dr.detach(px)) * _f(nrm[:, 0]) + (py - dr.detach(py)) * _f(nrm[:, 1])
+        parts.append((m, x, nrm, s["w"], pix, vn))
+    if not parts:
+        return None, None
+    # --- the jump: two detached primary rays per sample ---
+    x = np.concatenate([p[1] for p in parts])
+    nrm = np.concatenate([p[2] for p in parts])
+    m = len(x)
+    eps = EPS_PX
+    xs = np.concatenate([x + eps * nrm, x - eps * nrm])
+    with dr.suspend_grad():
+        zero = dr.zeros(t.UInt32, 2 * m)
+        o, d = pinhole_rays(scene.camera, zero, zero, _f(xs[:, 0]), _f(xs[:, 1]))
+        Lr = radiance(scene, feats.replace(count_rays=False), o, d, min_weight=min_weight)
+        idx = dr.arange(t.UInt32, m)
+        Lp = dr.gather(t.Array3f, Lr, idx)
+        Lm = dr.gather(t.Array3f, Lr, idx + m)
+        jump = Lm - Lp
+        jump = dr.select(dr.isfinite(jump.x) & dr.isfinite(jump.y) & dr.isfinite(jump.z),
+                         jump, 0.0)
+        dr.eval(jump)
+    vn = parts[0][5]
+    for p in parts[1:]:
+        vn = dr.concat([vn, p[5]]) if hasattr(dr, "concat") else _concat(vn, p[5])
+    wts = np.concatenate([p[3] for p in parts])
+    pix = np.concatenate([p[4] for p in parts])
+    term = jump * (vn * _f(wts))
+    out = dr.zeros(t.Array3f, W * H)
+    dr.scatter_add(out, term, _u(pix))
+    stats = {"edge_samples": m, "edge_length_px": smp["total_length"],
+             "edge_density": density}
+    return out, stats
+
+
+def _concat(a, b):
+    t = T()
+    na, nb = dr.width(a), dr.width(b)
+    out = dr.zeros(t.Float, na + nb)
+    dr.scatter(out, a, dr.arange(t.UInt32, na))
+    dr.scatter(out, b, dr.arange(t.UInt32, nb) + na)
+    return out
