@@ -1,5 +1,7 @@
 """Every parameter kind x integrator x AD mode (tracer.gradients.SUPPORT):
-"yes" and "interior" derivatives agree with central differences, forward
+"yes", "interior" and "silhouettes" derivatives (the latter over the
+shape's interior here; tests/test_edges.py checks the silhouette part)
+agree with central differences, forward
 and reverse; every "no" is an error that says what to use; the README's
 table is the table in the code."""
 import os

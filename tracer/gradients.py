@@ -12,6 +12,11 @@ for its error. Entries:
   shadow boundaries and edges seen through glass or in mirrors move too,
   and that part is not differentiated (a loss over pixels away from them
   gets the full derivative);
+* "silhouettes": "interior" plus the edges the camera sees directly:
+  silhouettes and boundary edges of triangles, planes and meshes, mesh
+  creases (normal jumps), and sphere outlines, by edge sampling
+  (tracer.edges; pinhole camera). Shadow boundaries and edges seen in
+  mirrors or through glass are still not differentiated;
 * "no: ...": refused with that reason and what to use instead.
 """
 import warnings
@@ -37,9 +42,10 @@ SUPPORT = {
     "refractiveindex": {"whitted": "no: " + WHITTED_WEIGHTS, "singlepath": "interior"},
     "isreflective, isrefractive": {"whitted": "no: flags have no derivative",
                                    "singlepath": "no: flags have no derivative"},
-    "sphere center, radius": {"whitted": "no: " + WHITTED_WEIGHTS, "singlepath": "interior"},
-    "triangle and plane vertices": {"whitted": "no: " + WHITTED_WEIGHTS, "singlepath": "interior"},
-    "mesh transform.translate": {"whitted": "no: " + WHITTED_WEIGHTS, "singlepath": "interior"},
+    "sphere center, radius": {"whitted": "no: " + WHITTED_WEIGHTS, "singlepath": "silhouettes"},
+    "triangle and plane vertices": {"whitted": "no: " + WHITTED_WEIGHTS,
+                                    "singlepath": "silhouettes"},
+    "mesh transform.translate": {"whitted": "no: " + WHITTED_WEIGHTS, "singlepath": "silhouettes"},
     "cylinder values, mesh scale and rotate, triangle uvs": {
         "whitted": "no: plain numbers only (not differentiated)",
         "singlepath": "no: plain numbers only (not differentiated)"},
@@ -80,10 +86,11 @@ def kind_of(key, shape_type=None):
 _warned = set()
 
 
-def check(scene, integrator):
+def check(scene, integrator, lens=False):
     """Raise ValueError for scene values with gradients whose derivative
     `integrator` would get wrong; warn (once per kind) where it is the
-    interior derivative only."""
+    interior derivative only (geometry: plus the silhouettes seen directly
+    by a pinhole camera, tracer.edges)."""
     g = dr.grad_enabled
     m = scene.mat
     for flag in ("isreflective", "isrefractive"):
@@ -100,9 +107,15 @@ def check(scene, integrator):
     interior = [w for w, on in (("geometry", geometry), ("refractiveindex", g(m["refractiveindex"])),
                                 ("light positions", g(scene.light_p))) if on]
     for w in interior:
-        if w not in _warned:
-            _warned.add(w)
-            warnings.warn(f"derivatives w.r.t. {w} are those of the shading inside surfaces: "
-                          f"silhouettes, shadow boundaries and edges seen through glass or in "
-                          f"mirrors are not differentiated (README, 'What is differentiable')",
-                          stacklevel=3)
+        if w == "geometry" and not lens:
+            msg = ("derivatives w.r.t. geometry are those of the shading inside surfaces and of "
+                   "the edges seen directly (silhouettes, edge sampling); shadow boundaries and "
+                   "edges seen through glass or in mirrors are not differentiated (README, "
+                   "'What is differentiable')")
+        else:
+            msg = (f"derivatives w.r.t. {w} are those of the shading inside surfaces: "
+                   f"silhouettes, shadow boundaries and edges seen through glass or in "
+                   f"mirrors are not differentiated (README, 'What is differentiable')")
+        if msg not in _warned:
+            _warned.add(msg)
+            warnings.warn(msg, stacklevel=3)

@@ -196,7 +196,7 @@ def render(scene, spp=None, seed=None, pattern=None, features=None, progress=Fal
     t = T()
     spp, seed, pattern, feats = _resolve(scene, spp, seed, pattern, features)
     _check_options(integrator, pass_lanes, min_weight, count_rays)
-    gradients.check(scene, integrator)
+    gradients.check(scene, integrator, lens=feats.lens)
     feats = feats.replace(count_rays=bool(count_rays))
     cam = scene.camera
     fallback = None

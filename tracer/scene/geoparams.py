@@ -19,7 +19,8 @@ the device table then holds the host value plus ``v - detach(v)``, which
 is 0 but carries v's gradient into every word that value feeds, so the
 primal stays bit for bit the plain upload's. They are derivatives of
 shading inside surfaces (the hit point follows the surface, single-path
-integrator); silhouettes and shadow boundaries are not differentiated.
+integrator), plus the silhouettes seen directly by the camera
+(tracer.edges, edge sampling); shadow boundaries are not differentiated.
 Other geometry values take plain numbers: a cylinder's hit point does not
 follow a moving ray, and a mesh's scale and rotation are not derived.
 """
