@@ -38,7 +38,7 @@ def test01_print_shows_key_type_value_and_integrators():
     assert lines["scene.lightsources[0].position"].endswith(
         "  whitted (interior), singlepath (interior)")
     assert lines["scene.shapes[2].center"].endswith("  -")                 # a cylinder's
-    assert lines["scene.shapes[0].center"].endswith("  singlepath (interior)")   # a sphere's
+    assert lines["scene.shapes[0].center"].endswith("  singlepath (silhouettes)")   # a sphere's
     assert "names: shapes.ball = scene.shapes[0], shapes.floor = scene.shapes[1], " \
            "lights.key = scene.lightsources[0]" in text
     # every geometry key says what geoparams.DIFFERENTIABLE says

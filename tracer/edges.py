@@ -42,6 +42,7 @@ import numpy as np
 from .camera import pinhole_rays
 from .integrators.whitted import radiance
 from .scene.build import camera_frame
+from .scene.upload import _float, _uint
 from .types import T
 
 DEFAULT_EDGE_SAMPLES = 32.0  # samples per pixel of silhouette length on the screen (README: noise)
@@ -317,12 +318,13 @@ def _circle_points(circ, phi):
 
 
 def _f(a):
-    t = T()
-    return t.Float(np.ascontiguousarray(a, dtype=np.float64 if t.double else np.float32))
+    # Dr.Jit-allocated copies (scene.upload): a numpy-backed array's
+    # alignment varied, and with it the kernel's hash (a recompile per render)
+    return _float(a)
 
 
 def _u(a):
-    return T().UInt32(np.ascontiguousarray(a, dtype=np.uint32))
+    return _uint(a)
 
 
 def primary_edge_term(scene, feats, seed, density=DEFAULT_EDGE_SAMPLES, min_weight=None,
