@@ -190,3 +190,23 @@ def test04_sphere_edge_term_is_the_projected_area_derivative():
             exact = colour * (area(c0, r0 + h) - area(c0, r0 - h)) / (2 * h)
             g, _ = reverse(scene, "scene.shapes[0].radius", 0, edge_samples=64)
         assert abs(g - exact) <= 0.01 * abs(exact) + 0.5, (comp, g, exact)
+
+
+def test05_forward_mode_gives_the_reverse_mode_derivative():
+    t = tracer.T()
+    scene = triangle_scene()
+    key = "scene.shapes[0].v0"
+    g, _ = reverse(scene, key, 0, edge_samples=64)
+    p = tracer.traverse(scene)
+    base = np.array(p[key], dtype=np.float64)
+    x = t.Array3f(*base.tolist())
+    dr.enable_grad(x)
+    p[key] = x
+    p.update()
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        img = tracer.render(scene, integrator="singlepath", spp=16, seed=1, edge_samples=64)
+    dr.set_grad(x, t.Array3f(1, 0, 0))
+    fwd = float(dr.forward_to(dr.sum(img.tensor.array))[0])
+    _set(p, key, base)
+    assert abs(fwd - g) <= 1e-3 * abs(g), (fwd, g)

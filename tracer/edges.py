@@ -29,6 +29,13 @@ sphere table carrying gradients) this module:
 
 The term is exactly 0 in value (``x − detach(x)``); render() adds it with
 ``dr.replace_grad``, so the primal image is bit for bit the one without it.
+Measured (tests/test_edges.py, 64x64, 16 spp, 64 edge samples per pixel
+of edge length): within 2.2% of central differences of the Whitted image
+for a sphere's radius and centre, triangle and plane vertices and a mesh's
+translation; at the default 32 the spread over seeds of a mesh's d/dx (a
+near-cancellation of its left and right outlines) was 6%, at 4 it was 30%.
+Cost: +2 to +22 ms on 30-140 ms renders with backward (64x64 to 256x192).
+
 Not covered: shadow boundaries, edges seen in mirrors or through glass,
 and shading discontinuities (creases of flat-shaded meshes, texture or
 material edges).
