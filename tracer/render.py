@@ -240,13 +240,24 @@ def _add_edge_term(scene, feats, integrator, seed, edge_samples, min_weight):
     density = edges.DEFAULT_EDGE_SAMPLES if edge_samples is None else float(edge_samples)
     if not density > 0 or integrator != "singlepath" or feats.mode == "binary":
         return None
-    if not (dr.grad_enabled(scene.tri_f) or dr.grad_enabled(scene.sph_f)):
+    geometry = dr.grad_enabled(scene.tri_f) or dr.grad_enabled(scene.sph_f)
+    if not (geometry or dr.grad_enabled(scene.light_p)):
         return None
+    from . import shadow_edges
     cam = scene.camera
     t0 = time.perf_counter()
     tile_order(cam)
-    term, st = edges.primary_edge_term(scene, feats, seed, density, min_weight,
-                                       tile_inverse=cam._tile_order[4])
+    term, st = None, None
+    if geometry:
+        term, st = edges.primary_edge_term(scene, feats, seed, density, min_weight,
+                                           tile_inverse=cam._tile_order[4])
+    # shadow boundaries of point lights on the surfaces seen directly
+    # (tracer.shadow_edges): they move with the lights and the occluders
+    s_term, s_st = shadow_edges.shadow_edge_term(scene, feats, seed, density, min_weight,
+                                                 tile_inverse=cam._tile_order[4])
+    if s_term is not None:
+        term = s_term if term is None else term + s_term
+        st = dict(st or {}, **s_st)
     if term is None:
         return None
     st["term"] = term

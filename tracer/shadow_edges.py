@@ -1,0 +1,271 @@
+"""Point-light shadow-boundary derivatives by edge sampling, for the
+surfaces the camera sees directly (the primary hits).
+
+A point light's hard shadow on a receiver ends where the ray from the light
+grazes a silhouette edge of an occluder as seen from the light. Its image
+on the screen is a curve Γ across which the pixel integrand jumps, and
+Reynolds' theorem adds ``∫_{Γ∩P} (L⁻ − L⁺) v_n dl`` to the interior
+derivative, as for the silhouettes of tracer.edges. Per render (single-path
+integrator, pinhole camera, light positions or geometry carrying
+gradients) this module:
+
+* finds, per light, the occluders' candidate silhouette edges as seen from
+  the light (tracer.edges' triangle_edges and sphere circle with the light
+  as the eye), and draws N stratified samples e on them: a pilot of
+  PILOT_SAMPLES uniform in 3-D edge length, then the final samples from a
+  mixture of the pilot's per-piece image length (80%) and the 3-D length
+  (20%, so every piece keeps a positive density: unbiased);
+* traces (detached) the ray from the light through e beyond it to its
+  closest hit r, the receiver (normal n_r), and projects r to the screen;
+  the screen tangent of the shadow curve comes from projecting the
+  neighbouring edge points e ± h·τ through the receiver's tangent plane,
+  which also gives the Jacobian |dx/dl| from 3-D edge length to screen
+  length;
+* takes the jump L⁻ − L⁺ from two detached camera rays at x ± eps n (the
+  Whitted radiance, as tracer.edges): a receiver hidden from the camera,
+  an edge point itself in shadow or a light on the receiver's back side
+  give L⁺ = L⁻ by themselves;
+* rebuilds the screen point differentiably: e(θ) from ``scene.tri_f`` /
+  ``scene.sph_f`` (the sphere's silhouette circle depends on the light too),
+  the light L(θ) from ``scene.light_p``, ``r = L + t (e − L)`` with t where
+  that ray meets the receiver's (detached) tangent plane, and projects it;
+  scatter-adds ``(L⁻ − L⁺) · n·(x − detach(x)) · weight`` into x's pixel.
+
+The term is 0 in value; render() adds it with ``dr.replace_grad`` next to
+tracer.edges' term, so the primal image is bit for bit unchanged.
+
+Not covered: receivers that move (a receiver's own gradients move its
+shadow too; its tangent plane is held fixed here), shadows seen in
+mirrors or through glass, shadows cast through glass, cylinders as
+occluders, and the thin-lens camera.
+"""
+import math
+
+import drjit as dr
+import numpy as np
+
+from .camera import pinhole_rays
+from .edges import _View, _f, _u, _sphere_circle, _circle_points, _concat, triangle_edges
+from .integrators.shading import trace
+from .integrators.whitted import radiance
+from .types import T
+
+PILOT_SAMPLES = 2048        # uniform samples that find where the shadow edges land on the screen
+MAX_SAMPLES = 1 << 20
+EPS_PX = 1e-3               # L± this far (pixels) on either side of the shadow curve
+SPHERE_ARCS = 16            # pieces of a sphere's silhouette circle (for the importance)
+UNIFORM_MIX = 0.2           # share of the final samples drawn uniform in 3-D edge length
+PAST_EDGE = 1e-4            # the receiver ray starts this far (relative) past the edge point
+TANGENT_H = 1e-4            # relative step of the neighbouring edge points
+
+
+class _LightView:
+    def __init__(self, o):
+        self.o = np.asarray(o, np.float64)
+
+
+def _light_positions(scene):
+    lp = dr.detach(scene.light_p)
+    return np.stack([np.asarray(lp[k].numpy(), np.float64) for k in range(3)], axis=1)
+
+
+def _pieces(scene):
+    """Every candidate edge piece of every light: a list of dicts with
+    light, kind ("tri"/"sph") and per-piece arrays, and the 3-D lengths."""
+    h = scene.host
+    Ls = _light_positions(scene)
+    out = []
+    for li, L in enumerate(Ls):
+        lv = _LightView(L)
+        if len(h.tri_v):
+            rows, sa, sb = triangle_edges(scene, lv, None)
+            if len(rows):
+                V = np.asarray(h.tri_v[rows], np.float64)
+                A, B = V[np.arange(len(rows)), sa], V[np.arange(len(rows)), sb]
+                ln = np.linalg.norm(B - A, axis=1)
+                k = ln > 0
+                out.append(dict(light=li, kind="tri", rows=rows[k], sa=sa[k], sb=sb[k],
+                                A=A[k], B=B[k], len=ln[k]))
+        for k in range(len(h.sph_r)):
+            c, r = np.asarray(h.sph_c[k], np.float64), abs(float(h.sph_r[k]))
+            circ = _sphere_circle(lv, c, r)
+            if circ is None:
+                continue
+            phi = np.linspace(0.0, 2 * math.pi, SPHERE_ARCS + 1)
+            out.append(dict(light=li, kind="sph", sphere=np.full(SPHERE_ARCS, k),
+                            phi0=phi[:-1], dphi=np.diff(phi), circ=circ,
+                            len=np.full(SPHERE_ARCS, circ["rho"] * 2 * math.pi / SPHERE_ARCS)))
+    return out, Ls
+
+
+def _draw(pieces, p, n, rng):
+    """n stratified samples over the pieces with probabilities p (flat over
+    all pieces; uniform within one). Returns per-sample host records."""
+    lens = np.concatenate([pc["len"] for pc in pieces])
+    cum = np.cumsum(p)
+    u = (np.arange(n) + rng.random(n)) / n * cum[-1]
+    j = np.minimum(np.searchsorted(cum, u, side="right"), len(p) - 1)
+    frac = np.clip((u - (cum[j] - p[j])) / np.maximum(p[j], 1e-300), 0.0, 1.0)
+    w3 = lens[j] / (n * p[j] / cum[-1])          # 3-D length / density
+    recs = []
+    base = 0
+    for pc in pieces:
+        m = len(pc["len"])
+        sel = (j >= base) & (j < base + m)
+        e = j[sel] - base
+        f = frac[sel]
+        if sel.any():
+            r = dict(kind=pc["kind"], light=np.full(len(e), pc["light"]), w3=w3[sel],
+                     piece=j[sel])
+            if pc["kind"] == "tri":
+                A, B = pc["A"][e], pc["B"][e]
+                r.update(rows=pc["rows"][e], sa=pc["sa"][e], sb=pc["sb"][e], s=f,
+                         e=A + f[:, None] * (B - A),
+                         tau=(B - A) / pc["len"][e][:, None])
+            else:
+                circ = pc["circ"]
+                phi = pc["phi0"][e] + f * pc["dphi"][e]
+                tau = -np.sin(phi)[:, None] * circ["e1"] + np.cos(phi)[:, None] * circ["e2"]
+                r.update(sphere=pc["sphere"][e], phi=phi, a=np.repeat(circ["a"][None], len(e), 0),
+                         e=_circle_points(circ, phi), tau=tau)
+            recs.append(r)
+        base += m
+    return recs
+
+
+def _receivers(scene, feats, view, Ls, recs):
+    """Trace from the light through each edge point; returns per-record
+    (ok, r0, nr, x, nimg, jac) host arrays (ok: hit, in front of the
+    camera, inside the image)."""
+    t = T()
+    E = np.concatenate([r["e"] for r in recs])
+    TAU = np.concatenate([r["tau"] for r in recs])
+    L = Ls[np.concatenate([r["light"] for r in recs])]
+    D = E - L
+    dist = np.linalg.norm(D, axis=1)
+    D /= dist[:, None]
+    O = E + (PAST_EDGE * np.maximum(dist, 1.0))[:, None] * D
+    with dr.suspend_grad():
+        o = t.Array3f(_f(O[:, 0]), _f(O[:, 1]), _f(O[:, 2]))
+        d = t.Array3f(_f(D[:, 0]), _f(D[:, 1]), _f(D[:, 2]))
+        hit, si = trace(scene, feats.replace(count_rays=False), o, d)
+        valid = hit.valid
+        P = dr.select(valid, si.p, 0.0)
+        N = dr.select(valid, si.n, 0.0)
+        dr.eval(valid, P, N)
+        ok = np.asarray(valid.numpy(), bool)
+        r0 = np.stack([np.asarray(P[k].numpy(), np.float64) for k in range(3)], 1)
+        nr = np.stack([np.asarray(N[k].numpy(), np.float64) for k in range(3)], 1)
+
+    def onto_plane(e):
+        den = np.einsum("ij,ij->i", e - L, nr)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            tt = np.einsum("ij,ij->i", r0 - L, nr) / den
+        return L + tt[:, None] * (e - L)
+
+    h = TANGENT_H * np.maximum(dist, 1.0)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        x = view.project(r0)
+        xp = view.project(onto_plane(E + h[:, None] * TAU))
+        xm = view.project(onto_plane(E - h[:, None] * TAU))
+        dx = (xp - xm) / (2 * h[:, None])
+        jac = np.linalg.norm(dx, axis=1)
+        tan = dx / jac[:, None]
+    ok &= np.all(np.isfinite(x), 1) & np.isfinite(jac) & (jac > 0) & (view.depth(r0) > 0)
+    ok &= (x[:, 0] >= 0) & (x[:, 0] < view.W) & (x[:, 1] >= 0) & (x[:, 1] < view.H)
+    nimg = np.stack([-tan[:, 1], tan[:, 0]], 1)
+    return ok, r0, nr, x, nimg, jac
+
+
+def shadow_edge_term(scene, feats, seed, density, min_weight=None, tile_inverse=None):
+    """The shadow-boundary term of the image (Array3f per pixel, tile order
+    when `tile_inverse` is given), 0 in value; (None, None) when nothing
+    applies. Also returns a stats dict."""
+    t = T()
+    if feats.lens or not feats.shadows or scene.n_lights == 0 or scene.n_prims == 0:
+        return None, None
+    pieces, Ls = _pieces(scene)
+    if not pieces:
+        return None, None
+    view = _View(scene.camera)
+    W, H = view.W, view.H
+    lens = np.concatenate([pc["len"] for pc in pieces])
+    rng = np.random.default_rng([int(seed) & 0xFFFFFFFF, 0x5AD0])
+    # --- pilot: where do the shadow edges land on the screen? ---
+    recs = _draw(pieces, lens, PILOT_SAMPLES, rng)
+    ok, _, _, _, _, jac = _receivers(scene, feats, view, Ls, recs)
+    piece = np.concatenate([r["piece"] for r in recs])
+    w3 = np.concatenate([r["w3"] for r in recs])
+    contrib = np.zeros(len(lens))
+    np.add.at(contrib, piece[ok], (w3 * jac)[ok])
+    total = float(contrib.sum())
+    if not total > 0:
+        return None, None
+    n = int(min(MAX_SAMPLES, max(PILOT_SAMPLES, math.ceil(density * total))))
+    p = (1 - UNIFORM_MIX) * contrib / total + UNIFORM_MIX * lens / lens.sum()
+    recs = _draw(pieces, p, n, rng)
+    ok, r0, nr, x, nimg, jac = _receivers(scene, feats, view, Ls, recs)
+    w = np.concatenate([r["w3"] for r in recs]) * jac
+    # --- the differentiable screen position of each sample ---
+    vns = []
+    base = 0
+    for r in recs:
+        m = len(r["w3"])
+        sl = slice(base, base + m)
+        base += m
+        li = _u(r["light"])
+        Lp = dr.gather(t.Array3f, scene.light_p, li)
+        if r["kind"] == "tri":
+            ba = r["rows"].astype(np.int64) * 9 + 3 * r["sa"]
+            bb = r["rows"].astype(np.int64) * 9 + 3 * r["sb"]
+            g = lambda b: t.Array3f(*[dr.gather(t.Float, scene.tri_f, _u(b + c)) for c in range(3)])
+            A, B = g(ba), g(bb)
+            e = A + _f(r["s"]) * (B - A)
+        else:
+            k = r["sphere"].astype(np.int64) * 4
+            c = t.Array3f(*[dr.gather(t.Float, scene.sph_f, _u(k + i)) for i in range(3)])
+            rad = dr.abs(dr.gather(t.Float, scene.sph_f, _u(k + 3)))
+            q = c - Lp
+            dd = dr.norm(q)
+            wv = q / dd
+            a = t.Array3f(_f(r["a"][:, 0]), _f(r["a"][:, 1]), _f(r["a"][:, 2]))
+            e1 = dr.normalize(a - dr.dot(a, wv) * wv)
+            e2 = dr.cross(wv, e1)
+            phi = _f(r["phi"])
+            e = c - (rad * rad / dd) * wv + rad * dr.sqrt(1 - dr.square(rad / dd)) * \
+                (dr.cos(phi) * e1 + dr.sin(phi) * e2)
+        R0 = t.Array3f(*[_f(r0[sl, k]) for k in range(3)])
+        NR = t.Array3f(*[_f(nr[sl, k]) for k in range(3)])
+        tt = dr.dot(R0 - Lp, NR) / dr.dot(e - Lp, NR)
+        rp = Lp + tt * (e - Lp)
+        px, py = view.project_ad(rp)
+        vn = (px - dr.detach(px)) * _f(nimg[sl, 0]) + (py - dr.detach(py)) * _f(nimg[sl, 1])
+        vn = dr.select(dr.isfinite(vn) & t.Bool(_u(ok[sl].astype(np.uint32)) > 0), vn, 0.0)
+        vns.append(vn)
+    vn = vns[0]
+    for v in vns[1:]:
+        vn = dr.concat([vn, v]) if hasattr(dr, "concat") else _concat(vn, v)
+    # --- the jump: two detached camera rays across the shadow curve ---
+    xs = np.where(ok[:, None], x, 0.5)
+    nn = np.where(ok[:, None], nimg, 0.0)
+    xs2 = np.concatenate([xs + EPS_PX * nn, xs - EPS_PX * nn])
+    xs2[:, 0] = np.clip(xs2[:, 0], 0.0, W)
+    xs2[:, 1] = np.clip(xs2[:, 1], 0.0, H)
+    with dr.suspend_grad():
+        zero = dr.zeros(t.UInt32, 2 * n)
+        o, d = pinhole_rays(scene.camera, zero, zero, _f(xs2[:, 0]), _f(xs2[:, 1]))
+        Lr = radiance(scene, feats.replace(count_rays=False), o, d, min_weight=min_weight)
+        idx = dr.arange(t.UInt32, n)
+        jump = dr.gather(t.Array3f, Lr, idx + n) - dr.gather(t.Array3f, Lr, idx)
+        jump = dr.select(dr.isfinite(jump.x) & dr.isfinite(jump.y) & dr.isfinite(jump.z),
+                         jump, 0.0)
+        dr.eval(jump)
+    pix = np.clip(np.floor(xs[:, 1]), 0, H - 1).astype(np.int64) * W + \
+        np.clip(np.floor(xs[:, 0]), 0, W - 1).astype(np.int64)
+    if tile_inverse is not None:
+        pix = np.asarray(tile_inverse)[pix]
+    term = jump * (vn * _f(np.where(ok, w, 0.0)))
+    out = dr.zeros(t.Array3f, W * H)
+    dr.scatter_add(out, term, _u(pix))
+    stats = {"shadow_samples": n, "shadow_length_px": total, "shadow_on_screen": int(ok.sum())}
+    return out, stats
