@@ -56,6 +56,7 @@ EPS_PX = 1e-3               # L± this far (pixels) on either side of the shadow
 SPHERE_ARCS = 16            # pieces of a sphere's silhouette circle (for the importance)
 UNIFORM_MIX = 0.2           # share of the final samples drawn uniform in 3-D edge length
 PAST_EDGE = 1e-4            # the receiver ray starts this far (relative) past the edge point
+SPHERE_CLEAR = 1e-3         # the ray past a sphere's edge starts this far (x radius) outside it
 TANGENT_H = 1e-4            # relative step of the neighbouring edge points
 
 
@@ -92,7 +93,7 @@ def _pieces(scene):
             if circ is None:
                 continue
             phi = np.linspace(0.0, 2 * math.pi, SPHERE_ARCS + 1)
-            out.append(dict(light=li, kind="sph", sphere=np.full(SPHERE_ARCS, k),
+            out.append(dict(light=li, kind="sph", sphere=np.full(SPHERE_ARCS, k), center=c,
                             phi0=phi[:-1], dphi=np.diff(phi), circ=circ,
                             len=np.full(SPHERE_ARCS, circ["rho"] * 2 * math.pi / SPHERE_ARCS)))
     return out, Ls
@@ -126,8 +127,12 @@ def _draw(pieces, p, n, rng):
                 circ = pc["circ"]
                 phi = pc["phi0"][e] + f * pc["dphi"][e]
                 tau = -np.sin(phi)[:, None] * circ["e1"] + np.cos(phi)[:, None] * circ["e2"]
+                P = _circle_points(circ, phi)
+                # (the grazing ray is traced from just outside the sphere: a
+                # float32 tangent ray past e still "hits" it)
+                out = P - pc["center"]
                 r.update(sphere=pc["sphere"][e], phi=phi, a=np.repeat(circ["a"][None], len(e), 0),
-                         e=_circle_points(circ, phi), tau=tau)
+                         e=P, tau=tau, out=SPHERE_CLEAR * out)
             recs.append(r)
         base += m
     return recs
@@ -145,6 +150,7 @@ def _receivers(scene, feats, view, Ls, recs):
     dist = np.linalg.norm(D, axis=1)
     D /= dist[:, None]
     O = E + (PAST_EDGE * np.maximum(dist, 1.0))[:, None] * D
+    O += np.concatenate([r.get("out", np.zeros_like(r["e"])) for r in recs])
     with dr.suspend_grad():
         o = t.Array3f(_f(O[:, 0]), _f(O[:, 1]), _f(O[:, 2]))
         d = t.Array3f(_f(D[:, 0]), _f(D[:, 1]), _f(D[:, 2]))
@@ -165,13 +171,14 @@ def _receivers(scene, feats, view, Ls, recs):
 
     h = TANGENT_H * np.maximum(dist, 1.0)
     with np.errstate(divide="ignore", invalid="ignore"):
+        r0 = np.where(ok[:, None], onto_plane(E), 0.0)   # on the exact grazing ray
         x = view.project(r0)
         xp = view.project(onto_plane(E + h[:, None] * TAU))
         xm = view.project(onto_plane(E - h[:, None] * TAU))
         dx = (xp - xm) / (2 * h[:, None])
         jac = np.linalg.norm(dx, axis=1)
         tan = dx / jac[:, None]
-    ok &= np.all(np.isfinite(x), 1) & np.isfinite(jac) & (jac > 0) & (view.depth(r0) > 0)
+    ok &= np.all(np.isfinite(r0), 1) & np.all(np.isfinite(x), 1) & np.isfinite(jac) & (jac > 0) & (view.depth(r0) > 0)
     ok &= (x[:, 0] >= 0) & (x[:, 0] < view.W) & (x[:, 1] >= 0) & (x[:, 1] < view.H)
     nimg = np.stack([-tan[:, 1], tan[:, 0]], 1)
     return ok, r0, nr, x, nimg, jac
