@@ -1,0 +1,145 @@
+"""Shadow-boundary derivatives by edge sampling (tracer.shadow_edges): a
+point light's hard shadow of a sphere or a triangle on a diffuse floor,
+seen directly by the camera. The reverse-mode derivative of the image sum
+w.r.t. the light position (and an occluder's radius) agrees with central
+differences of the Whitted image, the interior derivative alone does not,
+and the term leaves the primal image bit for bit unchanged."""
+import warnings
+
+import drjit as dr
+import numpy as np
+import pytest
+
+import tracer
+
+from conftest import mat, scene_dict
+
+LIGHT_KEY = "scene.lightsources[0].position"
+
+
+def floor_scene(occluder="sphere"):
+    shapes = [{"type": "plane", "v0": [-3, -0.7, -3], "v1": [3, -0.7, -3], "v2": [3, -0.7, 4],
+               "v3": [-3, -0.7, 4], "material": mat((0.8, 0.8, 0.8), ks=0.0)}]
+    if occluder == "sphere":
+        shapes.append({"type": "sphere", "center": [0.0, 0.0, 0.3], "radius": 0.35,
+                       "material": mat((0.2, 0.2, 0.8), ks=0.0)})
+    else:
+        shapes.append({"type": "triangle", "v0": [-0.4, -0.1, 0.0], "v1": [0.4, -0.2, 0.1],
+                       "v2": [0.0, 0.3, 0.3], "material": mat((0.2, 0.2, 0.8), ks=0.0)})
+    return tracer.scene_from_dict(scene_dict(
+        shapes, lights=[{"type": "pointlight", "position": [0.5, 1.2, -0.3],
+                         "intensity": [1, 1, 1]}],
+        width=64, height=64, position=(0, 0.8, -3), look_at=(0, -0.4, 0.3)))
+
+
+def _set(p, key, v):
+    p[key] = v.tolist() if len(v) == 3 else float(v[0])
+    p.update()
+
+
+def reverse(scene, key, comp, spp=16, edge_samples=None, seed=1):
+    t = tracer.T()
+    p = tracer.traverse(scene)
+    base = np.atleast_1d(np.array(p[key], dtype=np.float64))
+    x = t.Array3f(*base.tolist()) if len(base) == 3 else t.Float(float(base[0]))
+    dr.enable_grad(x)
+    p[key] = x
+    p.update()
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        img = tracer.render(scene, integrator="singlepath", spp=spp, seed=seed,
+                            edge_samples=edge_samples)
+    dr.backward(dr.sum(img.tensor.array))
+    g = dr.grad(x)
+    _set(p, key, base)
+    return (g[comp][0] if len(base) == 3 else g[0]), img
+
+
+def central(scene, key, comp, h=1e-2, spp=256):
+    p = tracer.traverse(scene)
+    base = np.atleast_1d(np.array(p[key], dtype=np.float64))
+    f = []
+    for s in (1, -1):
+        b = base.copy()
+        b[comp] += s * h
+        _set(p, key, b)
+        f.append(float(tracer.render(scene, spp=spp, pattern="stratified").numpy().sum()))
+    _set(p, key, base)
+    return (f[0] - f[1]) / (2 * h)
+
+
+_scenes = {}
+
+
+def scene_of(occluder):
+    if occluder not in _scenes:
+        _scenes[occluder] = floor_scene(occluder)
+    return _scenes[occluder]
+
+
+# (occluder, key, component, how far off (relative) the interior derivative
+# alone is at least: the triangle's shadow moves little along x)
+CASES = [("sphere", LIGHT_KEY, 0, 0.15), ("sphere", LIGHT_KEY, 1, 0.15),
+         ("sphere", LIGHT_KEY, 2, 0.15), ("triangle", LIGHT_KEY, 0, 0.0),
+         ("triangle", LIGHT_KEY, 1, 0.15), ("sphere", "scene.shapes[1].radius", 0, 0.15)]
+
+
+@pytest.mark.parametrize("occluder,key,comp,off", CASES,
+                         ids=[f"{o}-{k.rsplit('.', 1)[1]}-{c}" for o, k, c, _ in CASES])
+def test01_shadow_derivatives_match_central_differences(occluder, key, comp, off):
+    scene = scene_of(occluder)
+    g, img = reverse(scene, key, comp)
+    interior, _ = reverse(scene, key, comp, edge_samples=0)
+    fd = central(scene, key, comp)
+    st = img.stats["edges"]
+    assert st["shadow_samples"] >= 1000 and st["shadow_on_screen"] > 500, st
+    assert abs(fd) > 50
+    assert abs(g - fd) <= 0.1 * abs(fd), (g, interior, fd)
+    # without the boundary term the derivative is far off
+    assert abs(interior - fd) >= off * abs(fd), (g, interior, fd)
+
+
+@pytest.mark.parametrize("key", [LIGHT_KEY, "scene.shapes[1].center"])
+def test02_primal_image_is_bit_identical(key):
+    scene = scene_of("sphere")
+    t = tracer.T()
+    plain = tracer.render(scene, integrator="singlepath", spp=4, seed=3).numpy()
+    p = tracer.traverse(scene)
+    base = np.array(p[key], dtype=np.float64)
+    x = t.Array3f(*base.tolist())
+    dr.enable_grad(x)
+    p[key] = x
+    p.update()
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        on = tracer.render(scene, integrator="singlepath", spp=4, seed=3)
+        off = tracer.render(scene, integrator="singlepath", spp=4, seed=3, edge_samples=0)
+    _set(p, key, base)
+    assert on.stats["edges"]["shadow_samples"] > 0 and off.stats["edges"] is None
+    assert np.array_equal(on.numpy(), off.numpy())
+    if key == LIGHT_KEY:
+        # (a light position that carries gradients is made camera-relative
+        # on the device in float32, the plain one on the host in float64:
+        # a few pixels differ by an ulp with or without the edge term)
+        assert np.allclose(on.numpy(), plain, rtol=1e-6, atol=1e-7)
+    else:
+        assert np.array_equal(on.numpy(), plain)
+
+
+def test03_forward_mode_gives_the_reverse_mode_derivative():
+    t = tracer.T()
+    scene = scene_of("sphere")
+    g, _ = reverse(scene, LIGHT_KEY, 1)
+    p = tracer.traverse(scene)
+    base = np.array(p[LIGHT_KEY], dtype=np.float64)
+    x = t.Array3f(*base.tolist())
+    dr.enable_grad(x)
+    p[LIGHT_KEY] = x
+    p.update()
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        img = tracer.render(scene, integrator="singlepath", spp=16, seed=1)
+    dr.set_grad(x, t.Array3f(0, 1, 0))
+    fwd = float(dr.forward_to(dr.sum(img.tensor.array))[0])
+    _set(p, LIGHT_KEY, base)
+    assert abs(fwd - g) <= 1e-3 * abs(g), (fwd, g)
