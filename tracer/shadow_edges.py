@@ -263,7 +263,7 @@ def shadow_edge_term(scene, feats, seed, density, min_weight=None, tile_inverse=
         o, d = pinhole_rays(scene.camera, zero, zero, _f(xs2[:, 0]), _f(xs2[:, 1]))
         Lr = radiance(scene, feats.replace(count_rays=False), o, d, min_weight=min_weight)
         idx = dr.arange(t.UInt32, n)
-        jump = dr.gather(t.Array3f, Lr, idx + n) - dr.gather(t.Array3f, Lr, idx)
+        jump = dr.gather(t.Array3f, Lr, idx + dr.opaque(t.UInt32, n)) - dr.gather(t.Array3f, Lr, idx)
         jump = dr.select(dr.isfinite(jump.x) & dr.isfinite(jump.y) & dr.isfinite(jump.z),
                          jump, 0.0)
         dr.eval(jump)
