@@ -1,6 +1,6 @@
 """Recover a point light's position from a target image by gradient descent.
 
-    .venv/bin/python examples/fit_light.py [--width 64] [--steps 90] [--out out/fit_light]
+    .venv/bin/python examples/fit_light.py [--width 64] [--steps 120] [--out out/fit_light]
 
 A sphere above a diffuse floor, lit by one point light: the sphere casts a
 hard shadow. The target is rendered with the light at its true position;
@@ -8,9 +8,12 @@ the fit starts it elsewhere and follows reverse-mode derivatives of the
 image's mean squared error (unbiased: two
 renders with independent seeds) w.r.t. ``scene.lightsources[0].position``
 through the single-path integrator (``tracer.opt.Adam``, its step halved
-every 20 steps). The derivatives include the moving shadow boundary on the
+every 30 steps). The derivatives include the moving shadow boundary on the
 floor (edge sampling, tracer.shadow_edges), not only the shading inside
 the surfaces: the shadow's place is what fixes the light's position.
+Along the line from the occluder to the light the shadow hardly moves (the
+floor's shading alone tells the distance), so the fit approaches the truth
+slowly along that line: 120 steps recover it to about 0.5% at 32x32.
 Writes target.png, start.png, final.png and loss.png (matplotlib) to
 --out, and prints the recovered position and its relative error.
 """
@@ -48,7 +51,7 @@ def scene_data(width, height):
 def main():
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--width", type=int, default=64)
-    ap.add_argument("--steps", type=int, default=90)
+    ap.add_argument("--steps", type=int, default=120)
     ap.add_argument("--spp", type=int, default=8)
     ap.add_argument("--lr", type=float, default=0.05)
     ap.add_argument("--out", default=os.path.join(ROOT, "out", "fit_light"))
@@ -84,7 +87,7 @@ def main():
         diff = dr.detach(A.tensor.array) - target
         loss = dr.mean(dr.square(diff), axis=None)
         dr.backward(dr.mean(2.0 * diff * img.tensor.array, axis=None))
-        opt.set_learning_rate(a.lr * 0.5 ** (step / 20))     # halve the step every 20 steps
+        opt.set_learning_rate(a.lr * 0.5 ** (step / 30))     # halve the step every 30 steps
         opt.step()
         x = np.asarray(opt[key].numpy(), dtype=np.float64).reshape(-1)
         losses.append(float(loss[0]))

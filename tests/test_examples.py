@@ -106,6 +106,17 @@ def test10_fit_geometry(tmp_path):
     assert (tmp_path / "loss.png").stat().st_size > 1000 and (tmp_path / "final.png").exists()
 
 
+def test10b_fit_light(tmp_path):
+    """A point light's position from its sphere's shadow on a floor
+    (shadow-boundary derivatives, tracer.shadow_edges), within 2%."""
+    out = run("fit_light.py", "--width", "32", "--out", str(tmp_path))
+    line = next(l for l in out.strip().splitlines() if l.startswith("recovered"))
+    err = float(line.split("relative error ")[1].split()[0])
+    assert err < 0.02, out
+    assert "kernels compiled after the first step: 0" in out
+    assert (tmp_path / "loss.png").stat().st_size > 1000 and (tmp_path / "final.png").exists()
+
+
 def test11_bench_refit():
     out = run("bench_refit.py", "--scene", os.path.join(SCENES, "11_chair.json"),
               "--width", "32", "--height", "24", "--runs", "1")

@@ -15,8 +15,15 @@ for its error. Entries:
 * "silhouettes": "interior" plus the edges the camera sees directly:
   silhouettes and boundary edges of triangles, planes and meshes, mesh
   creases (normal jumps), and sphere outlines, by edge sampling
-  (tracer.edges; pinhole camera). Shadow boundaries and edges seen in
-  mirrors or through glass are still not differentiated;
+  (tracer.edges; pinhole camera), and the point lights' shadow boundaries
+  these values' occluders cast on the surfaces the camera sees directly
+  (tracer.shadow_edges; a moving receiver's own shift of a shadow is not
+  included). Edges seen in mirrors or through glass are still not
+  differentiated;
+* "shadows": "interior" plus the moving boundaries of point lights' hard
+  shadows on the surfaces the camera sees directly, by edge sampling
+  (tracer.shadow_edges; pinhole camera). Shadows seen in mirrors or
+  through glass are not differentiated;
 * "no: ...": refused with that reason and what to use instead.
 """
 import warnings
@@ -34,7 +41,7 @@ SUPPORT = {
         "no: camera parameters take plain numbers"},
     "backgroundcolor": {"whitted": "yes", "singlepath": "yes"},
     "light intensity": {"whitted": "yes", "singlepath": "yes"},
-    "light position": {"whitted": "interior", "singlepath": "interior"},
+    "light position": {"whitted": "interior", "singlepath": "shadows"},
     "ka, kd, ks, specularexponent": {"whitted": "yes", "singlepath": "yes"},
     "diffusecolor, specularcolor": {"whitted": "yes", "singlepath": "yes"},
     "texture (a TensorXf)": {"whitted": "yes", "singlepath": "yes"},
@@ -106,11 +113,17 @@ def check(scene, integrator, lens=False):
                 raise ValueError(f"the scene's {what} carries gradients, and {WHITTED_WEIGHTS}")
     interior = [w for w, on in (("geometry", geometry), ("refractiveindex", g(m["refractiveindex"])),
                                 ("light positions", g(scene.light_p))) if on]
+    single = integrator == "singlepath" and not lens
     for w in interior:
-        if w == "geometry" and not lens:
-            msg = ("derivatives w.r.t. geometry are those of the shading inside surfaces and of "
-                   "the edges seen directly (silhouettes, edge sampling); shadow boundaries and "
-                   "edges seen through glass or in mirrors are not differentiated (README, "
+        if w == "geometry" and single:
+            msg = ("derivatives w.r.t. geometry are those of the shading inside surfaces, of "
+                   "the edges seen directly (silhouettes, edge sampling) and of the shadow "
+                   "boundaries they cast on surfaces seen directly; edges seen through glass or "
+                   "in mirrors are not differentiated (README, 'What is differentiable')")
+        elif w == "light positions" and single:
+            msg = ("derivatives w.r.t. light positions are those of the shading inside surfaces "
+                   "and of the shadow boundaries on surfaces seen directly (edge sampling); "
+                   "shadows seen through glass or in mirrors are not differentiated (README, "
                    "'What is differentiable')")
         else:
             msg = (f"derivatives w.r.t. {w} are those of the shading inside surfaces: "

@@ -162,10 +162,11 @@ class SceneParameters:
     # --- what a person reads ---
 
     def differentiable(self, key):
-        """{integrator: "yes" | "interior" | "silhouettes"} for the integrators
+        """{integrator: "yes" | "interior" | "silhouettes" | "shadows"} for the integrators
         that differentiate `key` (tracer.gradients.SUPPORT: "interior" is the
         derivative of the shading inside surfaces, without silhouettes and
-        edges; "silhouettes" adds the edges the camera sees directly); {} where no integrator does (the camera, the flags, cylinder
+        edges; "silhouettes" adds the edges the camera sees directly, "shadows" the shadow boundaries on the
+        surfaces it sees directly); {} where no integrator does (the camera, the flags, cylinder
         values, a mesh's scale and rotation, uvs)."""
         key = self.canonical(key)
         g = _geometry_key(key)
