@@ -180,7 +180,11 @@ def render(scene, spp=None, seed=None, pattern=None, features=None, progress=Fal
     seen by the camera are added by edge sampling (:mod:`tracer.edges`):
     this many samples per pixel of silhouette length on the screen (default
     edges.DEFAULT_EDGE_SAMPLES = 32; two extra primary rays each); 0 turns
-    the term off. The image is bit for bit the same either way.
+    the term off. With light positions or geometry carrying gradients the
+    point lights' shadow boundaries on surfaces seen directly are added the
+    same way (:mod:`tracer.shadow_edges`: as many samples per pixel of
+    shadow edge on the screen, at least 2048; a ray from the light and two
+    primary rays each). The image is bit for bit the same either way.
     """
     scene.check_variant("tracer.render")
     if time_budget is not None or target_error is not None:

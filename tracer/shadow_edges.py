@@ -34,6 +34,15 @@ gradients) this module:
 The term is 0 in value; render() adds it with ``dr.replace_grad`` next to
 tracer.edges' term, so the primal image is bit for bit unchanged.
 
+Measured (tests/test_shadow_edges.py: a sphere or a triangle over a
+diffuse floor, 64x64, 16 spp, the default 32 samples per pixel of shadow
+edge, i.e. the 2048-sample floor): d(image sum)/d(light position) within
+3.7% (x), 1.8% (y), 2% (z) of central differences of the Whitted image for
+the sphere, 3.3% / 0.3% for the triangle, and the sphere's radius
+(silhouette + shadow) within 0.2%; the interior derivative alone was 17% to
+75% off. Cost: +50 ms (0.14 s against 0.09 s for render + backward at
+64x64, 16 spp, 2 shared cores).
+
 Not covered: receivers that move (a receiver's own gradients move its
 shadow too; its tangent plane is held fixed here), shadows seen in
 mirrors or through glass, shadows cast through glass, cylinders as
