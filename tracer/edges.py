@@ -268,10 +268,14 @@ def sample_edges(scene, density=DEFAULT_EDGE_SAMPLES, seed=0, shapes=None):
         e = which[sel] - base
         f = frac[sel]
         base += len(L)
-        if not sel.any():
-            continue
+        # A piece without samples still gives one sample of weight 0: which
+        # kinds reach the kernel must not depend on the draw, or a fit
+        # compiles a new kernel whenever a kind happens to get none.
+        empty = not sel.any()
+        if empty:
+            e, f = np.zeros(1, np.int64), np.full(1, 0.5)
         t = rec["t0"][e] + f * (rec["t1"][e] - rec["t0"][e])      # screen parameter
-        w = np.full(len(e), total / n)
+        w = np.full(len(e), 0.0 if empty else total / n)
         if kind == "tri":
             xa, xb = rec["xa"][e], rec["xb"][e]
             x = xa + t[:, None] * (xb - xa)
@@ -293,6 +297,10 @@ def sample_edges(scene, density=DEFAULT_EDGE_SAMPLES, seed=0, shapes=None):
             inside = (x[:, 0] >= 0) & (x[:, 0] < W) & (x[:, 1] >= 0) & (x[:, 1] < H)
             d = dict(sphere=rec["sphere"][e], phi=phi, a=np.repeat(circ["a"][None], len(e), 0),
                      x=x, tangent=dx, w=w)
+            if not inside.any():                 # keep one sample, weight 0 (see above)
+                inside = np.arange(len(e)) == 0
+                d["w"] = np.zeros(len(e))
+                d["x"] = np.clip(x, 0.0, [W - 1e-3, H - 1e-3])
             d = {kk: v[inside] for kk, v in d.items()}
             prev = out["sph"]
             out["sph"] = d if prev is None else {kk: np.concatenate([prev[kk], d[kk]])

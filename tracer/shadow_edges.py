@@ -124,25 +124,30 @@ def _draw(pieces, p, n, rng):
         sel = (j >= base) & (j < base + m)
         e = j[sel] - base
         f = frac[sel]
-        if sel.any():
-            r = dict(kind=pc["kind"], light=np.full(len(e), pc["light"]), w3=w3[sel],
-                     piece=j[sel])
-            if pc["kind"] == "tri":
-                A, B = pc["A"][e], pc["B"][e]
-                r.update(rows=pc["rows"][e], sa=pc["sa"][e], sb=pc["sb"][e], s=f,
-                         e=A + f[:, None] * (B - A),
-                         tau=(B - A) / pc["len"][e][:, None])
-            else:
-                circ = pc["circ"]
-                phi = pc["phi0"][e] + f * pc["dphi"][e]
-                tau = -np.sin(phi)[:, None] * circ["e1"] + np.cos(phi)[:, None] * circ["e2"]
-                P = _circle_points(circ, phi)
-                # (the grazing ray is traced from just outside the sphere: a
-                # float32 tangent ray past e still "hits" it)
-                out = P - pc["center"]
-                r.update(sphere=pc["sphere"][e], phi=phi, a=np.repeat(circ["a"][None], len(e), 0),
-                         e=P, tau=tau, out=SPHERE_CLEAR * out)
-            recs.append(r)
+        w = w3[sel]
+        piece = j[sel]
+        if not sel.any():
+            # one sample of weight 0: which pieces reach the kernel must not
+            # depend on the draw (else a fit compiles whenever one gets none)
+            e, f, w, piece = np.zeros(1, np.int64), np.full(1, 0.5), np.zeros(1), np.full(1, base)
+        r = dict(kind=pc["kind"], light=np.full(len(e), pc["light"]), w3=w,
+                 piece=piece)
+        if pc["kind"] == "tri":
+            A, B = pc["A"][e], pc["B"][e]
+            r.update(rows=pc["rows"][e], sa=pc["sa"][e], sb=pc["sb"][e], s=f,
+                     e=A + f[:, None] * (B - A),
+                     tau=(B - A) / pc["len"][e][:, None])
+        else:
+            circ = pc["circ"]
+            phi = pc["phi0"][e] + f * pc["dphi"][e]
+            tau = -np.sin(phi)[:, None] * circ["e1"] + np.cos(phi)[:, None] * circ["e2"]
+            P = _circle_points(circ, phi)
+            # (the grazing ray is traced from just outside the sphere: a
+            # float32 tangent ray past e still "hits" it)
+            out = P - pc["center"]
+            r.update(sphere=pc["sphere"][e], phi=phi, a=np.repeat(circ["a"][None], len(e), 0),
+                     e=P, tau=tau, out=SPHERE_CLEAR * out)
+        recs.append(r)
         base += m
     return recs
 
