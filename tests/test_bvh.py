@@ -131,6 +131,28 @@ def test01c_auto_schedule_follows_ray_coherence(rng):
     assert traverse_mod._schedule("persistent", d_camera, n) == "persistent"
 
 
+def test01d_coherent_rays_use_while_while_step_with_the_same_hits(rng):
+    # auto traces a large coherent batch with _step_while_while: same hits as
+    # the packet schedule's _step and as brute force (spheres, cylinders and
+    # triangles, so the prim_refs indirection and every type's test run)
+    t = tracer.T()
+    scene = random_scene(rng)
+    n = 70_000
+    a = np.linspace(-0.6, 0.6, n)
+    o = np.tile([0.0, 0.0, -3.0], (n, 1))
+    d = np.stack([np.sin(a), 0.3 * np.cos(7 * a), np.cos(a)], axis=1)
+    O, D = scene.device_rays(o, d / np.linalg.norm(d, axis=1)[:, None])
+    assert traverse_mod._plan("auto", D, n) == ("packet", traverse_mod._step_while_while)
+    h = closest_hit(scene, scene.features, O, D)
+    p = closest_hit(scene, scene.features, O, D, schedule="packet")
+    b = brute_force_intersect(scene, O, D)
+    assert np.isfinite(h.t.numpy()).sum() > n // 10
+    for x, y in ((h, p), (h, b)):
+        assert np.array_equal(x.t.numpy(), y.t.numpy())
+        assert np.array_equal(x.prim_ref.numpy(), y.prim_ref.numpy())
+        assert np.array_equal(x.b1.numpy(), y.b1.numpy())
+
+
 def test03_build_covers_every_primitive_once_and_boxes_contain_children(rng, monkeypatch):
     lo = rng.uniform(-1, 1, (5000, 3))
     hi = lo + rng.uniform(0, 0.1, (5000, 3))

@@ -8,7 +8,10 @@ and pushes the farther one, or it pops the stack. Two schedules drive it:
 packet (:func:`_traverse`, lane i traces ray i: coherent rays, and anything
 traced inside another symbolic loop) and persistent
 (:func:`_traverse_persistent`, lanes take rays from a queue: large top-level
-batches of incoherent rays); :func:`closest_hit` chooses. Traversal never
+batches of incoherent rays); :func:`closest_hit` chooses, and for large
+top-level batches of coherent rays runs the packet loop with
+:func:`_step_while_while` (node steps and leaf tests in separate inner
+loops) instead of :func:`_step`. Traversal never
 carries gradients; it returns only the preliminary hit (t, prim_ref, b1, b2).
 """
 import dataclasses
@@ -237,8 +240,77 @@ def _step(scene, features, ray, inv_d, stack, st, active, any_hit: bool):
 
 
 @dr.syntax
-def _traverse(scene, features, o, d, tmax, any_hit: bool, active):
-    """Packet schedule: lane i traces ray i until it is done."""
+def _step_while_while(scene, features, ray, inv_d, stack, st, active, any_hit: bool):
+    """_step's work as "while-while" (Aila-Laine 2009): an inner loop steps
+    nodes (and pops) until the lane holds a leaf or has finished, so a
+    packet's lanes run it together; then an inner loop tests all primitives
+    of the leaf. An iteration of either inner loop pays only one kind of
+    work, where _step's iteration pays both whenever a packet mixes node
+    and leaf lanes. Same visit order and hits as _step. Measured on the 100k
+    dragon, packet schedule, paired runs in one process: coherent camera
+    rays 1.05x (medians of five runs 1.01-1.08), incoherent rays 0.97-1.0x
+    (the packet idles until its last lane reaches a leaf), and 0.78x in the
+    persistent schedule; so closest_hit uses it only for rays it found
+    coherent."""
+    t = T()
+    o = ray[0]
+    sp, node, has_node, pi, pe, t_best, ref_best, b1, b2 = st.fields()
+    direct = scene.tri_leaf_order and not (features.spheres or features.cylinders)
+    done = dr.zeros(t.Bool, dr.width(pi))
+    searching = t.Bool(active) & (pi >= pe)
+    while searching:
+        go = t.Bool(False)
+        child = t.UInt32(0)
+        if has_node:
+            w = _node_words(scene, node)
+            g = [t.Float(dr.reinterpret_array(t.Float32, x)) for x in w[:12]]
+            h0, tn0 = _box_test(t.Array3f(g[0], g[1], g[2]), t.Array3f(g[3], g[4], g[5]),
+                                o, inv_d, t_best)
+            h1, tn1 = _box_test(t.Array3f(g[6], g[7], g[8]), t.Array3f(g[9], g[10], g[11]),
+                                o, inv_d, t_best)
+            ref0, ref1 = w[12], w[13]
+            first1 = (h1 & ~h0) | (h0 & h1 & (tn1 < tn0))
+            if h0 & h1:
+                stack[sp] = dr.select(first1, ref0, ref1)
+                sp += 1
+            go = h0 | h1
+            child = dr.select(first1, ref1, ref0)
+        if ~go:
+            if sp > 0:
+                sp -= 1
+                child = stack[sp]
+                go = t.Bool(True)
+            else:
+                done = t.Bool(True)
+        has_node = go & ((child & LEAF_BIT) == 0)
+        node = child
+        first = (child >> LEAF_SHIFT) & OFFSET_MASK
+        leaf = go & ~has_node
+        pi = dr.select(leaf, first, pi)
+        pe = dr.select(leaf, first + (child & COUNT_MASK), pe)
+        searching = ~done & ~leaf
+    while pi < pe:
+        if dr.hint(direct, mode="scalar"):
+            ref = pi                         # triangle table is in leaf order
+        else:
+            ref = dr.gather(t.UInt32, scene.prim_refs, pi)
+        hit, th, hb1, hb2 = intersect_primitive(scene, features, ray, ref, t_best, active)
+        if hit:
+            t_best = th
+            ref_best = ref                   # before pi += 1: ref may be pi itself
+            b1 = hb1
+            b2 = hb2
+            if dr.hint(any_hit, mode="scalar"):
+                done = t.Bool(True)
+                pe = pi + 1
+        pi += 1
+    return done, TraversalState(sp, node, has_node, pi, pe, t_best, ref_best, b1, b2)
+
+
+@dr.syntax
+def _traverse(scene, features, o, d, tmax, any_hit: bool, active, step=_step):
+    """Packet schedule: lane i traces ray i until it is done (each
+    iteration one `step`: _step or _step_while_while)."""
     t = T()
     n = dr.width(o)
     ray = (o, d, RayShear(o, d) if features.triangles else None)
@@ -248,7 +320,7 @@ def _traverse(scene, features, o, d, tmax, any_hit: bool, active):
     live = t.Bool(active) | dr.zeros(t.Bool, n)      # lanes still traversing
 
     while dr.hint(live, label="tracer_traverse"):
-        done, st = _step(scene, features, ray, inv_d, stack, st, live, any_hit)
+        done, st = step(scene, features, ray, inv_d, stack, st, live, any_hit)
         live &= ~done
     return st.t_best, st.ref_best, st.b1, st.b2
 
@@ -328,15 +400,28 @@ def _coherent(d):
 
 
 def _schedule(schedule, d, n):
+    # Inside a symbolic loop (the Whitted kernel) a separate kernel cannot
+    # be launched: the packet loop is the only choice (_plan).
+    return _plan(schedule, d, n)[0]
+
+
+def _plan(schedule, d, n):
+    """(schedule, packet step) for closest_hit: the packet loop steps with
+    _step_while_while where auto found the rays coherent, else _step."""
+    s = _schedule_checked(schedule)
+    if dr.flag(dr.JitFlag.SymbolicScope):
+        return "packet", _step
+    if s == "auto":
+        if n < PERSISTENT_MIN:
+            return "packet", _step
+        return ("packet", _step_while_while) if _coherent(d) else ("persistent", _step)
+    return s, _step
+
+
+def _schedule_checked(schedule):
     if schedule not in ("auto", "packet", "persistent"):
         raise ValueError(f"closest_hit(): schedule must be 'auto', 'packet' or 'persistent', "
                          f"not {schedule!r}")
-    if dr.flag(dr.JitFlag.SymbolicScope):
-        # Inside a symbolic loop (the Whitted kernel) a separate kernel cannot
-        # be launched: the packet loop is the only choice.
-        return "packet"
-    if schedule == "auto":
-        return "packet" if n < PERSISTENT_MIN or _coherent(d) else "persistent"
     return schedule
 
 
@@ -358,7 +443,8 @@ def closest_hit(scene, features, o, d, tmax=None, active=True, schedule="auto"):
         tmax = dr.full(t.Float, dr.inf, n)
     with dr.suspend_grad():
         o, d, tmax = dr.detach(o), dr.detach(d), dr.detach(tmax)
-        if _schedule(schedule, d, n) == "persistent":
+        sched, step = _plan(schedule, d, n)
+        if sched == "persistent":
             # inactive rays get tmax = -1: the root's boxes reject them
             O = t.Array3f(o) + dr.zeros(t.Array3f, n)
             D = t.Array3f(d) + dr.zeros(t.Array3f, n)
@@ -366,7 +452,7 @@ def closest_hit(scene, features, o, d, tmax=None, active=True, schedule="auto"):
             dr.eval(O, D, TM)
             th, ref, b1, b2 = _traverse_persistent(scene, features, O, D, TM, False)
         else:
-            th, ref, b1, b2 = _traverse(scene, features, o, d, tmax, False, active)
+            th, ref, b1, b2 = _traverse(scene, features, o, d, tmax, False, active, step)
     th = dr.select(ref != INVALID_REF, th, dr.inf)
     return PrelimHit(th, ref, b1, b2)
 
