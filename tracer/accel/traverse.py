@@ -204,30 +204,8 @@ def _step(scene, features, ray, inv_d, stack, st, active, any_hit: bool):
                 done = t.Bool(True)
         pi += 1
     else:
-        go = t.Bool(False)
-        child = t.UInt32(0)
-        if has_node:
-            # --- both children of `node`: visit the nearer, push the farther ---
-            w = _node_words(scene, node)
-            g = [t.Float(dr.reinterpret_array(t.Float32, x)) for x in w[:12]]
-            h0, tn0 = _box_test(t.Array3f(g[0], g[1], g[2]), t.Array3f(g[3], g[4], g[5]),
-                                o, inv_d, t_best)
-            h1, tn1 = _box_test(t.Array3f(g[6], g[7], g[8]), t.Array3f(g[9], g[10], g[11]),
-                                o, inv_d, t_best)
-            ref0, ref1 = w[12], w[13]
-            first1 = (h1 & ~h0) | (h0 & h1 & (tn1 < tn0))
-            if h0 & h1:
-                stack[sp] = dr.select(first1, ref0, ref1)
-                sp += 1
-            go = h0 | h1
-            child = dr.select(first1, ref1, ref0)
-        if ~go:
-            if sp > 0:
-                sp -= 1
-                child = stack[sp]
-                go = t.Bool(True)
-            else:
-                done = t.Bool(True)
+        go, child, sp, exhausted = _next_child(scene, node, has_node, o, inv_d, t_best, stack, sp)
+        done |= exhausted
         if go:
             # a child reference (bvh.device_nodes): interior node index,
             # or LEAF_BIT | offset << LEAF_SHIFT | count
@@ -237,6 +215,41 @@ def _step(scene, features, ray, inv_d, stack, st, active, any_hit: bool):
             pi = dr.select(has_node, pi, first)
             pe = dr.select(has_node, pe, first + (child & COUNT_MASK))
     return done, TraversalState(sp, node, has_node, pi, pe, t_best, ref_best, b1, b2)
+
+
+@dr.syntax
+def _next_child(scene, node, has_node, o, inv_d, t_best, stack, sp):
+    """Where `has_node`: test both children of `node`, push the farther hit
+    one and go to the nearer; where neither is hit (or there is no node),
+    pop the stack. Returns (go : a child reference to visit, child, sp,
+    exhausted : the stack was empty, the ray is done)."""
+    t = T()
+    go = t.Bool(False)
+    child = t.UInt32(0)
+    exhausted = t.Bool(False)
+    if has_node:
+        # --- both children of `node`: visit the nearer, push the farther ---
+        w = _node_words(scene, node)
+        g = [t.Float(dr.reinterpret_array(t.Float32, x)) for x in w[:12]]
+        h0, tn0 = _box_test(t.Array3f(g[0], g[1], g[2]), t.Array3f(g[3], g[4], g[5]),
+                            o, inv_d, t_best)
+        h1, tn1 = _box_test(t.Array3f(g[6], g[7], g[8]), t.Array3f(g[9], g[10], g[11]),
+                            o, inv_d, t_best)
+        ref0, ref1 = w[12], w[13]
+        first1 = (h1 & ~h0) | (h0 & h1 & (tn1 < tn0))
+        if h0 & h1:
+            stack[sp] = dr.select(first1, ref0, ref1)
+            sp += 1
+        go = h0 | h1
+        child = dr.select(first1, ref1, ref0)
+    if ~go:
+        if sp > 0:
+            sp -= 1
+            child = stack[sp]
+            go = t.Bool(True)
+        else:
+            exhausted = t.Bool(True)
+    return go, child, sp, exhausted
 
 
 @dr.syntax
@@ -259,29 +272,8 @@ def _step_while_while(scene, features, ray, inv_d, stack, st, active, any_hit: b
     done = dr.zeros(t.Bool, dr.width(pi))
     searching = t.Bool(active) & (pi >= pe)
     while searching:
-        go = t.Bool(False)
-        child = t.UInt32(0)
-        if has_node:
-            w = _node_words(scene, node)
-            g = [t.Float(dr.reinterpret_array(t.Float32, x)) for x in w[:12]]
-            h0, tn0 = _box_test(t.Array3f(g[0], g[1], g[2]), t.Array3f(g[3], g[4], g[5]),
-                                o, inv_d, t_best)
-            h1, tn1 = _box_test(t.Array3f(g[6], g[7], g[8]), t.Array3f(g[9], g[10], g[11]),
-                                o, inv_d, t_best)
-            ref0, ref1 = w[12], w[13]
-            first1 = (h1 & ~h0) | (h0 & h1 & (tn1 < tn0))
-            if h0 & h1:
-                stack[sp] = dr.select(first1, ref0, ref1)
-                sp += 1
-            go = h0 | h1
-            child = dr.select(first1, ref1, ref0)
-        if ~go:
-            if sp > 0:
-                sp -= 1
-                child = stack[sp]
-                go = t.Bool(True)
-            else:
-                done = t.Bool(True)
+        go, child, sp, exhausted = _next_child(scene, node, has_node, o, inv_d, t_best, stack, sp)
+        done |= exhausted
         has_node = go & ((child & LEAF_BIT) == 0)
         node = child
         first = (child >> LEAF_SHIFT) & OFFSET_MASK
