@@ -5,13 +5,13 @@ image, and the edge term leaves the primal image bit for bit unchanged."""
 import os
 import warnings
 
-import drjit as dr
 import numpy as np
 import pytest
 
 import tracer
 
 from conftest import ROOT, mat, scene_dict
+from gradkit import attach, central, forward, restore, reverse, singlepath
 
 CLOCK = os.path.join(ROOT, "assets", "clock.ply")
 LIGHT = [{"type": "pointlight", "position": [-3, 1, -2], "intensity": [1, 1, 1]}]
@@ -50,50 +50,6 @@ def plane_scene():
         lights=LIGHT, width=64, height=64))
 
 
-def _value(t, v):
-    return t.Array3f(*v.tolist()) if len(v) == 3 else t.Float(float(v[0]))
-
-
-def _set(p, key, v):
-    p[key] = v.tolist() if len(v) == 3 else float(v[0])
-    p.update()
-
-
-def reverse(scene, key, comp, spp=16, edge_samples=None):
-    """d sum(image) / d key[comp] by reverse mode (single-path integrator)."""
-    t = tracer.T()
-    p = tracer.traverse(scene)
-    base = np.atleast_1d(np.array(p[key], dtype=np.float64))
-    x = _value(t, base)
-    dr.enable_grad(x)
-    p[key] = x
-    p.update()
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore")
-        img = tracer.render(scene, integrator="singlepath", spp=spp, seed=1,
-                            edge_samples=edge_samples)
-    dr.backward(dr.sum(img.tensor.array))
-    g = dr.grad(x)
-    _set(p, key, base)
-    return (g[comp][0] if len(base) == 3 else g[0]), img
-
-
-def central(scene, key, comp, h=1e-2, spp=256):
-    """Central differences of the Whitted image's sum. h = 1e-2 (0.3 px at
-    64x64): with h = 1e-3 the silhouette moves by 0.03 px and the count of
-    stratified samples it crosses makes the differences noisy by ~+-400."""
-    p = tracer.traverse(scene)
-    base = np.atleast_1d(np.array(p[key], dtype=np.float64))
-    f = []
-    for s in (1, -1):
-        b = base.copy()
-        b[comp] += s * h
-        _set(p, key, b)
-        f.append(float(tracer.render(scene, spp=spp, pattern="stratified").numpy().sum()))
-    _set(p, key, base)
-    return (f[0] - f[1]) / (2 * h)
-
-
 CASES = [(sphere_scene, "scene.shapes[0].radius", 0),
          (sphere_at_border, "scene.shapes[0].center", 0),
          (sphere_scene, "scene.shapes[0].center", 2),
@@ -124,17 +80,12 @@ def test01_silhouette_derivatives_match_central_differences(maker, key, comp):
                                        (mesh_scene, "scene.shapes[0].transform.translate")])
 def test02_primal_image_is_bit_identical(maker, key):
     scene = maker()
-    t = tracer.T()
     plain = tracer.render(scene, integrator="singlepath", spp=4, seed=3).numpy()
     p = tracer.traverse(scene)
-    x = t.Array3f(*p[key])
-    dr.enable_grad(x)
-    p[key] = x
-    p.update()
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore")
-        on = tracer.render(scene, integrator="singlepath", spp=4, seed=3)
-        off = tracer.render(scene, integrator="singlepath", spp=4, seed=3, edge_samples=0)
+    _, base = attach(p, key)
+    on = singlepath(scene, 4, 3)
+    off = singlepath(scene, 4, 3, edge_samples=0)
+    restore(p, key, base)
     assert on.stats["edges"] is not None and off.stats["edges"] is None
     assert np.array_equal(on.numpy(), off.numpy())
     if maker is not mesh_scene:
@@ -147,11 +98,7 @@ def test02_primal_image_is_bit_identical(maker, key):
 def test03_thin_lens_gets_no_edge_term():
     """The edge term needs the single-path integrator and a pinhole camera."""
     scene = sphere_scene()
-    p = tracer.traverse(scene)
-    x = tracer.T().Float(0.7)
-    dr.enable_grad(x)
-    p["scene.shapes[0].radius"] = x
-    p.update()
+    attach(tracer.traverse(scene), "scene.shapes[0].radius")
     feats = scene.features.replace(lens=True)
     with warnings.catch_warnings(record=True):
         warnings.simplefilter("always")
@@ -193,20 +140,8 @@ def test04_sphere_edge_term_is_the_projected_area_derivative():
 
 
 def test05_forward_mode_gives_the_reverse_mode_derivative():
-    t = tracer.T()
     scene = triangle_scene()
     key = "scene.shapes[0].v0"
     g, _ = reverse(scene, key, 0, edge_samples=64)
-    p = tracer.traverse(scene)
-    base = np.array(p[key], dtype=np.float64)
-    x = t.Array3f(*base.tolist())
-    dr.enable_grad(x)
-    p[key] = x
-    p.update()
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore")
-        img = tracer.render(scene, integrator="singlepath", spp=16, seed=1, edge_samples=64)
-    dr.set_grad(x, t.Array3f(1, 0, 0))
-    fwd = float(dr.forward_to(dr.sum(img.tensor.array))[0])
-    _set(p, key, base)
+    fwd = forward(scene, key, (1, 0, 0), edge_samples=64)
     assert abs(fwd - g) <= 1e-3 * abs(g), (fwd, g)

@@ -4,15 +4,13 @@ seen directly by the camera. The reverse-mode derivative of the image sum
 w.r.t. the light position (and an occluder's radius) agrees with central
 differences of the Whitted image, the interior derivative alone does not,
 and the term leaves the primal image bit for bit unchanged."""
-import warnings
-
-import drjit as dr
 import numpy as np
 import pytest
 
 import tracer
 
 from conftest import mat, scene_dict
+from gradkit import attach, central, forward, restore, reverse, singlepath
 
 LIGHT_KEY = "scene.lightsources[0].position"
 
@@ -30,42 +28,6 @@ def floor_scene(occluder="sphere"):
         shapes, lights=[{"type": "pointlight", "position": [0.5, 1.2, -0.3],
                          "intensity": [1, 1, 1]}],
         width=64, height=64, position=(0, 0.8, -3), look_at=(0, -0.4, 0.3)))
-
-
-def _set(p, key, v):
-    p[key] = v.tolist() if len(v) == 3 else float(v[0])
-    p.update()
-
-
-def reverse(scene, key, comp, spp=16, edge_samples=None, seed=1):
-    t = tracer.T()
-    p = tracer.traverse(scene)
-    base = np.atleast_1d(np.array(p[key], dtype=np.float64))
-    x = t.Array3f(*base.tolist()) if len(base) == 3 else t.Float(float(base[0]))
-    dr.enable_grad(x)
-    p[key] = x
-    p.update()
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore")
-        img = tracer.render(scene, integrator="singlepath", spp=spp, seed=seed,
-                            edge_samples=edge_samples)
-    dr.backward(dr.sum(img.tensor.array))
-    g = dr.grad(x)
-    _set(p, key, base)
-    return (g[comp][0] if len(base) == 3 else g[0]), img
-
-
-def central(scene, key, comp, h=1e-2, spp=256):
-    p = tracer.traverse(scene)
-    base = np.atleast_1d(np.array(p[key], dtype=np.float64))
-    f = []
-    for s in (1, -1):
-        b = base.copy()
-        b[comp] += s * h
-        _set(p, key, b)
-        f.append(float(tracer.render(scene, spp=spp, pattern="stratified").numpy().sum()))
-    _set(p, key, base)
-    return (f[0] - f[1]) / (2 * h)
 
 
 _scenes = {}
@@ -102,19 +64,12 @@ def test01_shadow_derivatives_match_central_differences(occluder, key, comp, off
 @pytest.mark.parametrize("key", [LIGHT_KEY, "scene.shapes[1].center"])
 def test02_primal_image_is_bit_identical(key):
     scene = scene_of("sphere")
-    t = tracer.T()
     plain = tracer.render(scene, integrator="singlepath", spp=4, seed=3).numpy()
     p = tracer.traverse(scene)
-    base = np.array(p[key], dtype=np.float64)
-    x = t.Array3f(*base.tolist())
-    dr.enable_grad(x)
-    p[key] = x
-    p.update()
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore")
-        on = tracer.render(scene, integrator="singlepath", spp=4, seed=3)
-        off = tracer.render(scene, integrator="singlepath", spp=4, seed=3, edge_samples=0)
-    _set(p, key, base)
+    _, base = attach(p, key)
+    on = singlepath(scene, 4, 3)
+    off = singlepath(scene, 4, 3, edge_samples=0)
+    restore(p, key, base)
     assert on.stats["edges"]["shadow_samples"] > 0 and off.stats["edges"] is None
     assert np.array_equal(on.numpy(), off.numpy())
     if key == LIGHT_KEY:
@@ -127,19 +82,7 @@ def test02_primal_image_is_bit_identical(key):
 
 
 def test03_forward_mode_gives_the_reverse_mode_derivative():
-    t = tracer.T()
     scene = scene_of("sphere")
     g, _ = reverse(scene, LIGHT_KEY, 1)
-    p = tracer.traverse(scene)
-    base = np.array(p[LIGHT_KEY], dtype=np.float64)
-    x = t.Array3f(*base.tolist())
-    dr.enable_grad(x)
-    p[LIGHT_KEY] = x
-    p.update()
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore")
-        img = tracer.render(scene, integrator="singlepath", spp=16, seed=1)
-    dr.set_grad(x, t.Array3f(0, 1, 0))
-    fwd = float(dr.forward_to(dr.sum(img.tensor.array))[0])
-    _set(p, LIGHT_KEY, base)
+    fwd = forward(scene, LIGHT_KEY, (0, 1, 0))
     assert abs(fwd - g) <= 1e-3 * abs(g), (fwd, g)
