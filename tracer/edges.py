@@ -342,6 +342,78 @@ def _u(a):
     return _uint(a)
 
 
+def edge_points(scene, rec, eye):
+    """The device-frame points of edge samples `rec` (a "tri" record: table
+    rows, vertex slots sa/sb and the parameter s along the edge; a sphere
+    record: sphere index, reference axis a and angle phi on its silhouette
+    circle as seen from `eye`, an Array3f), gathered from scene.tri_f /
+    scene.sph_f so that they carry the tables' gradients."""
+    t = T()
+    if "rows" in rec:
+        g = lambda base: t.Array3f(*[dr.gather(t.Float, scene.tri_f, _u(base + c))
+                                     for c in range(3)])
+        A = g(rec["rows"].astype(np.int64) * 9 + 3 * rec["sa"])
+        B = g(rec["rows"].astype(np.int64) * 9 + 3 * rec["sb"])
+        return A + _f(rec["s"]) * (B - A)
+    k = rec["sphere"].astype(np.int64) * 4
+    c = t.Array3f(*[dr.gather(t.Float, scene.sph_f, _u(k + i)) for i in range(3)])
+    r = dr.abs(dr.gather(t.Float, scene.sph_f, _u(k + 3)))
+    q = c - eye
+    d = dr.norm(q)
+    w = q / d
+    a = t.Array3f(_f(rec["a"][:, 0]), _f(rec["a"][:, 1]), _f(rec["a"][:, 2]))
+    e1 = dr.normalize(a - dr.dot(a, w) * w)
+    e2 = dr.cross(w, e1)
+    phi = _f(rec["phi"])
+    return c - (r * r / d) * w + r * dr.sqrt(1 - dr.square(r / d)) * \
+        (dr.cos(phi) * e1 + dr.sin(phi) * e2)
+
+
+def jump_across(scene, feats, x, nrm, min_weight, clip=False):
+    """Radiance on the far side minus the near side of an image-space curve,
+    L(x - EPS_PX n) - L(x + EPS_PX n), for pixel positions x (m, 2) with
+    normals nrm (m, 2): two detached camera rays per sample (clip: keep
+    them inside the image). Non-finite jumps are 0."""
+    t = T()
+    m = len(x)
+    xs = np.concatenate([x + EPS_PX * nrm, x - EPS_PX * nrm])
+    if clip:
+        xs[:, 0] = np.clip(xs[:, 0], 0.0, scene.camera.width)
+        xs[:, 1] = np.clip(xs[:, 1], 0.0, scene.camera.height)
+    with dr.suspend_grad():
+        zero = dr.zeros(t.UInt32, 2 * m)
+        o, d = pinhole_rays(scene.camera, zero, zero, _f(xs[:, 0]), _f(xs[:, 1]))
+        Lr = radiance(scene, feats.replace(count_rays=False), o, d, min_weight=min_weight)
+        idx = dr.arange(t.UInt32, m)
+        jump = dr.gather(t.Array3f, Lr, idx + dr.opaque(t.UInt32, m)) - dr.gather(t.Array3f, Lr, idx)
+        jump = dr.select(dr.isfinite(jump.x) & dr.isfinite(jump.y) & dr.isfinite(jump.z),
+                         jump, 0.0)
+        dr.eval(jump)
+    return jump
+
+
+def splat(term, x, W, H, tile_inverse=None):
+    """Add per-sample values `term` (Array3f) to the pixels holding image
+    positions x (m, 2) of a W x H image (row-major, or tile order through
+    `tile_inverse`). Returns the image (Array3f per pixel)."""
+    t = T()
+    pix = np.clip(np.floor(x[:, 1]), 0, H - 1).astype(np.int64) * W + \
+        np.clip(np.floor(x[:, 0]), 0, W - 1).astype(np.int64)
+    if tile_inverse is not None:
+        pix = np.asarray(tile_inverse)[pix]
+    out = dr.zeros(t.Array3f, W * H)
+    dr.scatter_add(out, term, _u(pix))
+    return out
+
+
+def concat(parts):
+    """One Float of the Floats `parts`, in order."""
+    out = parts[0]
+    for p in parts[1:]:
+        out = dr.concat([out, p]) if hasattr(dr, "concat") else _concat(out, p)
+    return out
+
+
 def primary_edge_term(scene, feats, seed, density=DEFAULT_EDGE_SAMPLES, min_weight=None,
                       tile_inverse=None):
     """The boundary term of the image (Array3f per pixel, in tile order when
@@ -368,63 +440,20 @@ def primary_edge_term(scene, feats, seed, density=DEFAULT_EDGE_SAMPLES, min_weig
         tan = s["tangent"] / np.linalg.norm(s["tangent"], axis=1)[:, None]
         nrm = np.stack([-tan[:, 1], tan[:, 0]], axis=1)
         x = s["x"]
-        pix = np.clip(np.floor(x[:, 1]), 0, H - 1).astype(np.int64) * W + \
-            np.clip(np.floor(x[:, 0]), 0, W - 1).astype(np.int64)
-        if tile_inverse is not None:
-            pix = np.asarray(tile_inverse)[pix]
-        # --- the differentiable screen position ---
-        if kind == "tri":
-            base_a = s["rows"].astype(np.int64) * 9 + 3 * s["sa"]
-            base_b = s["rows"].astype(np.int64) * 9 + 3 * s["sb"]
-            g = lambda base: t.Array3f(*[dr.gather(t.Float, scene.tri_f, _u(base + c))
-                                         for c in range(3)])
-            A, B = g(base_a), g(base_b)
-            sv = _f(s["s"])
-            P = A + sv * (B - A)
-        else:
-            k = s["sphere"].astype(np.int64) * 4
-            c = t.Array3f(*[dr.gather(t.Float, scene.sph_f, _u(k + i)) for i in range(3)])
-            r = dr.abs(dr.gather(t.Float, scene.sph_f, _u(k + 3)))
-            o = t.Array3f(*[float(v) for v in view.o])
-            q = c - o
-            d = dr.norm(q)
-            w = q / d
-            a = t.Array3f(_f(s["a"][:, 0]), _f(s["a"][:, 1]), _f(s["a"][:, 2]))
-            e1 = dr.normalize(a - dr.dot(a, w) * w)
-            e2 = dr.cross(w, e1)
-            phi = _f(s["phi"])
-            P = c - (r * r / d) * w + r * dr.sqrt(1 - dr.square(r / d)) * \
-                (dr.cos(phi) * e1 + dr.sin(phi) * e2)
+        P = edge_points(scene, s, t.Array3f(*[float(v) for v in view.o]))
         px, py = view.project_ad(P)
         vn = (px - dr.detach(px)) * _f(nrm[:, 0]) + (py - dr.detach(py)) * _f(nrm[:, 1])
-        parts.append((m, x, nrm, s["w"], pix, vn))
+        parts.append((m, x, nrm, s["w"], vn))
     if not parts:
         return None, None
     # --- the jump: two detached primary rays per sample ---
     x = np.concatenate([p[1] for p in parts])
     nrm = np.concatenate([p[2] for p in parts])
     m = len(x)
-    eps = EPS_PX
-    xs = np.concatenate([x + eps * nrm, x - eps * nrm])
-    with dr.suspend_grad():
-        zero = dr.zeros(t.UInt32, 2 * m)
-        o, d = pinhole_rays(scene.camera, zero, zero, _f(xs[:, 0]), _f(xs[:, 1]))
-        Lr = radiance(scene, feats.replace(count_rays=False), o, d, min_weight=min_weight)
-        idx = dr.arange(t.UInt32, m)
-        Lp = dr.gather(t.Array3f, Lr, idx)
-        Lm = dr.gather(t.Array3f, Lr, idx + m)
-        jump = Lm - Lp
-        jump = dr.select(dr.isfinite(jump.x) & dr.isfinite(jump.y) & dr.isfinite(jump.z),
-                         jump, 0.0)
-        dr.eval(jump)
-    vn = parts[0][5]
-    for p in parts[1:]:
-        vn = dr.concat([vn, p[5]]) if hasattr(dr, "concat") else _concat(vn, p[5])
+    jump = jump_across(scene, feats, x, nrm, min_weight)
+    vn = concat([p[4] for p in parts])
     wts = np.concatenate([p[3] for p in parts])
-    pix = np.concatenate([p[4] for p in parts])
-    term = jump * (vn * _f(wts))
-    out = dr.zeros(t.Array3f, W * H)
-    dr.scatter_add(out, term, _u(pix))
+    out = splat(jump * (vn * _f(wts)), x, W, H, tile_inverse)
     stats = {"edge_samples": m, "edge_length_px": smp["total_length"],
              "edge_density": density}
     return out, stats

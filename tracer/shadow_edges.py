@@ -53,15 +53,13 @@ import math
 import drjit as dr
 import numpy as np
 
-from .camera import pinhole_rays
-from .edges import _View, _f, _u, _sphere_circle, _circle_points, _concat, triangle_edges
+from .edges import (_View, _f, _u, _sphere_circle, _circle_points, concat, edge_points,
+                    jump_across, splat, triangle_edges)
 from .integrators.shading import trace
-from .integrators.whitted import radiance
 from .types import T
 
 PILOT_SAMPLES = 2048        # uniform samples that find where the shadow edges land on the screen
 MAX_SAMPLES = 1 << 20
-EPS_PX = 1e-3               # L± this far (pixels) on either side of the shadow curve
 SPHERE_ARCS = 16            # pieces of a sphere's silhouette circle (for the importance)
 UNIFORM_MIX = 0.2           # share of the final samples drawn uniform in 3-D edge length
 PAST_EDGE = 1e-4            # the receiver ray starts this far (relative) past the edge point
@@ -236,25 +234,7 @@ def shadow_edge_term(scene, feats, seed, density, min_weight=None, tile_inverse=
         base += m
         li = _u(r["light"])
         Lp = dr.gather(t.Array3f, scene.light_p, li)
-        if r["kind"] == "tri":
-            ba = r["rows"].astype(np.int64) * 9 + 3 * r["sa"]
-            bb = r["rows"].astype(np.int64) * 9 + 3 * r["sb"]
-            g = lambda b: t.Array3f(*[dr.gather(t.Float, scene.tri_f, _u(b + c)) for c in range(3)])
-            A, B = g(ba), g(bb)
-            e = A + _f(r["s"]) * (B - A)
-        else:
-            k = r["sphere"].astype(np.int64) * 4
-            c = t.Array3f(*[dr.gather(t.Float, scene.sph_f, _u(k + i)) for i in range(3)])
-            rad = dr.abs(dr.gather(t.Float, scene.sph_f, _u(k + 3)))
-            q = c - Lp
-            dd = dr.norm(q)
-            wv = q / dd
-            a = t.Array3f(_f(r["a"][:, 0]), _f(r["a"][:, 1]), _f(r["a"][:, 2]))
-            e1 = dr.normalize(a - dr.dot(a, wv) * wv)
-            e2 = dr.cross(wv, e1)
-            phi = _f(r["phi"])
-            e = c - (rad * rad / dd) * wv + rad * dr.sqrt(1 - dr.square(rad / dd)) * \
-                (dr.cos(phi) * e1 + dr.sin(phi) * e2)
+        e = edge_points(scene, r, Lp)
         R0 = t.Array3f(*[_f(r0[sl, k]) for k in range(3)])
         NR = t.Array3f(*[_f(nr[sl, k]) for k in range(3)])
         tt = dr.dot(R0 - Lp, NR) / dr.dot(e - Lp, NR)
@@ -263,30 +243,11 @@ def shadow_edge_term(scene, feats, seed, density, min_weight=None, tile_inverse=
         vn = (px - dr.detach(px)) * _f(nimg[sl, 0]) + (py - dr.detach(py)) * _f(nimg[sl, 1])
         vn = dr.select(dr.isfinite(vn) & t.Bool(_u(ok[sl].astype(np.uint32)) > 0), vn, 0.0)
         vns.append(vn)
-    vn = vns[0]
-    for v in vns[1:]:
-        vn = dr.concat([vn, v]) if hasattr(dr, "concat") else _concat(vn, v)
+    vn = concat(vns)
     # --- the jump: two detached camera rays across the shadow curve ---
     xs = np.where(ok[:, None], x, 0.5)
     nn = np.where(ok[:, None], nimg, 0.0)
-    xs2 = np.concatenate([xs + EPS_PX * nn, xs - EPS_PX * nn])
-    xs2[:, 0] = np.clip(xs2[:, 0], 0.0, W)
-    xs2[:, 1] = np.clip(xs2[:, 1], 0.0, H)
-    with dr.suspend_grad():
-        zero = dr.zeros(t.UInt32, 2 * n)
-        o, d = pinhole_rays(scene.camera, zero, zero, _f(xs2[:, 0]), _f(xs2[:, 1]))
-        Lr = radiance(scene, feats.replace(count_rays=False), o, d, min_weight=min_weight)
-        idx = dr.arange(t.UInt32, n)
-        jump = dr.gather(t.Array3f, Lr, idx + dr.opaque(t.UInt32, n)) - dr.gather(t.Array3f, Lr, idx)
-        jump = dr.select(dr.isfinite(jump.x) & dr.isfinite(jump.y) & dr.isfinite(jump.z),
-                         jump, 0.0)
-        dr.eval(jump)
-    pix = np.clip(np.floor(xs[:, 1]), 0, H - 1).astype(np.int64) * W + \
-        np.clip(np.floor(xs[:, 0]), 0, W - 1).astype(np.int64)
-    if tile_inverse is not None:
-        pix = np.asarray(tile_inverse)[pix]
-    term = jump * (vn * _f(np.where(ok, w, 0.0)))
-    out = dr.zeros(t.Array3f, W * H)
-    dr.scatter_add(out, term, _u(pix))
+    jump = jump_across(scene, feats, xs, nn, min_weight, clip=True)
+    out = splat(jump * (vn * _f(np.where(ok, w, 0.0))), xs, W, H, tile_inverse)
     stats = {"shadow_samples": n, "shadow_length_px": total, "shadow_on_screen": int(ok.sum())}
     return out, stats
