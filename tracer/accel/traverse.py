@@ -190,18 +190,10 @@ def _step(scene, features, ray, inv_d, stack, st, active, any_hit: bool):
     done = dr.zeros(t.Bool, dr.width(pi))
     if pi < pe:
         # --- one primitive of the current leaf ---
-        if dr.hint(direct, mode="scalar"):
-            ref = pi                         # triangle table is in leaf order
-        else:
-            ref = dr.gather(t.UInt32, scene.prim_refs, pi)
-        hit, th, hb1, hb2 = intersect_primitive(scene, features, ray, ref, t_best, active)
-        if hit:
-            t_best = th
-            ref_best = ref
-            b1 = hb1
-            b2 = hb2
-            if dr.hint(any_hit, mode="scalar"):
-                done = t.Bool(True)
+        hit, t_best, ref_best, b1, b2 = _leaf_test(scene, features, ray, direct, pi, t_best,
+                                                   ref_best, b1, b2, active)
+        if dr.hint(any_hit, mode="scalar"):
+            done |= hit
         pi += 1
     else:
         go, child, sp, exhausted = _next_child(scene, node, has_node, o, inv_d, t_best, stack, sp)
@@ -215,6 +207,25 @@ def _step(scene, features, ray, inv_d, stack, st, active, any_hit: bool):
             pi = dr.select(has_node, pi, first)
             pe = dr.select(has_node, pe, first + (child & COUNT_MASK))
     return done, TraversalState(sp, node, has_node, pi, pe, t_best, ref_best, b1, b2)
+
+
+@dr.syntax
+def _leaf_test(scene, features, ray, direct, pi, t_best, ref_best, b1, b2, active):
+    """Test leaf slot `pi`'s primitive; where it is hit closer than t_best,
+    it becomes the best hit. direct: the triangle table is in leaf order
+    (slot = triangle). Returns (hit, t_best, ref_best, b1, b2)."""
+    t = T()
+    if dr.hint(direct, mode="scalar"):
+        ref = t.UInt32(pi)                   # triangle table is in leaf order
+    else:
+        ref = dr.gather(t.UInt32, scene.prim_refs, pi)
+    hit, th, hb1, hb2 = intersect_primitive(scene, features, ray, ref, t_best, active)
+    if hit:
+        t_best = th
+        ref_best = ref
+        b1 = hb1
+        b2 = hb2
+    return hit, t_best, ref_best, b1, b2
 
 
 @dr.syntax
@@ -282,19 +293,11 @@ def _step_while_while(scene, features, ray, inv_d, stack, st, active, any_hit: b
         pe = dr.select(leaf, first + (child & COUNT_MASK), pe)
         searching = ~done & ~leaf
     while pi < pe:
-        if dr.hint(direct, mode="scalar"):
-            ref = pi                         # triangle table is in leaf order
-        else:
-            ref = dr.gather(t.UInt32, scene.prim_refs, pi)
-        hit, th, hb1, hb2 = intersect_primitive(scene, features, ray, ref, t_best, active)
-        if hit:
-            t_best = th
-            ref_best = ref                   # before pi += 1: ref may be pi itself
-            b1 = hb1
-            b2 = hb2
-            if dr.hint(any_hit, mode="scalar"):
-                done = t.Bool(True)
-                pe = pi + 1
+        hit, t_best, ref_best, b1, b2 = _leaf_test(scene, features, ray, direct, pi, t_best,
+                                                   ref_best, b1, b2, active)
+        if dr.hint(any_hit, mode="scalar"):
+            done |= hit
+            pe = dr.select(hit, pi + 1, pe)
         pi += 1
     return done, TraversalState(sp, node, has_node, pi, pe, t_best, ref_best, b1, b2)
 
