@@ -76,3 +76,15 @@ def central(scene, key, comp, h=1e-2, spp=256):
         f.append(float(tracer.render(scene, spp=spp, pattern="stratified").numpy().sum()))
     restore(p, key, base)
     return (f[0] - f[1]) / (2 * h)
+
+
+def with_and_without_edges(scene, key, spp=4, seed=3):
+    """Single-path renders of `scene`: (plain, with the edge terms, without
+    them), the last two with `key` carrying gradients (then set back)."""
+    plain = tracer.render(scene, integrator="singlepath", spp=spp, seed=seed).numpy()
+    p = tracer.traverse(scene)
+    _, base = attach(p, key)
+    on = singlepath(scene, spp, seed)
+    off = singlepath(scene, spp, seed, edge_samples=0)
+    restore(p, key, base)
+    return plain, on, off

@@ -11,7 +11,7 @@ import pytest
 import tracer
 
 from conftest import ROOT, mat, scene_dict
-from gradkit import attach, central, forward, restore, reverse, singlepath
+from gradkit import attach, central, forward, reverse, with_and_without_edges
 
 CLOCK = os.path.join(ROOT, "assets", "clock.ply")
 LIGHT = [{"type": "pointlight", "position": [-3, 1, -2], "intensity": [1, 1, 1]}]
@@ -80,12 +80,7 @@ def test01_silhouette_derivatives_match_central_differences(maker, key, comp):
                                        (mesh_scene, "scene.shapes[0].transform.translate")])
 def test02_primal_image_is_bit_identical(maker, key):
     scene = maker()
-    plain = tracer.render(scene, integrator="singlepath", spp=4, seed=3).numpy()
-    p = tracer.traverse(scene)
-    _, base = attach(p, key)
-    on = singlepath(scene, 4, 3)
-    off = singlepath(scene, 4, 3, edge_samples=0)
-    restore(p, key, base)
+    plain, on, off = with_and_without_edges(scene, key)
     assert on.stats["edges"] is not None and off.stats["edges"] is None
     assert np.array_equal(on.numpy(), off.numpy())
     if maker is not mesh_scene:

@@ -10,7 +10,7 @@ import pytest
 import tracer
 
 from conftest import mat, scene_dict
-from gradkit import attach, central, forward, restore, reverse, singlepath
+from gradkit import central, forward, reverse, with_and_without_edges
 
 LIGHT_KEY = "scene.lightsources[0].position"
 
@@ -64,12 +64,7 @@ def test01_shadow_derivatives_match_central_differences(occluder, key, comp, off
 @pytest.mark.parametrize("key", [LIGHT_KEY, "scene.shapes[1].center"])
 def test02_primal_image_is_bit_identical(key):
     scene = scene_of("sphere")
-    plain = tracer.render(scene, integrator="singlepath", spp=4, seed=3).numpy()
-    p = tracer.traverse(scene)
-    _, base = attach(p, key)
-    on = singlepath(scene, 4, 3)
-    off = singlepath(scene, 4, 3, edge_samples=0)
-    restore(p, key, base)
+    plain, on, off = with_and_without_edges(scene, key)
     assert on.stats["edges"]["shadow_samples"] > 0 and off.stats["edges"] is None
     assert np.array_equal(on.numpy(), off.numpy())
     if key == LIGHT_KEY:
