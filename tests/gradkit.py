@@ -39,12 +39,20 @@ def singlepath(scene, spp, seed, edge_samples=None, **kw):
                              edge_samples=edge_samples, **kw)
 
 
-def reverse(scene, key, comp, spp=16, edge_samples=None, seed=1):
-    """d sum(image) / d key[comp] by reverse mode, and the image."""
+def _weighted(t, img, weights):
+    """sum(image), or sum(weights * image) for an (H, W, 3) numpy array."""
+    if weights is None:
+        return dr.sum(img.tensor.array)
+    w = np.asarray(weights, np.float64 if t.double else np.float32).ravel()
+    return dr.sum(img.tensor.array * t.Float(w))
+
+
+def reverse(scene, key, comp, spp=16, edge_samples=None, seed=1, weights=None):
+    """d sum([weights *] image) / d key[comp] by reverse mode, and the image."""
     p = tracer.traverse(scene)
     x, base = attach(p, key)
     img = singlepath(scene, spp, seed, edge_samples)
-    dr.backward(dr.sum(img.tensor.array))
+    dr.backward(_weighted(tracer.T(), img, weights))
     g = dr.grad(x)
     restore(p, key, base)
     return (g[comp][0] if len(base) == 3 else g[0]), img
@@ -62,8 +70,9 @@ def forward(scene, key, direction, spp=16, edge_samples=None, seed=1):
     return fwd
 
 
-def central(scene, key, comp, h=1e-2, spp=256):
-    """Central differences of the Whitted image's sum. h = 1e-2 (0.3 px at
+def central(scene, key, comp, h=1e-2, spp=256, weights=None):
+    """Central differences of the Whitted image's sum (weighted by the
+    (H, W, 3) array `weights`). h = 1e-2 (0.3 px at
     64x64): with h = 1e-3 a silhouette moves by 0.03 px and the count of
     stratified samples it crosses makes the differences noisy by ~+-400."""
     p = tracer.traverse(scene)
@@ -73,7 +82,8 @@ def central(scene, key, comp, h=1e-2, spp=256):
         b = base.copy()
         b[comp] += s * h
         restore(p, key, b)
-        f.append(float(tracer.render(scene, spp=spp, pattern="stratified").numpy().sum()))
+        img = tracer.render(scene, spp=spp, pattern="stratified").numpy()
+        f.append(float((img if weights is None else img * weights).sum()))
     restore(p, key, base)
     return (f[0] - f[1]) / (2 * h)
 

@@ -117,6 +117,21 @@ def test10b_fit_light(tmp_path):
     assert (tmp_path / "loss.png").stat().st_size > 1000 and (tmp_path / "final.png").exists()
 
 
+def test10c_fit_glass(tmp_path):
+    """A glass sphere's refractive index from the refracted edges of flat
+    stripes behind it (tracer.chain_edges), within 2%; without the edge
+    terms the same fit ends more than 2% off."""
+    def error(*args):
+        out = run("fit_glass.py", "--out", str(tmp_path), *args)
+        line = next(l for l in out.strip().splitlines() if l.startswith("recovered"))
+        return float(line.split("relative error ")[1].split()[0]), out
+    err, out = error()
+    assert err < 0.02, out
+    assert (tmp_path / "loss.png").stat().st_size > 1000 and (tmp_path / "final.png").exists()
+    err, out = error("--no-edges")
+    assert err > 0.02, out
+
+
 def test11_bench_refit():
     out = run("bench_refit.py", "--scene", os.path.join(SCENES, "11_chair.json"),
               "--width", "32", "--height", "24", "--runs", "1")

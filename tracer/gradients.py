@@ -15,15 +15,19 @@ for its error. Entries:
 * "silhouettes": "interior" plus the edges the camera sees directly:
   silhouettes and boundary edges of triangles, planes and meshes, mesh
   creases (normal jumps), and sphere outlines, by edge sampling
-  (tracer.edges; pinhole camera), and the point lights' shadow boundaries
-  these values' occluders cast on the surfaces the camera sees directly
-  (tracer.shadow_edges; a moving receiver's own shift of a shadow is not
-  included). Edges seen in mirrors or through glass are still not
-  differentiated;
+  (tracer.edges; pinhole camera); the edges seen in mirrors and through
+  glass, by line sampling (tracer.chain_edges); and the point lights'
+  shadow boundaries these values' occluders cast on the surfaces the
+  camera sees directly (tracer.shadow_edges; a moving receiver's own shift
+  of a shadow is not included). Shadows seen in mirrors or through glass
+  are not differentiated;
 * "shadows": "interior" plus the moving boundaries of point lights' hard
   shadows on the surfaces the camera sees directly, by edge sampling
   (tracer.shadow_edges; pinhole camera). Shadows seen in mirrors or
   through glass are not differentiated;
+* "refracted edges": "interior" plus the edges seen through glass, which
+  the refractive index moves, by line sampling (tracer.chain_edges;
+  pinhole camera). Shadows seen through glass are not differentiated;
 * "no: ...": refused with that reason and what to use instead.
 """
 import warnings
@@ -46,7 +50,7 @@ SUPPORT = {
     "diffusecolor, specularcolor": {"whitted": "yes", "singlepath": "yes"},
     "texture (a TensorXf)": {"whitted": "yes", "singlepath": "yes"},
     "reflectivity": {"whitted": "no: " + WHITTED_WEIGHTS, "singlepath": "yes"},
-    "refractiveindex": {"whitted": "no: " + WHITTED_WEIGHTS, "singlepath": "interior"},
+    "refractiveindex": {"whitted": "no: " + WHITTED_WEIGHTS, "singlepath": "refracted edges"},
     "isreflective, isrefractive": {"whitted": "no: flags have no derivative",
                                    "singlepath": "no: flags have no derivative"},
     "sphere center, radius": {"whitted": "no: " + WHITTED_WEIGHTS, "singlepath": "silhouettes"},
@@ -117,9 +121,14 @@ def check(scene, integrator, lens=False):
     for w in interior:
         if w == "geometry" and single:
             msg = ("derivatives w.r.t. geometry are those of the shading inside surfaces, of "
-                   "the edges seen directly (silhouettes, edge sampling) and of the shadow "
-                   "boundaries they cast on surfaces seen directly; edges seen through glass or "
-                   "in mirrors are not differentiated (README, 'What is differentiable')")
+                   "the edges seen directly (silhouettes, edge sampling), in mirrors and through "
+                   "glass (line sampling) and of the shadow boundaries they cast on surfaces "
+                   "seen directly; shadows seen in mirrors or through glass are not "
+                   "differentiated (README, 'What is differentiable')")
+        elif w == "refractiveindex" and single:
+            msg = ("derivatives w.r.t. refractiveindex are those of the shading inside surfaces "
+                   "and of the edges seen through glass (line sampling); shadows seen through "
+                   "glass are not differentiated (README, 'What is differentiable')")
         elif w == "light positions" and single:
             msg = ("derivatives w.r.t. light positions are those of the shading inside surfaces "
                    "and of the shadow boundaries on surfaces seen directly (edge sampling); "

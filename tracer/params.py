@@ -162,12 +162,14 @@ class SceneParameters:
     # --- what a person reads ---
 
     def differentiable(self, key):
-        """{integrator: "yes" | "interior" | "silhouettes" | "shadows"} for the integrators
-        that differentiate `key` (tracer.gradients.SUPPORT: "interior" is the
-        derivative of the shading inside surfaces, without silhouettes and
-        edges; "silhouettes" adds the edges the camera sees directly, "shadows" the shadow boundaries on the
-        surfaces it sees directly); {} where no integrator does (the camera, the flags, cylinder
-        values, a mesh's scale and rotation, uvs)."""
+        """{integrator: "yes" | "interior" | "silhouettes" | "shadows" | "refracted edges"}
+        for the integrators that differentiate `key` (tracer.gradients.SUPPORT:
+        "interior" is the derivative of the shading inside surfaces, without
+        silhouettes and edges; "silhouettes" adds the edges the camera sees
+        directly and in mirrors or through glass, "shadows" the shadow
+        boundaries on the surfaces it sees directly, "refracted edges" the
+        edges seen through glass); {} where no integrator does (the camera,
+        the flags, cylinder values, a mesh's scale and rotation, uvs)."""
         key = self.canonical(key)
         g = _geometry_key(key)
         typ = self.scene.desc.shapes[g[0]].type if g else None

@@ -8,6 +8,7 @@ import collections
 import copy
 import functools
 import gc
+import math
 import time
 
 import drjit as dr
@@ -245,9 +246,10 @@ def _add_edge_term(scene, feats, integrator, seed, edge_samples, min_weight):
     if not density > 0 or integrator != "singlepath" or feats.mode == "binary":
         return None
     geometry = dr.grad_enabled(scene.tri_f) or dr.grad_enabled(scene.sph_f)
-    if not (geometry or dr.grad_enabled(scene.light_p)):
+    eta = dr.grad_enabled(scene.mat["refractiveindex"])
+    if not (geometry or eta or dr.grad_enabled(scene.light_p)):
         return None
-    from . import shadow_edges
+    from . import chain_edges, shadow_edges
     cam = scene.camera
     t0 = time.perf_counter()
     tile_order(cam)
@@ -262,6 +264,16 @@ def _add_edge_term(scene, feats, integrator, seed, edge_samples, min_weight):
     if s_term is not None:
         term = s_term if term is None else term + s_term
         st = dict(st or {}, **s_st)
+    # edges seen in mirrors and through glass (tracer.chain_edges): they move
+    # with the geometry and with the refractive index
+    if geometry or eta:
+        lines = max(1, math.ceil(density * chain_edges.DEFAULT_LINES /
+                                 edges.DEFAULT_EDGE_SAMPLES))
+        c_term, c_st = chain_edges.chain_edge_term(scene, feats, seed, lines, min_weight,
+                                                   tile_inverse=cam._tile_order[4])
+        if c_term is not None:
+            term = c_term if term is None else term + c_term
+            st = dict(st or {}, **c_st)
     if term is None:
         return None
     st["term"] = term

@@ -30,7 +30,7 @@ def _pending_type(t):
                                          ("w", t.Array3f), ("depth", t.UInt32)])
 
 
-def radiance(scene, features, o, d, active=True, min_weight=None):
+def radiance(scene, features, o, d, active=True, min_weight=None, depth=None):
     """Whitted radiance (display values in phong/binary mode) of rays (o, d).
 
     min_weight : children whose RGB weight is at most this are not traced
@@ -51,13 +51,14 @@ def radiance(scene, features, o, d, active=True, min_weight=None):
             return L, t.UInt32(t.Bool(active) | dr.zeros(t.Bool, n)) + sh.n_shadow
         return L
     mw = dr.opaque(t.Float, tol.MIN_RAY_WEIGHT if min_weight is None else float(min_weight))
+    depth = dr.zeros(t.UInt32, n) if depth is None else t.UInt32(depth)
     L, rays = _tree(scene, features, _pending_type(t), o, d,
-                    t.Bool(active) | dr.zeros(t.Bool, n), mw)
+                    t.Bool(active) | dr.zeros(t.Bool, n), mw, depth)
     return (L, rays) if features.count_rays else L
 
 
 @dr.syntax
-def _tree(scene, features, Pending, o, d, active, min_weight):
+def _tree(scene, features, Pending, o, d, active, min_weight, depth):
     t = T()
     n = dr.width(o)
     nb = features.nbounces
@@ -66,7 +67,7 @@ def _tree(scene, features, Pending, o, d, active, min_weight):
     o = t.Array3f(o)                         # current ray origin
     d = t.Array3f(d)                         # current ray direction (unit)
     w = dr.full(t.Array3f, 1.0, n)           # RGB weight of the current ray
-    depth = dr.zeros(t.UInt32, n)            # its depth in the tree (primary = 0)
+    depth = t.UInt32(depth)                  # its depth in the tree (primary = 0)
     L = dr.zeros(t.Array3f, n)               # radiance gathered so far
     live = t.Bool(active)                    # lanes with a ray to trace
     rays = dr.zeros(t.UInt32, n)             # rays traced (features.count_rays)

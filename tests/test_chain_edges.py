@@ -1,0 +1,121 @@
+"""Edges seen through glass and in mirrors (tracer.chain_edges): the
+derivative of a refraction- or reflection-dominated loss agrees with
+central differences of the Whitted image, at any scale and far from the
+origin, in float32 and float64; the primal image is bit for bit the one
+without the term; and a refractive-index fit whose only signal is in the
+refracted edges converges (tests/test_examples.py runs
+examples/fit_glass.py)."""
+import numpy as np
+import pytest
+
+import tracer
+import tracer.chain_edges
+
+from conftest import mat, scene_dict
+from fit_glass import KEY as ETA, scene_data as glass_data
+import gradkit
+from gradkit import reverse, with_and_without_edges
+from hard_cases import transform_scene
+
+W = 48
+START = 1.4                       # the index at which the fit's loss is differentiated
+
+
+def glass(scale=1.0, offset=(0.0, 0.0, 0.0)):
+    return tracer.scene_from_dict(transform_scene(glass_data(W, W), scale, offset))
+
+
+def mirror_scene():
+    """A diffuse sphere in front of a tilted mirror: seen directly and in it."""
+    z = lambda x: 1.5 + 0.45 * x
+    shapes = [{"type": "plane", "v0": [-2, -2, z(-2)], "v1": [2, -2, z(2)], "v2": [2, 2, z(2)],
+               "v3": [-2, 2, z(-2)],
+               "material": mat((1, 1, 1), ka=0.0, kd=0.0, ks=0.0, isreflective=True,
+                               reflectivity=1.0)},
+              {"type": "sphere", "center": [-0.3, 0.1, 0.2], "radius": 0.3,
+               "material": mat((0.9, 0.5, 0.2), ka=1.0, kd=0.0, ks=0.0)}]
+    d = scene_dict(shapes, lights=[], width=W, height=W, nbounces=2)
+    return tracer.scene_from_dict(d)
+
+
+def derivative(scene, key, weights, spp=16, edge_samples=64, seed=1):
+    """d sum(weights * image) / d key (its first component), reverse mode."""
+    return reverse(scene, key, 0, spp, edge_samples, seed, weights)
+
+
+def central(scene, key, weights, h=1e-2):
+    return gradkit.central(scene, key, 0, h=h, spp=1024, weights=weights)
+
+
+def at_start(scene):
+    p = tracer.traverse(scene)
+    p[ETA] = START
+    p.update()
+    return scene
+
+
+@pytest.fixture(scope="module")
+def mse_weights():
+    """The weights that make sum(w * image) the derivative of fit_glass's
+    loss, mean((image - target)^2), at START (times the pixel count / 2):
+    the image there minus the target (index 1.5)."""
+    scene = glass()
+    target = tracer.render(scene, spp=256, pattern="stratified").numpy()
+    return tracer.render(at_start(scene), spp=256, pattern="stratified").numpy() - target
+
+
+@pytest.fixture(scope="module")
+def eta_reference(mse_weights):
+    return central(at_start(glass()), ETA, mse_weights)
+
+
+def test01_refractive_index_derivative_matches_central_differences(mse_weights, eta_reference):
+    """Flat-coloured stripes behind a glass sphere: the refracted stripe
+    edges are the signal of the fit's loss; the interior derivative
+    (Fresnel weights) alone is nearly 0."""
+    fd = eta_reference
+    g, img = derivative(at_start(glass()), ETA, mse_weights)
+    interior, _ = derivative(at_start(glass()), ETA, mse_weights, edge_samples=0)
+    assert img.stats["edges"]["chain_edges"] > 100
+    assert abs(fd) > 10
+    assert abs(g - fd) <= 0.1 * abs(fd), (g, interior, fd)
+    assert abs(interior) < 0.1 * abs(fd), (g, interior, fd)
+
+
+@pytest.mark.parametrize("double", [False, True])
+@pytest.mark.parametrize("scale,offset", [(1e-4, 0), (1e4, 0), (1.0, 1e5), (1e-2, 1e4)])
+def test02_the_same_derivative_at_any_scale_and_far_from_the_origin(scale, offset, double,
+                                                                    mse_weights, eta_reference):
+    """The refractive index does not care where the scene is or how big:
+    neither may its derivative."""
+    off = tuple(float(v) for v in np.array([1.0, -0.3, 2.0]) * offset)
+    with tracer.variant(double=double):
+        g, img = derivative(at_start(glass(scale, off)), ETA, mse_weights)
+    assert img.stats["edges"]["chain_edges"] > 100
+    assert abs(g - eta_reference) <= 0.1 * abs(eta_reference), (g, eta_reference)
+
+
+def test03_a_sphere_seen_in_a_mirror(monkeypatch):
+    """Growing the sphere grows its silhouette seen directly (tracer.edges)
+    and its reflection (the chain term): with both, the derivative of the
+    image sum is within 3% of central differences (measured: 0.1-1.5% over
+    four seeds); without the reflection's it is 26% short."""
+    scene = mirror_scene()
+    key = "scene.shapes[1].radius"
+    weights = np.ones((W, W, 3))
+    fd = central(scene, key, weights, h=1e-3)
+    g, img = derivative(scene, key, weights, edge_samples=32)
+    assert img.stats["edges"]["chain_edges"] > 100 and img.stats["edges"]["edge_samples"] > 100
+    assert abs(fd) > 100
+    assert abs(g - fd) <= 0.03 * abs(fd), (g, fd)
+    monkeypatch.setattr(tracer.chain_edges, "chain_edge_term", lambda *a, **k: (None, None))
+    direct_only, _ = derivative(scene, key, weights, edge_samples=32)
+    assert abs(direct_only - fd) > 0.2 * abs(fd), (direct_only, fd)
+
+
+def test04_primal_image_is_bit_identical():
+    scene = glass()
+    plain, on, off = with_and_without_edges(scene, ETA)
+    assert on.stats["edges"]["chain_edges"] > 0 and off.stats["edges"] is None
+    assert np.array_equal(on.numpy(), off.numpy())
+    assert np.array_equal(on.numpy(), plain)

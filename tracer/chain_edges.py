@@ -1,0 +1,402 @@
+"""Derivatives of the edges seen in mirrors and through glass, by line
+sampling in the image with a search for the discontinuities.
+
+tracer.edges projects silhouette edges onto the screen, which a pinhole
+camera makes easy for the surfaces it sees directly. Seen through a
+specular chain (a mirror, a glass sphere) an edge's image is the solution
+of a specular path problem; instead of solving it, this module finds the
+edges' images where they cut sample lines:
+
+* per pixel one horizontal and one vertical line across it (at a random
+  offset; `lines` of each per pixel), and per line one chain through the
+  Whitted tree: at each dielectric it follows the reflected child with
+  probability q = clamp(kr / (kr + kt), 0.1, 0.9) at the line's midpoint,
+  the same choices for every point of the line, dividing by the choices'
+  probability (so the sum over chains is the tree, and a choice never
+  flips along a line: it is not a discontinuity of the chain);
+* K_POINTS + 1 points along the line are walked (detached, no shadow rays)
+  and each vertex's shape id recorded. Where two neighbours first differ at
+  vertex k >= 1 (k = 0 is tracer.edges' part: the primary silhouettes) the
+  interval is bisected BISECT times on the host;
+* at the bracket [a, b] the crossing's jump is ``W_k (L(r_k(a)) -
+  L(r_k(b)))``: W_k the chain's weight up to vertex k and L the Whitted
+  radiance of the chain's k-th ray on either side (the tree from depth k:
+  its expectation, no noise in the jump);
+* its motion comes from an edge function g of the occluding primitive at
+  vertex k (the nearer of the two sides' hits): for a triangle the
+  barycentric of the edge the ray grazes, for a sphere r - distance(ray,
+  centre), evaluated on the chain's k-th ray replayed through the same
+  primitives (tracer.geometry's ``moving`` re-intersection, so the chain
+  carries the gradients of the refractive index and of the geometry). g's
+  image gradient (g_x, g_y) comes from central differences of replays at
+  x +- H_GRAD;
+* by Reynolds' theorem on a line the crossing contributes ``(L_a - L_b)
+  dx_c/dtheta`` with ``dx_c/dtheta = -g_theta / g_x``; the horizontal and
+  vertical lines are combined with balance weights |g_x| and |g_y| (a
+  curve of normal n cuts horizontal lines at a rate |n_x| per length and
+  vertical ones at |n_y|), which gives the per-crossing term
+  ``W_k (L_a - L_b) (-(g - detach g)) sign(g_along) / (|g_x| + |g_y|)``,
+  scatter-added into the line's pixel. It is 0 in value, so the image is
+  bit for bit the one without it.
+
+Unbiased up to what the search misses: two crossings between neighbouring
+points (features narrower than 1/K_POINTS px), edges where the chain's
+shape does not change (a mesh occluding itself), and chains through
+cylinders (their hit point does not follow a moving ray; such crossings
+are dropped). Shadows seen in mirrors or through glass are not covered.
+
+Measured: tests/test_chain_edges.py.
+"""
+import drjit as dr
+import numpy as np
+
+from .camera import pinhole_rays
+from .edges import _f, _u, concat, splat
+from .accel.traverse import PrelimHit
+from .geometry import CYLINDER, INDEX_MASK, SPHERE, TRIANGLE, TYPE_SHIFT, sphere, triangle
+from .geometry.interaction import surface_interaction
+from .integrators.shading import shade_hit, trace
+from .integrators.whitted import radiance
+from . import tolerances as tol
+from .types import T
+
+K_POINTS = 8          # intervals per line of the coarse search
+BISECT = 12           # bisection steps: the bracket ends 2^-12 / K_POINTS px apart
+H_GRAD = 1e-2         # pixels: step of the central differences of g
+Q_MIN = 0.1           # the least probability of either child at a dielectric
+DEFAULT_LINES = 8     # lines of each direction per pixel near a chain edge
+
+MISS, DEAD = -1, -2   # vertex records: the ray left the scene / the chain ended before
+
+
+class _Walk:
+    """Per-vertex records of walks (lists over vertices 0..nb): shape ids
+    (numpy int), and with keep=True the device hits, rays and weights."""
+
+
+def _walk(scene, f, X, Y, bits, q_r, min_weight, keep=False, U=None):
+    """Detached chains from image positions (X, Y) (Floats). bits (UInt32):
+    the child taken at each vertex (bit k set: reflected), q_r: list of
+    Floats, the probability of the reflected child at each vertex. With
+    U (list of Floats) instead the choices are drawn here (bit k = U[k] <
+    q_r[k], q_r from this walk's own kr / (kr + kt), clamped to
+    [Q_MIN, 1 - Q_MIN], 1/2 where the vertex has no child) and returned."""
+    t = T()
+    nb = f.nbounces
+    n = dr.width(X)
+    zero = dr.zeros(t.UInt32, n)
+    out = _Walk()
+    out.shape, out.hits, out.rays, out.W = [], [], [], []
+    with dr.suspend_grad():
+        o, d = pinhole_rays(scene.camera, zero, zero, t.Float(X), t.Float(Y))
+        alive = dr.full(t.Bool, True, n)
+        W = dr.full(t.Float, 1.0, n)         # chain weight / choice probability
+        Wt = dr.full(t.Float, 1.0, n)        # the tree's weight (its min_weight cut)
+        if U is not None:
+            bits, q_r = zero, []
+        for k in range(nb + 1):
+            hit, si = trace(scene, f, o, d, alive)
+            shp = dr.select(alive, dr.select(hit.valid, si.shape, MISS), DEAD)
+            if keep:
+                out.hits.append(PrelimHit(t.Float(hit.t), t.UInt32(hit.prim_ref),
+                                          t.Float(hit.b1), t.Float(hit.b2)))
+                out.rays.append((t.Array3f(o), t.Array3f(d)))
+                out.W.append(t.Float(W))
+            if k == nb:
+                dr.eval(shp, _fields(out))
+                out.shape.append(np.asarray(shp.numpy(), np.int64))
+                break
+            sh = shade_hit(scene, f, si, d, alive & hit.valid)
+            if U is not None:
+                tot = sh.kr + sh.kt
+                p = dr.select(tot > 0, sh.kr / dr.select(tot > 0, tot, 1.0), 0.5)
+                qk = dr.clip(p, Q_MIN, 1.0 - Q_MIN)
+                take = t.Float(U[k]) < qk
+                bits = bits | dr.select(take, t.UInt32(1 << k), 0)
+                q_r.append(qk)
+            else:
+                take = ((bits >> k) & 1) == 1
+                qk = q_r[k]
+            prob = dr.select(take, qk, 1.0 - qk)
+            kw = dr.select(take, sh.kr, sh.kt)
+            alive = alive & hit.valid & (kw > 0) & (Wt * kw > min_weight)
+            W = W * kw / prob
+            Wt = Wt * kw
+            o = dr.select(take, sh.o_r, sh.o_t)
+            d = dr.select(take, sh.d_r, sh.d_t)
+            dr.eval(shp, o, d, alive, W, Wt, bits, q_r, _fields(out))
+            out.shape.append(np.asarray(shp.numpy(), np.int64))
+            if not dr.any(alive):             # every chain has ended: the rest is DEAD
+                for j in range(k + 1, nb + 1):
+                    out.shape.append(np.full(n, DEAD, np.int64))
+                    if keep:
+                        out.hits.append(PrelimHit.miss(n))
+                        out.rays.append((o, d))
+                        out.W.append(dr.zeros(t.Float, n))
+                    if U is not None and j < nb:
+                        q_r.append(dr.full(t.Float, 0.5, n))
+                break
+    out.bits, out.q_r = bits, q_r
+    return out
+
+
+def _fields(w):
+    return [w.rays, w.W] + [(h.t, h.prim_ref, h.b1, h.b2) for h in w.hits]
+
+
+def _first_diff(sa, sb):
+    """Per lane: the first vertex whose records differ (nb + 1 where none),
+    and whether that difference is an edge (both sides traced there)."""
+    A, B = np.stack(sa), np.stack(sb)         # (nb + 1, n)
+    diff = A != B
+    k = np.where(diff.any(0), np.argmax(diff, 0), len(A))
+    kk = np.minimum(k, len(A) - 1)
+    cols = np.arange(A.shape[1])
+    real = (k < len(A)) & (A[kk, cols] != DEAD) & (B[kk, cols] != DEAD)
+    return k, real
+
+
+def _replay(scene, f, X, Y, hits, bits, kmax, k):
+    """The chain's k-th ray (o, d) from image positions (X, Y) through the
+    primitives `hits` (one PrelimHit per vertex, lanes' own), re-intersected
+    so that the ray follows the scene's values (and X, Y). k: UInt32 per
+    lane (<= kmax)."""
+    t = T()
+    n = dr.width(X)
+    zero = dr.zeros(t.UInt32, n)
+    o, d = pinhole_rays(scene.camera, zero, zero, X, Y)
+    for j in range(kmax):
+        on = k > j
+        h = hits[j]
+        if f.spheres:
+            # a sphere hit's value comes from its t (moving=True changes only
+            # the derivative): the replayed ray's own root, not the recorded one
+            is_sph = on & ((h.prim_ref >> TYPE_SHIFT) == SPHERE)
+            c, r, _ = sphere.gather(scene, h.prim_ref & INDEX_MASK, is_sph)
+            with dr.suspend_grad():
+                t_own = sphere._root_near(o, d, c, r, h.t)
+            h = PrelimHit(dr.select(is_sph, t_own, h.t), h.prim_ref, h.b1, h.b2)
+        si = surface_interaction(scene, f, o, d, h, moving=True)
+        sh = shade_hit(scene, f, si, d, on)
+        take = ((bits >> j) & 1) == 1
+        o = dr.select(on, dr.select(take, sh.o_r, sh.o_t), o)
+        d = dr.select(on, dr.select(take, sh.d_r, sh.d_t), d)
+    return o, d
+
+
+def _edge_function(scene, ref, b1, b2, o, d):
+    """g of the occluding primitive `ref` for rays (o, d): > 0 on its side of
+    the edge the ray grazes. Triangles: the barycentric (of the ray's
+    crossing of the plane) of the vertex opposite the edge nearest the
+    traversal's hit (b1, b2); spheres: radius - distance of the ray's line
+    from the centre."""
+    t = T()
+    kind = ref >> TYPE_SHIFT
+    idx = ref & INDEX_MASK
+    is_tri = kind == TRIANGLE
+    v0, v1, v2 = triangle.gather(scene, idx, is_tri)
+    s0 = dr.dot(d, dr.cross(v1 - o, v2 - o))
+    s1 = dr.dot(d, dr.cross(v2 - o, v0 - o))
+    s2 = dr.dot(d, dr.cross(v0 - o, v1 - o))
+    b0 = 1.0 - b1 - b2
+    sel = dr.select((b0 <= b1) & (b0 <= b2), s0, dr.select(b1 <= b2, s1, s2))
+    g_tri = sel / (s0 + s1 + s2)
+    k4 = idx * 4
+    is_sph = kind == SPHERE
+    c = t.Array3f(*[dr.gather(t.Float, scene.sph_f, k4 + i, is_sph) for i in range(3)])
+    r = dr.abs(dr.gather(t.Float, scene.sph_f, k4 + 3, is_sph))
+    g_sph = r - dr.norm(dr.cross(c - o, d)) / dr.norm(d)
+    return dr.select(is_tri, g_tri, g_sph)
+
+
+def _cat3(a, b):
+    return T().Array3f(*[concat([a[i], b[i]]) for i in range(3)])
+
+
+def _pick(records, k, kmax):
+    """records[k] per lane (k: UInt32), for a list of device values."""
+    out = records[0]
+    for j in range(1, kmax + 1):
+        out = dr.select(k == j, records[j], out)
+    return out
+
+
+class _Lines:
+    """Sample lines: `lines` horizontal and `lines` vertical ones across each
+    of `pixels` (row-major indices of a W-wide image), at stratified random
+    offsets."""
+
+    def __init__(self, W, pixels, lines, rng):
+        self.lines = lines
+        self.pix = np.repeat(pixels, 2 * lines)
+        self.vert = np.tile(np.repeat([0, 1], lines), len(pixels))
+        strat = np.tile(np.arange(lines), 2 * len(pixels))
+        self.off = (strat + rng.random(len(self.pix))) / lines
+        self.px = (self.pix % W).astype(np.float64)
+        self.py = (self.pix // W).astype(np.float64)
+        self.n = len(self.pix)
+
+    def points(self, line, s):
+        """Image positions (host float64) of parameter s along lines `line`."""
+        h = self.vert[line] == 0
+        return (np.where(h, self.px[line] + s, self.px[line] + self.off[line]),
+                np.where(h, self.py[line] + self.off[line], self.py[line] + s))
+
+
+def _search(scene, f, mw, L, rng):
+    """One chain per line, chosen at its midpoint, and the coarse search
+    along it. Returns (cand: the intervals (line * K_POINTS + i) whose ends
+    first differ at a vertex k >= 1, k per interval, the coarse records
+    (nb + 1, lines, K_POINTS + 1), walk_at(line, s, keep))."""
+    nb = f.nbounces
+    U = [_f(rng.random(L.n)) for _ in range(nb)]
+    X, Y = L.points(np.arange(L.n), np.full(L.n, 0.5))
+    mid = _walk(scene, f, _f(X), _f(Y), None, None, mw, U=U)
+    bits_np = np.asarray(mid.bits.numpy(), np.uint32)
+    q_np = [np.asarray(q.numpy(), np.float64) for q in mid.q_r]
+
+    def walk_at(line, s, keep=False):
+        X, Y = L.points(line, s)
+        return _walk(scene, f, _f(X), _f(Y), _u(bits_np[line]), [_f(q[line]) for q in q_np],
+                     mw, keep=keep)
+
+    P = K_POINTS + 1
+    coarse = walk_at(np.repeat(np.arange(L.n), P), np.tile(np.arange(P) / K_POINTS, L.n))
+    S = np.stack(coarse.shape).reshape(nb + 1, L.n, P)
+    k, real = _first_diff([S[j, :, :-1].ravel() for j in range(nb + 1)],
+                          [S[j, :, 1:].ravel() for j in range(nb + 1)])
+    cand = np.flatnonzero(real & (k >= 1))
+    walk_at.bits = bits_np
+    return cand, k, S, walk_at
+
+
+def chain_edge_term(scene, feats, seed, lines=None, min_weight=None,
+                    tile_inverse=None):
+    """The term of the edges seen through specular chains (Array3f per
+    pixel, tile order when `tile_inverse` is given), 0 in value; (None,
+    None) when nothing applies. Also returns a stats dict. lines: lines of
+    each direction per pixel near an edge (default DEFAULT_LINES)."""
+    t = T()
+    nb = feats.nbounces
+    if feats.lens or feats.mode == "binary" or nb == 0 or \
+            not (feats.reflection or feats.refraction) or scene.n_prims == 0:
+        return None, None
+    f = feats.replace(count_rays=False, shadows=False)
+    mw = dr.opaque(t.Float, tol.MIN_RAY_WEIGHT if min_weight is None else float(min_weight))
+    cam = scene.camera
+    W, H = cam.width, cam.height
+    rng = np.random.default_rng([int(seed) & 0xFFFFFFFF, 0xC4A1])
+    lines = int(DEFAULT_LINES if lines is None else lines)
+    # --- a pilot (one line of each direction per pixel) finds the pixels
+    # near chain edges; the final lines go to those and their neighbours ---
+    pilot = _Lines(W, np.arange(W * H), 1, rng)
+    cand, *_ = _search(scene, f, mw, pilot, rng)
+    if len(cand) == 0:
+        return None, None
+    hot = np.zeros((H + 2, W + 2), bool)
+    hit_pix = pilot.pix[cand // K_POINTS]
+    for dy in (0, 1, 2):
+        for dx in (0, 1, 2):
+            hot[hit_pix // W + dy, hit_pix % W + dx] = True
+    hot = hot[1:-1, 1:-1]
+    L = _Lines(W, np.flatnonzero(hot.ravel()), lines, rng)
+    cand, k, S, walk_at = _search(scene, f, mw, L, rng)
+    bits_np = walk_at.bits
+    stats = {"chain_pixels": int(hot.sum()), "chain_lines": L.n,
+             "chain_crossings": int(len(cand))}
+    if len(cand) == 0:
+        return None, None
+    line = cand // K_POINTS
+    sa = (cand % K_POINTS) / K_POINTS
+    sb = sa + 1.0 / K_POINTS
+    shape_a = [S[j, :, :-1].ravel()[cand] for j in range(nb + 1)]
+    k_cur = k[cand]
+    # --- bisection (the host decides, one walk per step) ---
+    for _ in range(BISECT):
+        sm = 0.5 * (sa + sb)
+        wm = walk_at(line, sm)
+        km, _ = _first_diff(shape_a, wm.shape)
+        same_as_a = km > k_cur         # m agrees with a through vertex k: the edge is in [m, b]
+        sa = np.where(same_as_a, sm, sa)
+        sb = np.where(same_as_a, sb, sm)
+        k_cur = np.where(same_as_a, k_cur, km)
+        shape_a = [np.where(same_as_a, wm.shape[j], shape_a[j]) for j in range(nb + 1)]
+    wa, wb = walk_at(line, sa, keep=True), walk_at(line, sb, keep=True)
+    kk, real = _first_diff(wa.shape, wb.shape)
+    ok = real & (kk >= 1) & (kk <= nb)
+    kk = np.minimum(kk, nb)
+    # the owner: the nearer hit at vertex k (a miss is at infinity)
+    ta = np.stack([np.asarray(h.t.numpy(), np.float64) for h in wa.hits])
+    tb = np.stack([np.asarray(h.t.numpy(), np.float64) for h in wb.hits])
+    cols = np.arange(len(kk))
+    own_a = ta[kk, cols] <= tb[kk, cols]
+    refs = np.stack([np.asarray(h.prim_ref.numpy(), np.int64) for h in wa.hits])
+    refs_b = np.stack([np.asarray(h.prim_ref.numpy(), np.int64) for h in wb.hits])
+    own_ref = np.where(own_a, refs[kk, cols], refs_b[kk, cols])
+    # cylinders neither as the occluder nor along the chain (their hit does
+    # not follow a moving ray)
+    kinds = refs >> TYPE_SHIFT
+    before = np.arange(nb + 1)[:, None] < kk[None, :]
+    ok &= ~np.any(before & (kinds == CYLINDER), 0) & ((own_ref >> TYPE_SHIFT) != CYLINDER)
+    ok &= own_ref != 0xFFFFFFFF
+    stats["chain_edges"] = int(ok.sum())
+    if not ok.any():
+        return None, None
+    sel = np.flatnonzero(ok)
+    kd = _u(kk[sel])
+    idx = _u(sel)
+    g = lambda v: dr.gather(type(v), v, idx)
+    hits = [PrelimHit(*(g(getattr(h, a)) for a in ("t", "prim_ref", "b1", "b2")))
+            for h in wa.hits]
+    bits = _u(bits_np[line[sel]])
+    oa = [g(r[0]) for r in wa.rays]
+    da = [g(r[1]) for r in wa.rays]
+    ob = [dr.gather(t.Array3f, r[0], idx) for r in wb.rays]
+    db = [dr.gather(t.Array3f, r[1], idx) for r in wb.rays]
+    Wk = _pick([g(w) for w in wa.W], kd, nb)
+    own = _u(own_ref[sel].astype(np.uint32))
+    own_a_d = t.Bool(_u(own_a[sel].astype(np.uint32)) > 0)
+    hb1 = dr.select(own_a_d, _pick([g(h.b1) for h in wa.hits], kd, nb),
+                    _pick([dr.gather(t.Float, h.b1, idx) for h in wb.hits], kd, nb))
+    hb2 = dr.select(own_a_d, _pick([g(h.b2) for h in wa.hits], kd, nb),
+                    _pick([dr.gather(t.Float, h.b2, idx) for h in wb.hits], kd, nb))
+    # --- the jump: the tree from vertex k on either side ---
+    m = len(sel)
+    with dr.suspend_grad():
+        o2 = _cat3(_pick(oa, kd, nb), _pick(ob, kd, nb))
+        d2 = _cat3(_pick(da, kd, nb), _pick(db, kd, nb))
+        Lr = radiance(scene, feats.replace(count_rays=False), o2, d2, min_weight=min_weight,
+                     depth=t.UInt32(concat([t.Float(kd), t.Float(kd)])))
+        i2 = dr.arange(t.UInt32, m)
+        jump = Wk * (dr.gather(t.Array3f, Lr, i2) - dr.gather(t.Array3f, Lr, i2 + m))
+        jump = dr.select(dr.isfinite(jump.x) & dr.isfinite(jump.y) & dr.isfinite(jump.z),
+                         jump, 0.0)
+        dr.eval(jump)
+    # --- g and its image gradient at the crossing ---
+    s_c = 0.5 * (sa[sel] + sb[sel])
+    xc, yc = L.points(line[sel], s_c)
+    with dr.suspend_grad():
+        h = H_GRAD
+        X4 = np.concatenate([xc + h, xc - h, xc, xc])
+        Y4 = np.concatenate([yc, yc, yc + h, yc - h])
+        rep = lambda v: dr.gather(type(v), v, dr.arange(t.UInt32, 4 * m) % m)
+        hits4 = [PrelimHit(rep(hh.t), rep(hh.prim_ref), rep(hh.b1), rep(hh.b2)) for hh in hits]
+        o4, d4 = _replay(scene, f, _f(X4), _f(Y4), hits4, rep(bits), int(kk[sel].max()), rep(kd))
+        g4 = _edge_function(scene, rep(own), rep(hb1), rep(hb2), o4, d4)
+        dr.eval(g4)
+        g4 = np.asarray(g4.numpy(), np.float64).reshape(4, m)
+    gx = (g4[0] - g4[1]) / (2 * h)
+    gy = (g4[2] - g4[3]) / (2 * h)
+    along = np.where(L.vert[line[sel]] == 0, gx, gy)
+    den = np.abs(gx) + np.abs(gy)
+    fine = np.isfinite(den) & (den > 0) & np.isfinite(along)
+    wgt = np.where(fine, np.sign(along) / np.where(fine, den, 1.0), 0.0) / L.lines
+    o, d = _replay(scene, f, _f(xc), _f(yc), hits, bits, int(kk[sel].max()), kd)
+    gc = _edge_function(scene, own, hb1, hb2, o, d)
+    move = -(gc - dr.detach(gc))
+    move = dr.select(dr.isfinite(move), move, 0.0)
+    term = jump * (move * _f(wgt))
+    pos = np.stack([L.px[line[sel]] + 0.5, L.py[line[sel]] + 0.5], 1)
+    out = splat(term, pos, W, H, tile_inverse)
+    stats["chain_samples"] = m
+    return out, stats
