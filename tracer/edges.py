@@ -36,8 +36,8 @@ translation; at the default 32 the spread over seeds of a mesh's d/dx (a
 near-cancellation of its left and right outlines) was 6%, at 4 it was 30%.
 Cost: +2 to +22 ms on 30-140 ms renders with backward (64x64 to 256x192).
 
-Not covered: shadow boundaries, edges seen in mirrors or through glass,
-and shading discontinuities (creases of flat-shaded meshes, texture or
+Not covered here: shadow boundaries (tracer.shadow_edges), edges seen in
+mirrors or through glass (tracer.chain_edges), and shading discontinuities (creases of flat-shaded meshes, texture or
 material edges).
 """
 import math

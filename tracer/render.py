@@ -185,7 +185,11 @@ def render(scene, spp=None, seed=None, pattern=None, features=None, progress=Fal
     point lights' shadow boundaries on surfaces seen directly are added the
     same way (:mod:`tracer.shadow_edges`: as many samples per pixel of
     shadow edge on the screen, at least 2048; a ray from the light and two
-    primary rays each). The image is bit for bit the same either way.
+    primary rays each). With geometry or a refractive index carrying
+    gradients the edges seen in mirrors and through glass are added by line
+    sampling (:mod:`tracer.chain_edges`: edge_samples / 4 lines of each
+    direction across each pixel near such an edge). The image is bit for
+    bit the same either way.
     """
     scene.check_variant("tracer.render")
     if time_budget is not None or target_error is not None:
