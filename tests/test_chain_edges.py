@@ -119,3 +119,40 @@ def test04_primal_image_is_bit_identical():
     assert on.stats["edges"]["chain_edges"] > 0 and off.stats["edges"] is None
     assert np.array_equal(on.numpy(), off.numpy())
     assert np.array_equal(on.numpy(), plain)
+
+
+def mirror_shadow_scene():
+    """A sphere over a floor, its shadow seen directly and in a tilted mirror."""
+    z = lambda y: 2.0 - 0.3 * y
+    lit = dict(ka=0.1, kd=0.9, ks=0.0)
+    shapes = [{"type": "plane", "v0": [-3, -0.7, -2], "v1": [3, -0.7, -2], "v2": [3, -0.7, 3],
+               "v3": [-3, -0.7, 3], "material": mat((0.8, 0.8, 0.8), **lit)},
+              {"type": "sphere", "center": [0, -0.25, 0.3], "radius": 0.3,
+               "material": mat((0.2, 0.3, 0.8), **lit)},
+              {"type": "plane", "v0": [-1.5, -0.7, z(-0.7)], "v1": [1.5, -0.7, z(-0.7)],
+               "v2": [1.5, 1.6, z(1.6)], "v3": [-1.5, 1.6, z(1.6)],
+               "material": mat((1, 1, 1), ka=0.0, kd=0.0, ks=0.0, isreflective=True,
+                               reflectivity=1.0)}]
+    d = scene_dict(shapes, lights=[{"type": "pointlight", "position": [0.6, 1.2, -0.6],
+                                    "intensity": [1, 1, 1]}],
+                   width=W, height=W, nbounces=2, position=(0, 0.6, -3), look_at=(0, -0.2, 0.8))
+    return tracer.scene_from_dict(d)
+
+
+@pytest.mark.parametrize("comp", [1, 2])
+def test05_a_shadow_seen_in_a_mirror_moves_with_the_light(comp, monkeypatch):
+    """The loss covers the mirror only: the moving shadow there is seen
+    through the chain (measured: within 0.2-1.3% of central differences;
+    12-17% short without the chain term)."""
+    scene = mirror_shadow_scene()
+    mirror = tracer.render_aov(scene, "shape")[..., 0] == 2
+    weights = np.repeat(mirror[..., None], 3, 2).astype(np.float64)
+    key = "scene.lightsources[0].position"
+    fd = gradkit.central(scene, key, comp, h=1e-2, spp=1024, weights=weights)
+    g, img = reverse(scene, key, comp, 16, None, 1, weights)
+    assert img.stats["edges"]["chain_shadow_edges"] > 100
+    assert abs(fd) > 50
+    assert abs(g - fd) <= 0.05 * abs(fd), (g, fd)
+    monkeypatch.setattr(tracer.chain_edges, "chain_edge_term", lambda *a, **k: (None, None))
+    without, _ = reverse(scene, key, comp, 16, None, 1, weights)
+    assert abs(without - fd) > 0.1 * abs(fd), (without, fd)

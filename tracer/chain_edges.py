@@ -1,5 +1,6 @@
-"""Derivatives of the edges seen in mirrors and through glass, by line
-sampling in the image with a search for the discontinuities.
+"""Derivatives of the edges and shadow boundaries seen in mirrors and
+through glass, by line sampling in the image with a search for the
+discontinuities.
 
 tracer.edges projects silhouette edges onto the screen, which a pinhole
 camera makes easy for the surfaces it sees directly. Seen through a
@@ -14,9 +15,11 @@ edges' images where they cut sample lines:
   the same choices for every point of the line, dividing by the choices'
   probability (so the sum over chains is the tree, and a choice never
   flips along a line: it is not a discontinuity of the chain);
-* K_POINTS + 1 points along the line are walked (detached, no shadow rays)
-  and each vertex's shape id recorded. Where two neighbours first differ at
-  vertex k >= 1 (k = 0 is tracer.edges' part: the primary silhouettes) the
+* K_POINTS + 1 points along the line are walked (detached) and each
+  vertex's record kept: its shape id and which point lights are hidden
+  from it (a shadow ray per light, the first SHADOW_LIGHTS lights). Where
+  two neighbours first differ at vertex k >= 1 (k = 0 is tracer.edges'
+  and tracer.shadow_edges' part: what the camera sees directly) the
   interval is bisected BISECT times on the host;
 * at the bracket [a, b] the crossing's jump is ``W_k (L(r_k(a)) -
   L(r_k(b)))``: W_k the chain's weight up to vertex k and L the Whitted
@@ -27,7 +30,12 @@ edges' images where they cut sample lines:
   barycentric of the edge the ray grazes, for a sphere r - distance(ray,
   centre), evaluated on the chain's k-th ray replayed through the same
   primitives (tracer.geometry's ``moving`` re-intersection, so the chain
-  carries the gradients of the refractive index and of the geometry). g's
+  carries the gradients of the refractive index and of the geometry).
+  Where the shape is the same on both sides but a light is hidden on one,
+  it is a shadow boundary: its occluder (the shadow ray's hit on the side
+  in shadow) owns it, and g is evaluated on the ray from the replayed
+  vertex point to the light (so a moving light, occluder or receiver all
+  move it). g's
   image gradient (g_x, g_y) comes from central differences of replays at
   x +- H_GRAD;
 * by Reynolds' theorem on a line the crossing contributes ``(L_a - L_b)
@@ -43,7 +51,7 @@ Unbiased up to what the search misses: two crossings between neighbouring
 points (features narrower than 1/K_POINTS px), edges where the chain's
 shape does not change (a mesh occluding itself), and chains through
 cylinders (their hit point does not follow a moving ray; such crossings
-are dropped). Shadows seen in mirrors or through glass are not covered.
+are dropped; cylinders also as shadow receivers).
 
 Measured: tests/test_chain_edges.py.
 """
@@ -52,9 +60,10 @@ import numpy as np
 
 from .camera import pinhole_rays
 from .edges import _f, _u, concat, splat
-from .accel.traverse import PrelimHit
+from .accel.traverse import PrelimHit, closest_hit
 from .geometry import CYLINDER, INDEX_MASK, SPHERE, TRIANGLE, TYPE_SHIFT, sphere, triangle
 from .geometry.interaction import surface_interaction
+from .geometry.offset import spawn_to
 from .integrators.shading import shade_hit, trace
 from .integrators.whitted import radiance
 from . import tolerances as tol
@@ -67,15 +76,47 @@ Q_MIN = 0.1           # the least probability of either child at a dielectric
 DEFAULT_LINES = 8     # lines of each direction per pixel near a chain edge
 
 MISS, DEAD = -1, -2   # vertex records: the ray left the scene / the chain ended before
+SHADOW_LIGHTS = 8     # shadow boundaries seen through chains: of the first this many lights
 
 
 class _Walk:
-    """Per-vertex records of walks (lists over vertices 0..nb): shape ids
-    (numpy int), and with keep=True the device hits, rays and weights."""
+    """Per-vertex records of walks (lists over vertices 0..nb): ``shape``
+    the vertex's record (shape id << 32 | hidden-light bits), ``sid`` the
+    shape id (numpy int64), and with keep=True the device hits, rays,
+    weights and each light's occluder hit (``shadow``)."""
+
+    def record(self, shp, hidden, n=None):
+        if shp is None:
+            sid, bits = np.full(n, DEAD, np.int64), np.zeros(n, np.int64)
+        else:
+            sid = np.asarray(shp.numpy(), np.int64)
+            bits = np.asarray(hidden.numpy(), np.int64)
+        self.sid.append(sid)
+        self.shape.append(sid * (1 << 32) + bits)
 
 
-def _walk(scene, f, X, Y, bits, q_r, min_weight, keep=False, U=None):
-    """Detached chains from image positions (X, Y) (Floats). bits (UInt32):
+def _shadows(scene, f, si, active, n_lights):
+    """Which of the first n_lights point lights are hidden from the hits si
+    (UInt32 bits), and each one's occluder (PrelimHit: the nearest
+    primitive between the hit and the light)."""
+    t = T()
+    n = dr.width(si.t)
+    bits = dr.zeros(t.UInt32, n)
+    occluders = []
+    for li in range(n_lights):
+        lp = dr.gather(t.Array3f, scene.light_p, dr.full(t.UInt32, li, n), active)
+        o, d, tmax = spawn_to(si.p, si.p_err, si.n, lp)
+        occ = closest_hit(scene, f, o, d, tmax, active)
+        bits |= dr.select(active & occ.valid, t.UInt32(1 << li), 0)
+        occluders.append(occ)
+    return bits, occluders
+
+
+def _walk(scene, f, X, Y, bits, q_r, min_weight, keep=False, U=None, n_lights=0):
+    """Detached chains from image positions (X, Y) (Floats). Each vertex's
+    record (``out.shape``) is its shape id and, for the first `n_lights`
+    point lights (at most SHADOW_LIGHTS), one bit per light that is hidden
+    from it (shape << 32 | bits). bits (UInt32):
     the child taken at each vertex (bit k set: reflected), q_r: list of
     Floats, the probability of the reflected child at each vertex. With
     U (list of Floats) instead the choices are drawn here (bit k = U[k] <
@@ -86,7 +127,7 @@ def _walk(scene, f, X, Y, bits, q_r, min_weight, keep=False, U=None):
     n = dr.width(X)
     zero = dr.zeros(t.UInt32, n)
     out = _Walk()
-    out.shape, out.hits, out.rays, out.W = [], [], [], []
+    out.shape, out.sid, out.hits, out.rays, out.W, out.shadow = [], [], [], [], [], []
     with dr.suspend_grad():
         o, d = pinhole_rays(scene.camera, zero, zero, t.Float(X), t.Float(Y))
         alive = dr.full(t.Bool, True, n)
@@ -97,14 +138,16 @@ def _walk(scene, f, X, Y, bits, q_r, min_weight, keep=False, U=None):
         for k in range(nb + 1):
             hit, si = trace(scene, f, o, d, alive)
             shp = dr.select(alive, dr.select(hit.valid, si.shape, MISS), DEAD)
+            hidden, occluders = _shadows(scene, f, si, alive & hit.valid, n_lights)
             if keep:
+                out.shadow.append(occluders)
                 out.hits.append(PrelimHit(t.Float(hit.t), t.UInt32(hit.prim_ref),
                                           t.Float(hit.b1), t.Float(hit.b2)))
                 out.rays.append((t.Array3f(o), t.Array3f(d)))
                 out.W.append(t.Float(W))
             if k == nb:
-                dr.eval(shp, _fields(out))
-                out.shape.append(np.asarray(shp.numpy(), np.int64))
+                dr.eval(shp, hidden, _fields(out))
+                out.record(shp, hidden)
                 break
             sh = shade_hit(scene, f, si, d, alive & hit.valid)
             if U is not None:
@@ -124,12 +167,13 @@ def _walk(scene, f, X, Y, bits, q_r, min_weight, keep=False, U=None):
             Wt = Wt * kw
             o = dr.select(take, sh.o_r, sh.o_t)
             d = dr.select(take, sh.d_r, sh.d_t)
-            dr.eval(shp, o, d, alive, W, Wt, bits, q_r, _fields(out))
-            out.shape.append(np.asarray(shp.numpy(), np.int64))
+            dr.eval(shp, hidden, o, d, alive, W, Wt, bits, q_r, _fields(out))
+            out.record(shp, hidden)
             if not dr.any(alive):             # every chain has ended: the rest is DEAD
                 for j in range(k + 1, nb + 1):
-                    out.shape.append(np.full(n, DEAD, np.int64))
+                    out.record(None, None, n)
                     if keep:
+                        out.shadow.append([PrelimHit.miss(n)] * n_lights)
                         out.hits.append(PrelimHit.miss(n))
                         out.rays.append((o, d))
                         out.W.append(dr.zeros(t.Float, n))
@@ -141,7 +185,8 @@ def _walk(scene, f, X, Y, bits, q_r, min_weight, keep=False, U=None):
 
 
 def _fields(w):
-    return [w.rays, w.W] + [(h.t, h.prim_ref, h.b1, h.b2) for h in w.hits]
+    hits = w.hits + [h for hs in w.shadow for h in hs]
+    return [w.rays, w.W] + [(h.t, h.prim_ref, h.b1, h.b2) for h in hits]
 
 
 def _first_diff(sa, sb):
@@ -152,36 +197,41 @@ def _first_diff(sa, sb):
     k = np.where(diff.any(0), np.argmax(diff, 0), len(A))
     kk = np.minimum(k, len(A) - 1)
     cols = np.arange(A.shape[1])
-    real = (k < len(A)) & (A[kk, cols] != DEAD) & (B[kk, cols] != DEAD)
+    dead = DEAD * (1 << 32)
+    real = (k < len(A)) & (A[kk, cols] != dead) & (B[kk, cols] != dead)
     return k, real
 
 
 def _replay(scene, f, X, Y, hits, bits, kmax, k):
     """The chain's k-th ray (o, d) from image positions (X, Y) through the
     primitives `hits` (one PrelimHit per vertex, lanes' own), re-intersected
-    so that the ray follows the scene's values (and X, Y). k: UInt32 per
-    lane (<= kmax)."""
+    so that the ray follows the scene's values (and X, Y), and the point p
+    where it meets hits[k]. k: UInt32 per lane (<= kmax)."""
     t = T()
     n = dr.width(X)
     zero = dr.zeros(t.UInt32, n)
     o, d = pinhole_rays(scene.camera, zero, zero, X, Y)
-    for j in range(kmax):
+    p = dr.zeros(t.Array3f, n)
+    for j in range(kmax + 1):
         on = k > j
         h = hits[j]
         if f.spheres:
             # a sphere hit's value comes from its t (moving=True changes only
             # the derivative): the replayed ray's own root, not the recorded one
-            is_sph = on & ((h.prim_ref >> TYPE_SHIFT) == SPHERE)
+            is_sph = (k >= j) & ((h.prim_ref >> TYPE_SHIFT) == SPHERE)
             c, r, _ = sphere.gather(scene, h.prim_ref & INDEX_MASK, is_sph)
             with dr.suspend_grad():
                 t_own = sphere._root_near(o, d, c, r, h.t)
             h = PrelimHit(dr.select(is_sph, t_own, h.t), h.prim_ref, h.b1, h.b2)
         si = surface_interaction(scene, f, o, d, h, moving=True)
+        p = dr.select(k == j, si.p, p)
+        if j == kmax:
+            break
         sh = shade_hit(scene, f, si, d, on)
         take = ((bits >> j) & 1) == 1
         o = dr.select(on, dr.select(take, sh.o_r, sh.o_t), o)
         d = dr.select(on, dr.select(take, sh.d_r, sh.d_t), d)
-    return o, d
+    return o, d, p
 
 
 def _edge_function(scene, ref, b1, b2, o, d):
@@ -243,7 +293,7 @@ class _Lines:
                 np.where(h, self.py[line] + self.off[line], self.py[line] + s))
 
 
-def _search(scene, f, mw, L, rng):
+def _search(scene, f, mw, L, rng, n_lights):
     """One chain per line, chosen at its midpoint, and the coarse search
     along it. Returns (cand: the intervals (line * K_POINTS + i) whose ends
     first differ at a vertex k >= 1, k per interval, the coarse records
@@ -251,14 +301,14 @@ def _search(scene, f, mw, L, rng):
     nb = f.nbounces
     U = [_f(rng.random(L.n)) for _ in range(nb)]
     X, Y = L.points(np.arange(L.n), np.full(L.n, 0.5))
-    mid = _walk(scene, f, _f(X), _f(Y), None, None, mw, U=U)
+    mid = _walk(scene, f, _f(X), _f(Y), None, None, mw, U=U, n_lights=n_lights)
     bits_np = np.asarray(mid.bits.numpy(), np.uint32)
     q_np = [np.asarray(q.numpy(), np.float64) for q in mid.q_r]
 
     def walk_at(line, s, keep=False):
         X, Y = L.points(line, s)
         return _walk(scene, f, _f(X), _f(Y), _u(bits_np[line]), [_f(q[line]) for q in q_np],
-                     mw, keep=keep)
+                     mw, keep=keep, n_lights=n_lights)
 
     P = K_POINTS + 1
     coarse = walk_at(np.repeat(np.arange(L.n), P), np.tile(np.arange(P) / K_POINTS, L.n))
@@ -290,7 +340,8 @@ def chain_edge_term(scene, feats, seed, lines=None, min_weight=None,
     # --- a pilot (one line of each direction per pixel) finds the pixels
     # near chain edges; the final lines go to those and their neighbours ---
     pilot = _Lines(W, np.arange(W * H), 1, rng)
-    cand, *_ = _search(scene, f, mw, pilot, rng)
+    n_lights = min(scene.n_lights, SHADOW_LIGHTS) if feats.shadows else 0
+    cand, *_ = _search(scene, f, mw, pilot, rng, n_lights)
     if len(cand) == 0:
         return None, None
     hot = np.zeros((H + 2, W + 2), bool)
@@ -300,7 +351,7 @@ def chain_edge_term(scene, feats, seed, lines=None, min_weight=None,
             hot[hit_pix // W + dy, hit_pix % W + dx] = True
     hot = hot[1:-1, 1:-1]
     L = _Lines(W, np.flatnonzero(hot.ravel()), lines, rng)
-    cand, k, S, walk_at = _search(scene, f, mw, L, rng)
+    cand, k, S, walk_at = _search(scene, f, mw, L, rng, n_lights)
     bits_np = walk_at.bits
     stats = {"chain_pixels": int(hot.sum()), "chain_lines": L.n,
              "chain_crossings": int(len(cand))}
@@ -325,21 +376,33 @@ def chain_edge_term(scene, feats, seed, lines=None, min_weight=None,
     kk, real = _first_diff(wa.shape, wb.shape)
     ok = real & (kk >= 1) & (kk <= nb)
     kk = np.minimum(kk, nb)
-    # the owner: the nearer hit at vertex k (a miss is at infinity)
-    ta = np.stack([np.asarray(h.t.numpy(), np.float64) for h in wa.hits])
-    tb = np.stack([np.asarray(h.t.numpy(), np.float64) for h in wb.hits])
     cols = np.arange(len(kk))
-    own_a = ta[kk, cols] <= tb[kk, cols]
-    refs = np.stack([np.asarray(h.prim_ref.numpy(), np.int64) for h in wa.hits])
-    refs_b = np.stack([np.asarray(h.prim_ref.numpy(), np.int64) for h in wb.hits])
+    host = lambda hs, a: np.stack([np.asarray(getattr(h, a).numpy(), np.float64) for h in hs])
+    refs, refs_b = host(wa.hits, "prim_ref").astype(np.int64), host(wb.hits, "prim_ref").astype(np.int64)
+    # a shadow boundary where the vertex's shape is the same on both sides
+    # (its hidden-light bits differ): the occluder of the side in shadow owns
+    # it, for the lowest light that differs; else the nearer hit (a miss is
+    # at infinity) owns the visibility edge
+    shadow = np.stack(wa.sid)[kk, cols] == np.stack(wb.sid)[kk, cols]
+    ba, bb = [np.stack(w.shape)[kk, cols] & 0xFFFFFFFF for w in (wa, wb)]
+    flip = ba ^ bb
+    light = np.where(shadow & (flip > 0), np.log2(np.maximum(flip & -flip, 1)).astype(np.int64), 0)
+    shadow_a = ((ba >> light) & 1) == 1                       # side a is the one in shadow
+    own_a = np.where(shadow, shadow_a, host(wa.hits, "t")[kk, cols] <= host(wb.hits, "t")[kk, cols])
     own_ref = np.where(own_a, refs[kk, cols], refs_b[kk, cols])
+    if n_lights:
+        occ = lambda w: np.stack([np.stack([np.asarray(h.prim_ref.numpy(), np.int64)
+                                            for h in hs]) for hs in w.shadow])  # (nb+1, lights, n)
+        occ_ref = np.where(own_a, occ(wa)[kk, light, cols], occ(wb)[kk, light, cols])
+        own_ref = np.where(shadow, occ_ref, own_ref)
     # cylinders neither as the occluder nor along the chain (their hit does
-    # not follow a moving ray)
+    # not follow a moving ray), nor as a shadow's receiver
     kinds = refs >> TYPE_SHIFT
-    before = np.arange(nb + 1)[:, None] < kk[None, :]
+    before = np.arange(nb + 1)[:, None] < (kk + shadow)[None, :]
     ok &= ~np.any(before & (kinds == CYLINDER), 0) & ((own_ref >> TYPE_SHIFT) != CYLINDER)
     ok &= own_ref != 0xFFFFFFFF
-    stats["chain_edges"] = int(ok.sum())
+    stats["chain_edges"] = int((ok & ~shadow).sum())
+    stats["chain_shadow_edges"] = int((ok & shadow).sum())
     if not ok.any():
         return None, None
     sel = np.flatnonzero(ok)
@@ -349,40 +412,52 @@ def chain_edge_term(scene, feats, seed, lines=None, min_weight=None,
     hits = [PrelimHit(*(g(getattr(h, a)) for a in ("t", "prim_ref", "b1", "b2")))
             for h in wa.hits]
     bits = _u(bits_np[line[sel]])
-    oa = [g(r[0]) for r in wa.rays]
-    da = [g(r[1]) for r in wa.rays]
-    ob = [dr.gather(t.Array3f, r[0], idx) for r in wb.rays]
-    db = [dr.gather(t.Array3f, r[1], idx) for r in wb.rays]
     Wk = _pick([g(w) for w in wa.W], kd, nb)
     own = _u(own_ref[sel].astype(np.uint32))
-    own_a_d = t.Bool(_u(own_a[sel].astype(np.uint32)) > 0)
-    hb1 = dr.select(own_a_d, _pick([g(h.b1) for h in wa.hits], kd, nb),
-                    _pick([dr.gather(t.Float, h.b1, idx) for h in wb.hits], kd, nb))
-    hb2 = dr.select(own_a_d, _pick([g(h.b2) for h in wa.hits], kd, nb),
-                    _pick([dr.gather(t.Float, h.b2, idx) for h in wb.hits], kd, nb))
+    # the owner's traversal barycentrics (which edge of a triangle)
+    hb = {}
+    for a in ("b1", "b2"):
+        rec = np.where(own_a, host(wa.hits, a)[kk, cols], host(wb.hits, a)[kk, cols])
+        if n_lights:
+            sh_rec = lambda w: np.stack([host(hs, a) for hs in w.shadow])
+            rec = np.where(shadow, np.where(own_a, sh_rec(wa)[kk, light, cols],
+                                            sh_rec(wb)[kk, light, cols]), rec)
+        hb[a] = _f(rec[sel])
+    is_shadow = t.Bool(_u(shadow[sel].astype(np.uint32)) > 0)
+    li = _u(light[sel])
     # --- the jump: the tree from vertex k on either side ---
     m = len(sel)
     with dr.suspend_grad():
-        o2 = _cat3(_pick(oa, kd, nb), _pick(ob, kd, nb))
-        d2 = _cat3(_pick(da, kd, nb), _pick(db, kd, nb))
+        pk = lambda rays, c: _pick([dr.gather(t.Array3f, r[c], idx) for r in rays], kd, nb)
+        o2 = _cat3(pk(wa.rays, 0), pk(wb.rays, 0))
+        d2 = _cat3(pk(wa.rays, 1), pk(wb.rays, 1))
         Lr = radiance(scene, feats.replace(count_rays=False), o2, d2, min_weight=min_weight,
-                     depth=t.UInt32(concat([t.Float(kd), t.Float(kd)])))
+                      depth=t.UInt32(concat([t.Float(kd), t.Float(kd)])))
         i2 = dr.arange(t.UInt32, m)
         jump = Wk * (dr.gather(t.Array3f, Lr, i2) - dr.gather(t.Array3f, Lr, i2 + m))
         jump = dr.select(dr.isfinite(jump.x) & dr.isfinite(jump.y) & dr.isfinite(jump.z),
                          jump, 0.0)
         dr.eval(jump)
+
+    def edge_g(X, Y, lanes):
+        """g at image positions (X, Y) for crossings `lanes` (UInt32)."""
+        take = lambda v: dr.gather(type(v), v, lanes)
+        hh = [PrelimHit(take(h.t), take(h.prim_ref), take(h.b1), take(h.b2)) for h in hits]
+        kl = take(kd)
+        o, d, p = _replay(scene, f, X, Y, hh, take(bits), int(kk[sel].max()), kl)
+        lp = dr.gather(t.Array3f, scene.light_p, take(li))
+        sh = take(is_shadow)
+        return _edge_function(scene, take(own), take(hb["b1"]), take(hb["b2"]),
+                              dr.select(sh, p, o), dr.select(sh, lp - p, d))
+
     # --- g and its image gradient at the crossing ---
     s_c = 0.5 * (sa[sel] + sb[sel])
     xc, yc = L.points(line[sel], s_c)
     with dr.suspend_grad():
         h = H_GRAD
-        X4 = np.concatenate([xc + h, xc - h, xc, xc])
-        Y4 = np.concatenate([yc, yc, yc + h, yc - h])
-        rep = lambda v: dr.gather(type(v), v, dr.arange(t.UInt32, 4 * m) % m)
-        hits4 = [PrelimHit(rep(hh.t), rep(hh.prim_ref), rep(hh.b1), rep(hh.b2)) for hh in hits]
-        o4, d4 = _replay(scene, f, _f(X4), _f(Y4), hits4, rep(bits), int(kk[sel].max()), rep(kd))
-        g4 = _edge_function(scene, rep(own), rep(hb1), rep(hb2), o4, d4)
+        g4 = edge_g(_f(np.concatenate([xc + h, xc - h, xc, xc])),
+                    _f(np.concatenate([yc, yc, yc + h, yc - h])),
+                    dr.arange(t.UInt32, 4 * m) % m)
         dr.eval(g4)
         g4 = np.asarray(g4.numpy(), np.float64).reshape(4, m)
     gx = (g4[0] - g4[1]) / (2 * h)
@@ -391,8 +466,7 @@ def chain_edge_term(scene, feats, seed, lines=None, min_weight=None,
     den = np.abs(gx) + np.abs(gy)
     fine = np.isfinite(den) & (den > 0) & np.isfinite(along)
     wgt = np.where(fine, np.sign(along) / np.where(fine, den, 1.0), 0.0) / L.lines
-    o, d = _replay(scene, f, _f(xc), _f(yc), hits, bits, int(kk[sel].max()), kd)
-    gc = _edge_function(scene, own, hb1, hb2, o, d)
+    gc = edge_g(_f(xc), _f(yc), dr.arange(t.UInt32, m))
     move = -(gc - dr.detach(gc))
     move = dr.select(dr.isfinite(move), move, 0.0)
     term = jump * (move * _f(wgt))

@@ -19,15 +19,15 @@ for its error. Entries:
   glass, by line sampling (tracer.chain_edges); and the point lights'
   shadow boundaries these values' occluders cast on the surfaces the
   camera sees directly (tracer.shadow_edges; a moving receiver's own shift
-  of a shadow is not included). Shadows seen in mirrors or through glass
-  are not differentiated;
+  of a shadow seen directly is not included) and those seen in mirrors and
+  through glass (tracer.chain_edges);
 * "shadows": "interior" plus the moving boundaries of point lights' hard
   shadows on the surfaces the camera sees directly, by edge sampling
-  (tracer.shadow_edges; pinhole camera). Shadows seen in mirrors or
-  through glass are not differentiated;
-* "refracted edges": "interior" plus the edges seen through glass, which
-  the refractive index moves, by line sampling (tracer.chain_edges;
-  pinhole camera). Shadows seen through glass are not differentiated;
+  (tracer.shadow_edges; pinhole camera), and those seen in mirrors and
+  through glass, by line sampling (tracer.chain_edges);
+* "refracted edges": "interior" plus the edges and shadow boundaries seen
+  through glass, which the refractive index moves, by line sampling
+  (tracer.chain_edges; pinhole camera);
 * "no: ...": refused with that reason and what to use instead.
 """
 import warnings
@@ -122,18 +122,18 @@ def check(scene, integrator, lens=False):
         if w == "geometry" and single:
             msg = ("derivatives w.r.t. geometry are those of the shading inside surfaces, of "
                    "the edges seen directly (silhouettes, edge sampling), in mirrors and through "
-                   "glass (line sampling) and of the shadow boundaries they cast on surfaces "
-                   "seen directly; shadows seen in mirrors or through glass are not "
-                   "differentiated (README, 'What is differentiable')")
+                   "glass (line sampling) and of the shadow boundaries they cast; a moving "
+                   "receiver's own shift of a shadow seen directly is not differentiated "
+                   "(README, 'What is differentiable')")
         elif w == "refractiveindex" and single:
             msg = ("derivatives w.r.t. refractiveindex are those of the shading inside surfaces "
-                   "and of the edges seen through glass (line sampling); shadows seen through "
-                   "glass are not differentiated (README, 'What is differentiable')")
+                   "and of the edges and shadow boundaries seen through glass (line sampling; "
+                   "README, 'What is differentiable')")
         elif w == "light positions" and single:
             msg = ("derivatives w.r.t. light positions are those of the shading inside surfaces "
-                   "and of the shadow boundaries on surfaces seen directly (edge sampling); "
-                   "shadows seen through glass or in mirrors are not differentiated (README, "
-                   "'What is differentiable')")
+                   "and of the shadow boundaries seen directly (edge sampling) and in mirrors and "
+                   "through glass (line sampling); shadows cast by cylinders are not "
+                   "differentiated (README, 'What is differentiable')")
         else:
             msg = (f"derivatives w.r.t. {w} are those of the shading inside surfaces: "
                    f"silhouettes, shadow boundaries and edges seen through glass or in "

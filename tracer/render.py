@@ -268,9 +268,10 @@ def _add_edge_term(scene, feats, integrator, seed, edge_samples, min_weight):
     if s_term is not None:
         term = s_term if term is None else term + s_term
         st = dict(st or {}, **s_st)
-    # edges seen in mirrors and through glass (tracer.chain_edges): they move
-    # with the geometry and with the refractive index
-    if geometry or eta:
+    # edges and shadow boundaries seen in mirrors and through glass
+    # (tracer.chain_edges): they move with the geometry, the refractive index
+    # and the lights
+    if geometry or eta or dr.grad_enabled(scene.light_p):
         lines = max(1, math.ceil(density * chain_edges.DEFAULT_LINES /
                                  edges.DEFAULT_EDGE_SAMPLES))
         c_term, c_st = chain_edges.chain_edge_term(scene, feats, seed, lines, min_weight,

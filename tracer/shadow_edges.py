@@ -44,9 +44,9 @@ the sphere, 3.3% / 0.3% for the triangle, and the sphere's radius
 64x64, 16 spp, 2 shared cores).
 
 Not covered: receivers that move (a receiver's own gradients move its
-shadow too; its tangent plane is held fixed here), shadows seen in
-mirrors or through glass, shadows cast through glass, cylinders as
-occluders, and the thin-lens camera.
+shadow too; its tangent plane is held fixed here), cylinders as
+occluders, and the thin-lens camera. Shadows seen in mirrors and through
+glass are tracer.chain_edges' part.
 """
 import math
 
