@@ -192,8 +192,10 @@ def interior_mask(sc, sid, margin=3):
                                        ("scene.shapes[2].transform.translate", (0, 1, 2))])
 def test06_geometry_derivatives_match_central_differences(key, comps):
     """Reverse-mode derivatives of the shading inside a shape (pixels away
-    from its outline: silhouettes are not differentiated) agree with
-    central differences of the same loss within 2%."""
+    from its outline, the edge terms off: pixel-centre samples do not see
+    an edge move, and a shadow on the triangle moves with it) agree with
+    central differences of the same loss within 2% (tests/test_edges.py and
+    tests/test_shadow_edges.py check the edges)."""
     t = tracer.T()
     data = base_dict(64, 64)
     for s in data["scene"]["shapes"][:4]:
@@ -204,7 +206,8 @@ def test06_geometry_derivatives_match_central_differences(key, comps):
     m = interior_mask(sc, sid)
     assert m.sum() > 50
     weight = t.Float(np.repeat(m.reshape(-1), 3).astype(np.float32))
-    render = lambda: tracer.render(sc, integrator="singlepath", spp=1, pattern="center")
+    render = lambda: tracer.render(sc, integrator="singlepath", spp=1, pattern="center",
+                                   edge_samples=0)
     base = np.atleast_1d(np.array(p[key], dtype=np.float64))
     x = t.Array3f(*base.tolist()) if len(base) == 3 else t.Float(base[0])
     dr.enable_grad(x)

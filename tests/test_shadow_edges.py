@@ -81,3 +81,40 @@ def test03_forward_mode_gives_the_reverse_mode_derivative():
     g, _ = reverse(scene, LIGHT_KEY, 1)
     fwd = forward(scene, LIGHT_KEY, (0, 1, 0))
     assert abs(fwd - g) <= 1e-3 * abs(g), (fwd, g)
+
+
+def receiver_scene(floor="triangle"):
+    """The sphere's shadow on a receiver whose own values carry gradients: a
+    big triangle or a big sphere as the floor (the latter's silhouette
+    circle is cut by the camera's plane: tracer.edges refines its chords)."""
+    if floor == "triangle":
+        recv = {"type": "triangle", "v0": [-8, -0.7, -3], "v1": [8, -0.7, -3], "v2": [0, -0.7, 9],
+                "material": mat((0.8, 0.8, 0.8), ks=0.0)}
+    else:
+        recv = {"type": "sphere", "center": [0, -20.7, 0.5], "radius": 20.0,
+                "material": mat((0.8, 0.8, 0.8), ks=0.0)}
+    shapes = [recv, {"type": "sphere", "center": [0.0, 0.0, 0.3], "radius": 0.35,
+                     "material": mat((0.2, 0.2, 0.8), ks=0.0)}]
+    return tracer.scene_from_dict(scene_dict(
+        shapes, lights=[{"type": "pointlight", "position": [0.5, 1.2, -0.3],
+                         "intensity": [1, 1, 1]}],
+        width=64, height=64, position=(0, 0.8, -3), look_at=(0, -0.4, 0.3)))
+
+
+@pytest.mark.parametrize("floor,key,comp", [("triangle", "scene.shapes[0].v0", 1),
+                                            ("triangle", "scene.shapes[0].v2", 1),
+                                            ("sphere", "scene.shapes[0].center", 1),
+                                            ("sphere", "scene.shapes[0].radius", 0)])
+def test04_a_moving_receiver_moves_the_shadow(floor, key, comp):
+    """Tilting or lifting the floor moves the shadow on it (the receiver's
+    plane follows its values). Measured: within 0.2% (triangle) and 1%
+    (sphere) of central differences; with the receiver's plane held fixed
+    the triangle's were 17% and 83% short, and the big sphere's horizon was
+    skipped (its circle crosses the camera's plane), 67% short with both."""
+    scene = receiver_scene(floor)
+    g, img = reverse(scene, key, comp)
+    interior, _ = reverse(scene, key, comp, edge_samples=0)
+    fd = central(scene, key, comp)
+    assert abs(fd) > 100
+    assert abs(g - fd) <= 0.05 * abs(fd), (g, interior, fd)
+    assert abs(interior - fd) >= 0.3 * abs(fd), (g, interior, fd)

@@ -16,7 +16,11 @@ sphere table carrying gradients) this module:
   single triangles, planes' outer edges, open meshes), and each sphere's
   silhouette circle (the tangent circle of the view cone, K chords for the
   sampling measure; every sample is moved onto the exact circle and
-  weighted by its Jacobian, so the discretisation adds no bias);
+  weighted by its Jacobian, so the discretisation adds no bias; a circle
+  that the camera's plane cuts, a large sphere used as a floor, gets
+  CUT_REFINE times more chords and keeps those wholly in front: it was
+  skipped before, and a sphere floor's horizon then had no derivative,
+  tests/test_shadow_edges.py test04);
 * clips them to the image, and draws N stratified samples uniform in the
   total screen length (seeded);
 * traces two detached primary rays per sample at ``x ± eps n`` with the
@@ -56,6 +60,7 @@ DEFAULT_EDGE_SAMPLES = 32.0  # samples per pixel of silhouette length on the scr
 MAX_EDGE_SAMPLES = 1 << 21   # at most this many per render (2 rays each)
 EPS_PX = 1e-3                # L± are taken this far (pixels) on either side of the edge
 SPHERE_CHORDS = 64           # chords of a sphere's silhouette circle (the sampling measure)
+CUT_REFINE = 16              # times as many where the camera's plane cuts the circle
 Z_NEAR = 1e-6                # edges are clipped to this depth in front of the camera
 
 _warned = set()
@@ -240,15 +245,22 @@ def sample_edges(scene, density=DEFAULT_EDGE_SAMPLES, seed=0, shapes=None):
             circ = _sphere_circle(view, np.asarray(h.sph_c[k], np.float64), abs(float(h.sph_r[k])))
             if circ is None:
                 continue
+            front = view.depth(circ["points"]) > Z_NEAR
+            if not front.all():
+                # the camera's plane cuts the circle (a large sphere, a floor):
+                # finer chords, and only those wholly in front (the cut ones
+                # project far outside the image)
+                circ["phi"] = np.linspace(0.0, 2 * math.pi, SPHERE_CHORDS * CUT_REFINE + 1)
+                circ["points"] = _circle_points(circ, circ["phi"])
+                front = view.depth(circ["points"]) > Z_NEAR
             P, phi = circ["points"], circ["phi"]
-            if np.any(view.depth(P) <= Z_NEAR):
-                continue                       # the camera's plane cuts the circle: skipped
-            x = view.project(P)
+            with np.errstate(divide="ignore", invalid="ignore"):
+                x = np.where(front[:, None], view.project(P), 0.0)
             xa, xb = x[:-1], x[1:]
             t0, t1 = _clip_box(xa, xb, W, H)
             chord = np.linalg.norm(xb - xa, axis=1)
             L = chord * np.maximum(t1 - t0, 0.0)
-            keep = L > 0
+            keep = (L > 0) & front[:-1] & front[1:]
             if keep.any():
                 j = np.flatnonzero(keep)
                 pieces.append(("sph", dict(sphere=np.full(len(j), k), phi0=phi[j],

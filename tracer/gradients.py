@@ -17,10 +17,9 @@ for its error. Entries:
   creases (normal jumps), and sphere outlines, by edge sampling
   (tracer.edges; pinhole camera); the edges seen in mirrors and through
   glass, by line sampling (tracer.chain_edges); and the point lights'
-  shadow boundaries these values' occluders cast on the surfaces the
-  camera sees directly (tracer.shadow_edges; a moving receiver's own shift
-  of a shadow seen directly is not included) and those seen in mirrors and
-  through glass (tracer.chain_edges);
+  shadow boundaries these values' occluders cast and their receivers
+  carry, on the surfaces the camera sees directly (tracer.shadow_edges)
+  and those seen in mirrors and through glass (tracer.chain_edges);
 * "shadows": "interior" plus the moving boundaries of point lights' hard
   shadows on the surfaces the camera sees directly, by edge sampling
   (tracer.shadow_edges; pinhole camera), and those seen in mirrors and
@@ -122,9 +121,8 @@ def check(scene, integrator, lens=False):
         if w == "geometry" and single:
             msg = ("derivatives w.r.t. geometry are those of the shading inside surfaces, of "
                    "the edges seen directly (silhouettes, edge sampling), in mirrors and through "
-                   "glass (line sampling) and of the shadow boundaries they cast; a moving "
-                   "receiver's own shift of a shadow seen directly is not differentiated "
-                   "(README, 'What is differentiable')")
+                   "glass (line sampling) and of the shadow boundaries they cast or receive; "
+                   "cylinders are not differentiated (README, 'What is differentiable')")
         elif w == "refractiveindex" and single:
             msg = ("derivatives w.r.t. refractiveindex are those of the shading inside surfaces "
                    "and of the edges and shadow boundaries seen through glass (line sampling; "

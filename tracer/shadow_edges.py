@@ -28,7 +28,9 @@ gradients) this module:
 * rebuilds the screen point differentiably: e(θ) from ``scene.tri_f`` /
   ``scene.sph_f`` (the sphere's silhouette circle depends on the light too),
   the light L(θ) from ``scene.light_p``, ``r = L + t (e − L)`` with t where
-  that ray meets the receiver's (detached) tangent plane, and projects it;
+  that ray meets the receiver's tangent plane, which follows the
+  receiver's own values (a triangle's vertices, a sphere's centre and
+  radius: a moving floor moves the shadow on it), and projects it;
   scatter-adds ``(L⁻ − L⁺) · n·(x − detach(x)) · weight`` into x's pixel.
 
 The term is 0 in value; render() adds it with ``dr.replace_grad`` next to
@@ -41,11 +43,12 @@ edge, i.e. the 2048-sample floor): d(image sum)/d(light position) within
 the sphere, 3.3% / 0.3% for the triangle, and the sphere's radius
 (silhouette + shadow) within 0.2%; the interior derivative alone was 17% to
 75% off. Cost: +50 ms (0.14 s against 0.09 s for render + backward at
-64x64, 16 spp, 2 shared cores).
+64x64, 16 spp, 2 shared cores). A moving receiver (test04: a triangle
+floor tilted or a sphere floor lifted) within 0.2% / 1%; with its plane
+held fixed, as before, 17-83% short.
 
-Not covered: receivers that move (a receiver's own gradients move its
-shadow too; its tangent plane is held fixed here), cylinders as
-occluders, and the thin-lens camera. Shadows seen in mirrors and through
+Not covered: cylinders as occluders or as moving receivers, and the
+thin-lens camera. Shadows seen in mirrors and through
 glass are tracer.chain_edges' part.
 """
 import math
@@ -56,6 +59,7 @@ import numpy as np
 from .edges import (_View, _f, _u, _sphere_circle, _circle_points, concat, edge_points,
                     jump_across, splat, triangle_edges)
 from .integrators.shading import trace
+from .geometry import INDEX_MASK, SPHERE, TRIANGLE, TYPE_SHIFT, sphere, triangle
 from .types import T
 
 PILOT_SAMPLES = 2048        # uniform samples that find where the shadow edges land on the screen
@@ -152,8 +156,8 @@ def _draw(pieces, p, n, rng):
 
 def _receivers(scene, feats, view, Ls, recs):
     """Trace from the light through each edge point; returns per-record
-    (ok, r0, nr, x, nimg, jac) host arrays (ok: hit, in front of the
-    camera, inside the image)."""
+    (ok, r0, nr, x, nimg, jac, ref) host arrays (ok: hit, in front of the
+    camera, inside the image; ref: the receiver's primitive)."""
     t = T()
     E = np.concatenate([r["e"] for r in recs])
     TAU = np.concatenate([r["tau"] for r in recs])
@@ -172,6 +176,7 @@ def _receivers(scene, feats, view, Ls, recs):
         N = dr.select(valid, si.n, 0.0)
         dr.eval(valid, P, N)
         ok = np.asarray(valid.numpy(), bool)
+        ref = np.asarray(hit.prim_ref.numpy(), np.uint32)
         r0 = np.stack([np.asarray(P[k].numpy(), np.float64) for k in range(3)], 1)
         nr = np.stack([np.asarray(N[k].numpy(), np.float64) for k in range(3)], 1)
 
@@ -193,7 +198,30 @@ def _receivers(scene, feats, view, Ls, recs):
     ok &= np.all(np.isfinite(r0), 1) & np.all(np.isfinite(x), 1) & np.isfinite(jac) & (jac > 0) & (view.depth(r0) > 0)
     ok &= (x[:, 0] >= 0) & (x[:, 0] < view.W) & (x[:, 1] >= 0) & (x[:, 1] < view.H)
     nimg = np.stack([-tan[:, 1], tan[:, 0]], 1)
-    return ok, r0, nr, x, nimg, jac
+    return ok, r0, nr, x, nimg, jac, ref
+
+
+def _receiver_plane(scene, ref, r0, nr):
+    """The receivers' tangent planes (point, normal) at r0 (normals nr), as
+    Array3f that follow the receivers' own values: a triangle's plane
+    through its gathered vertices, a sphere's tangent plane moved with its
+    centre and radius (its normal held: a turn of the plane about the
+    tangent point moves the intersection only to second order). Cylinders
+    keep the traversal's plane."""
+    t = T()
+    kind = ref >> TYPE_SHIFT
+    idx = _u(ref & INDEX_MASK)
+    R0 = t.Array3f(*[_f(r0[:, k]) for k in range(3)])
+    NR = t.Array3f(*[_f(nr[:, k]) for k in range(3)])
+    is_tri = t.Bool(_u((kind == TRIANGLE).astype(np.uint32)) > 0)
+    v0, v1, v2 = triangle.gather(scene, idx, is_tri)
+    n_tri = dr.normalize(dr.cross(v1 - v0, v2 - v0))
+    is_sph = t.Bool(_u((kind == SPHERE).astype(np.uint32)) > 0)
+    c, r, _ = sphere.gather(scene, idx, is_sph)
+    p_sph = c + r * NR
+    R0 = dr.select(is_tri, v0, dr.select(is_sph, R0 + (p_sph - dr.detach(p_sph)), R0))
+    NR = dr.select(is_tri, n_tri, NR)
+    return R0, NR
 
 
 def shadow_edge_term(scene, feats, seed, density, min_weight=None, tile_inverse=None):
@@ -212,7 +240,7 @@ def shadow_edge_term(scene, feats, seed, density, min_weight=None, tile_inverse=
     rng = np.random.default_rng([int(seed) & 0xFFFFFFFF, 0x5AD0])
     # --- pilot: where do the shadow edges land on the screen? ---
     recs = _draw(pieces, lens, PILOT_SAMPLES, rng)
-    ok, _, _, _, _, jac = _receivers(scene, feats, view, Ls, recs)
+    ok, _, _, _, _, jac, _ = _receivers(scene, feats, view, Ls, recs)
     piece = np.concatenate([r["piece"] for r in recs])
     w3 = np.concatenate([r["w3"] for r in recs])
     contrib = np.zeros(len(lens))
@@ -223,7 +251,7 @@ def shadow_edge_term(scene, feats, seed, density, min_weight=None, tile_inverse=
     n = int(min(MAX_SAMPLES, max(PILOT_SAMPLES, math.ceil(density * total))))
     p = (1 - UNIFORM_MIX) * contrib / total + UNIFORM_MIX * lens / lens.sum()
     recs = _draw(pieces, p, n, rng)
-    ok, r0, nr, x, nimg, jac = _receivers(scene, feats, view, Ls, recs)
+    ok, r0, nr, x, nimg, jac, ref = _receivers(scene, feats, view, Ls, recs)
     w = np.concatenate([r["w3"] for r in recs]) * jac
     # --- the differentiable screen position of each sample ---
     vns = []
@@ -235,8 +263,7 @@ def shadow_edge_term(scene, feats, seed, density, min_weight=None, tile_inverse=
         li = _u(r["light"])
         Lp = dr.gather(t.Array3f, scene.light_p, li)
         e = edge_points(scene, r, Lp)
-        R0 = t.Array3f(*[_f(r0[sl, k]) for k in range(3)])
-        NR = t.Array3f(*[_f(nr[sl, k]) for k in range(3)])
+        R0, NR = _receiver_plane(scene, ref[sl], r0[sl], nr[sl])
         tt = dr.dot(R0 - Lp, NR) / dr.dot(e - Lp, NR)
         rp = Lp + tt * (e - Lp)
         px, py = view.project_ad(rp)
