@@ -213,18 +213,19 @@ def sah_cost(b):
     return cost
 
 
-def test03b_small_node_sah_sweep_lowers_the_tree_cost(rng):
-    """Small nodes split by the exact SAH sweep give a cheaper tree (SAH
-    cost: node visits plus primitive tests, by area) than the Morton-median
-    split they replaced, and sweeping up to 16 primitives beats up to 8."""
+def test03b_tree_costs_no_more_than_the_numpy_build(rng):
+    """The tree's SAH cost (node visits plus primitive tests, by area) is at
+    most the 177.44 that the earlier level-by-level numpy build (binned SAH
+    on samples, Morton median and exact sweeps below) gave on this input,
+    and the exact sweep of small nodes costs no more than binning them."""
     c = rng.uniform(-1, 1, (20000, 3)) * [1, 0.3, 0.6]
     lo, hi = c - rng.uniform(0, 0.05, (20000, 3)), c + rng.uniform(0, 0.05, (20000, 3))
     cost = {}
-    for m in (0, 8, 16):
+    for m in (1, 16):
         b = build_bvh(lo, hi, sweep_max=m)
         check_tree(b, lo, hi, rng)
         cost[m] = sah_cost(b)
-    assert cost[8] < 0.97 * cost[0] and cost[16] < cost[8]
+    assert cost[16] <= cost[1] and cost[16] < 177.44
 
 
 def test03c_device_node_records_decode_to_the_tree(rng):

@@ -26,15 +26,13 @@ import os
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 
+import numba
 import numpy as np
 
 N_BINS = 16          # SAH candidate planes per axis: 15
 MAX_LEAF = 4         # leaves of 2-4 primitives traverse fastest (DRJIT_NOTES section 9)
 MAX_DEPTH = 64       # the traversal's stack size; the builder asserts the tree fits
-SAH_SAMPLES = 1024   # primitives binned per node at most (a strided sample of larger nodes)
-SAH_MIN = 16         # nodes of more primitives split by binned SAH ...
-SWEEP_MAX = 16       # ... of at most this many by an exact SAH sweep, in between at the Morton median
-SWEEP_MAX_LARGE = 8  # the same for builds of PARALLEL_MIN primitives or more (keeps 1M under 3 s)
+SWEEP_MAX = 16       # nodes of at most this many primitives split by an exact SAH sweep
 PARALLEL_MIN = 200_000  # builds at least this large split the root and build both halves in threads
 
 
@@ -83,184 +81,314 @@ def _area(lo, hi):
     return 2.0 * (e[..., 0] * e[..., 1] + e[..., 1] * e[..., 2] + e[..., 2] * e[..., 0])
 
 
-def _split_areas(lo, hi):
-    """Boxes (k, m, 3) in sweep order (bins or sorted primitives; empty ones
-    inverted) -> surface areas (k, m-1) of the union of boxes [0, s] and of
-    boxes [s+1, m) for each split s. Empty unions give NaN or 0."""
-    with np.errstate(invalid="ignore"):
-        left = _area(np.minimum.accumulate(lo, axis=1)[:, :-1],
-                     np.maximum.accumulate(hi, axis=1)[:, :-1])
-        right = _area(np.minimum.accumulate(lo[:, ::-1], axis=1)[:, ::-1][:, 1:],
-                      np.maximum.accumulate(hi[:, ::-1], axis=1)[:, ::-1][:, 1:])
-    return left, right
-
-
-def _starts(counts):
-    """Start offsets of consecutive segments of the given sizes."""
-    return np.concatenate(([0], np.cumsum(counts)[:-1]))
-
-
 def _check_depth(levels):
     if levels > MAX_DEPTH:
         raise RuntimeError(f"BVH deeper than {MAX_DEPTH} levels; the traversal stack cannot hold it")
 
 
-def _part1by2(x):
-    """Spread the low 10 bits of x (uint64) to every third bit (magic-number expansion)."""
-    x &= np.uint64(0x3FF)
-    x = (x | (x << np.uint64(16))) & np.uint64(0x030000FF)
-    x = (x | (x << np.uint64(8))) & np.uint64(0x0300F00F)
-    x = (x | (x << np.uint64(4))) & np.uint64(0x030C30C3)
-    x = (x | (x << np.uint64(2))) & np.uint64(0x09249249)
-    return x
-
-
-def _morton(c):
-    """30-bit Morton codes of points c (n, 3), quantised to their bounding box."""
-    lo, hi = c.min(0), c.max(0)
-    q = ((c - lo) / np.where(hi > lo, hi - lo, 1.0) * 1023.0).astype(np.uint64)
-    return (_part1by2(q[:, 0]) << np.uint64(2)) | (_part1by2(q[:, 1]) << np.uint64(1)) | _part1by2(q[:, 2])
-
-
-def build_bvh(lo, hi, max_leaf=MAX_LEAF, n_bins=N_BINS, sah_min=SAH_MIN, threads=None,
-              sweep_max=None):
-    """Build a BVH over primitive boxes.
-
-    lo, hi : (n, 3) float  primitive bounds (n >= 1)
-    Nodes with more than `sah_min` primitives are split by binned SAH; nodes
-    of at most `sweep_max` (default SWEEP_MAX, SWEEP_MAX_LARGE for large
-    builds) by an exact SAH sweep along their longest axis
-    (:func:`_sweep_partition`); any in between at the middle of their
-    primitives in Morton order (the primitives are Morton-sorted once and
-    every partition is stable, so each node's list stays in Morton order), an
-    LBVH-style split that costs no binning. Measured (SAH cost of the tree;
-    build time, 2 cores): 100k dragon: median splits below 16 primitives
-    51.5 (0.27-0.30 s), sweep up to 8: 47.4 (same time), up to 16: 45.7
-    (0.36 s); 1M: 76.5 (2.8-2.9 s), 70.6 (2.8-2.9 s), 68.4 (3.2-3.3 s).
-    Large inputs (``PARALLEL_MIN``) are split at the root by binned SAH and
-    the two halves built in two threads (numpy releases the GIL in its bulk
-    array operations), then joined under a new root (:func:`_build_split`).
-    Returns a :class:`BVH`.
-    """
+def _rows(lo, hi):
+    """Primitive boxes (n, 3) float -> the builder's working rows: centroids,
+    lo, hi as (n, 3) float32 and the primitive ids (n,) int64, which the
+    build permutes together in place. float64 scenes may exceed float32's
+    range (|x| <= 1e100): such boxes become infinite, which is conservative
+    (they contain everything); _finish rounds node boxes outwards."""
     lo = np.asarray(lo, dtype=np.float64)
     hi = np.asarray(hi, dtype=np.float64)
     n = len(lo)
     assert n >= 1 and lo.shape == (n, 3) and hi.shape == (n, 3)
+    with np.errstate(over="ignore"):
+        return ((0.5 * (lo + hi)).astype(np.float32), lo.astype(np.float32),
+                hi.astype(np.float32), np.arange(n, dtype=np.int64))
+
+
+def build_bvh(lo, hi, max_leaf=MAX_LEAF, n_bins=N_BINS, threads=None, sweep_max=SWEEP_MAX):
+    """Build a BVH over primitive boxes.
+
+    lo, hi : (n, 3) float  primitive bounds (n >= 1)
+    Top-down and depth-first, compiled with numba (:func:`_build_rows`):
+    nodes of more than `sweep_max` primitives split by binned SAH (`n_bins`
+    bins on each axis, over all their primitives), smaller ones by an exact
+    SAH sweep over every axis; nodes of at most `max_leaf` become leaves.
+    Large inputs (``PARALLEL_MIN``) are split at the root and the two halves
+    built in two threads (the compiled code releases the GIL), then joined
+    under a new root (:func:`_build_split`).
+    Returns a :class:`BVH`.
+    """
+    c, lo, hi, ids = _rows(lo, hi)
     threads = min(2, os.cpu_count() or 1) if threads is None else threads
-    if sweep_max is None:
-        sweep_max = SWEEP_MAX if n < PARALLEL_MIN else SWEEP_MAX_LARGE
-    if threads > 1 and n >= PARALLEL_MIN:
-        return _build_split(lo, hi, max_leaf, n_bins, sah_min, sweep_max)
-    cen = 0.5 * (lo + hi)
-    cap = 2 * n + 1                         # nodes of a binary tree with n leaves, at most
-    box_lo = np.empty((cap, 3), dtype=np.float32)
-    box_hi = np.empty((cap, 3), dtype=np.float32)
-    left = np.full(cap, -1, dtype=np.int64)    # interior node -> first child id (second = +1)
-    leaf_start = np.full(cap, -1, dtype=np.int64)
-    leaf_count = np.zeros(cap, dtype=np.int64)
-    # float64 scenes may exceed float32's range (|x| <= 1e100): such boxes
-    # become infinite, which is conservative (they contain everything)
-    np_err = np.seterr(over="ignore")
-    box_lo[0], box_hi[0] = lo.min(0), hi.max(0)
-    out_order = np.empty(n, dtype=np.int64)
-    out_len = 0
+    if threads > 1 and len(ids) >= PARALLEL_MIN:
+        return _build_split(c, lo, hi, ids, max_leaf, n_bins, sweep_max)
+    return _build_part(c, lo, hi, ids, max_leaf, n_bins, sweep_max)
 
-    # Working set, kept in the current order (contiguous per node) and permuted
-    # along with the primitives, so no level gathers through an index array.
-    # float32: half the memory traffic; _flatten rounds node boxes outwards.
-    prims = np.argsort(_morton(cen))        # any order among equal codes will do
-    w_c = cen[prims].astype(np.float32)
-    w_lo = lo[prims].astype(np.float32)
-    w_hi = hi[prims].astype(np.float32)
-    np.seterr(**np_err)
-    seg_node = np.array([0])
-    seg_count = np.array([n])
-    if n == 1:
-        leaf_start[0], leaf_count[0] = 0, 1
-        out_order[:] = 0
-        seg_count = seg_count[:0]
-    levels = 0
-    next_id = 1
-    while len(seg_count):
-        levels += 1
-        _check_depth(levels)
-        k = len(seg_count)
-        starts = _starts(seg_count)
-        seg = np.repeat(np.arange(k, dtype=np.int32), seg_count)
-        local = np.arange(len(prims)) - np.repeat(starts, seg_count)
-        go_right = local >= np.repeat(seg_count // 2, seg_count)     # median split
-        big = seg_count > sah_min
-        if big.all():
-            go_right = _sah_partition(w_c, w_lo, w_hi, seg_count, n_bins, go_right)
-        elif big.any():
-            sel = np.flatnonzero(np.repeat(big, seg_count))
-            go_right[sel] = _sah_partition(w_c.take(sel, 0), w_lo.take(sel, 0), w_hi.take(sel, 0),
-                                           seg_count[big], n_bins, go_right[sel])
-        small = (seg_count <= sweep_max) & (seg_count > max_leaf)
-        if small.any():
-            sel = np.flatnonzero(np.repeat(small, seg_count))
-            go_right[sel] = _sweep_partition(w_c.take(sel, 0), w_lo.take(sel, 0), w_hi.take(sel, 0),
-                                             seg_count[small])
-        dest, n_left = _stable_partition(go_right, seg, starts, seg_count, k)
-        order = np.empty_like(dest)
-        order[dest] = np.arange(len(dest))        # gather indices: take() beats scatter
-        prims, w_c, w_lo, w_hi = (a.take(order, 0) for a in (prims, w_c, w_lo, w_hi))
-        n_right = seg_count - n_left
 
-        # Children: segments (node, left) then (node, right), both non-empty.
-        ch_count = np.stack([n_left, n_right], axis=1).reshape(-1)
-        ch_start = _starts(ch_count)
-        ids = next_id + np.arange(2 * k)
-        next_id += 2 * k
-        box_lo[ids] = np.minimum.reduceat(w_lo, ch_start, axis=0)
-        box_hi[ids] = np.maximum.reduceat(w_hi, ch_start, axis=0)
-        left[seg_node] = ids[0::2]
-        is_leaf = ch_count <= max_leaf
-        in_leaf = np.repeat(is_leaf, ch_count)
-        lc = ch_count[is_leaf]
-        leaf_start[ids[is_leaf]] = out_len + _starts(lc)
-        leaf_count[ids[is_leaf]] = lc
-        out_order[out_len:out_len + lc.sum()] = prims[in_leaf]
-        out_len += int(lc.sum())
-        if in_leaf.any():
-            sel = np.flatnonzero(~in_leaf)
-            prims, w_c, w_lo, w_hi = (a.take(sel, 0) for a in (prims, w_c, w_lo, w_hi))
-        seg_node = ids[~is_leaf]
-        seg_count = ch_count[~is_leaf]
+def _build_part(c, lo, hi, ids, max_leaf, n_bins, sweep_max):
+    """One BVH over working rows (see :func:`_rows`; permuted in place)."""
+    n = len(ids)
+    if n == 1:      # a root whose two slots hold the same one-primitive leaf
+        box = np.concatenate([lo[0], hi[0]])
+        return _finish(np.concatenate([box, box]).reshape(1, 12),
+                       np.array([[0, 1, 0, 1]], dtype=np.uint32), ids, depth=1, n_leaves=1)
+    node_f = np.empty((n - 1, 12), dtype=np.float32)   # n - 1 interior nodes at most
+    node_u = np.empty((n - 1, 4), dtype=np.uint32)
+    n_nodes, n_leaves, depth = _build_rows(c, lo, hi, ids, max_leaf, n_bins, max(sweep_max, 1),
+                                           MAX_DEPTH, node_f, node_u)
+    _check_depth(depth)
+    return _finish(node_f[:n_nodes], node_u[:n_nodes], ids, depth, n_leaves)
 
-    m = next_id
-    return _flatten(left[:m], leaf_start[:m], leaf_count[:m], box_lo[:m], box_hi[:m],
-                    out_order, levels)
+
+def _finish(node_f, node_u, prim_order, depth, n_leaves):
+    """Node arrays (m, 12) float32 and (m, 4) uint32 -> a BVH, child boxes
+    rounded outwards by one float32 step (conservative for the float64
+    input that the float32 rows rounded to nearest)."""
+    f = node_f.reshape(-1, 2, 2, 3)
+    f[:, :, 0] = np.nextafter(f[:, :, 0], np.float32(-np.inf))
+    f[:, :, 1] = np.nextafter(f[:, :, 1], np.float32(np.inf))
+    return BVH(node_f.reshape(-1), node_u.reshape(-1), prim_order, depth=depth, n_leaves=n_leaves)
 
 
 def _root_split(lo, hi, n_bins):
-    """Binned-SAH split of one node's primitives -> (left indices, right indices)."""
-    n = len(lo)
-    c = 0.5 * (lo + hi)
-    right = _sah_partition(c.astype(np.float32), lo.astype(np.float32), hi.astype(np.float32),
-                           np.array([n]), n_bins, np.zeros(n, dtype=bool))
-    if right.all() or not right.any():       # no SAH plane separates anything: Morton median
-        right = np.zeros(n, dtype=bool)
-        right[np.argsort(_morton(c), kind="stable")[n // 2:]] = True
-    return np.flatnonzero(~right), np.flatnonzero(right)
+    """Binned-SAH split of one node's primitives -> (left indices, right
+    indices), each in the order the threaded build sees them."""
+    c, lo, hi, ids = _rows(lo, hi)
+    m = _split_node(c, lo, hi, ids, 0, len(ids), np.empty(12, np.float32), _bin_scratch(n_bins))
+    return ids[:m], ids[m:]
 
 
-def _build_split(lo, hi, max_leaf, n_bins, sah_min, sweep_max):
+def _build_split(c, lo, hi, ids, max_leaf, n_bins, sweep_max):
     """Root split by binned SAH; both halves built concurrently, then joined.
 
-    Measured on 1M triangles (10 dragons, 2 cores, medians of 4 alternating
-    runs): serial 4.2-4.6 s, two halves 2.6-2.8 s, four quarters 3.1 s and
-    eight 3.6 s (each extra level is a serial SAH split over all primitives).
+    Measured on 1M triangles (10 dragons, 2 cores): see :func:`build_bvh`.
     """
-    parts = _root_split(lo, hi, n_bins)
+    m = _split_node(c, lo, hi, ids, 0, len(ids), np.empty(12, np.float32), _bin_scratch(n_bins))
 
-    def build(idx):
-        t = build_bvh(lo[idx], hi[idx], max_leaf, n_bins, sah_min, threads=1, sweep_max=sweep_max)
-        t.prim_order = idx[t.prim_order]              # subset -> global primitive ids
-        return t
+    def build(part):
+        return _build_part(c[part], lo[part], hi[part], ids[part], max_leaf, n_bins, sweep_max)
     with ThreadPoolExecutor(2) as pool:
-        left, right = pool.map(build, parts)
+        left, right = pool.map(build, (slice(0, m), slice(m, len(ids))))
     return _join(left, right)
+
+
+# --- compiled builder (numba; nogil, so the two halves of _build_split run in parallel) ---
+
+@numba.njit(nogil=True, cache=True)
+def _box_area(lo0, lo1, lo2, hi0, hi1, hi2):
+    e0, e1, e2 = max(hi0 - lo0, 0.0), max(hi1 - lo1, 0.0), max(hi2 - lo2, 0.0)
+    return 2.0 * (e0 * e1 + e1 * e2 + e2 * e0)
+
+
+@numba.njit(nogil=True, cache=True)
+def _bounds(lo, hi, s, e, box, at):
+    """box[at:at+6] = the union of the boxes of rows [s, e)."""
+    for k in range(3):
+        a, b = np.inf, -np.inf
+        for i in range(s, e):
+            a = min(a, lo[i, k])
+            b = max(hi[i, k], b)
+        box[at + k], box[at + 3 + k] = a, b
+
+
+@numba.njit(nogil=True, cache=True)
+def _swap(c, lo, hi, ids, i, j):
+    for k in range(3):
+        c[i, k], c[j, k] = c[j, k], c[i, k]
+        lo[i, k], lo[j, k] = lo[j, k], lo[i, k]
+        hi[i, k], hi[j, k] = hi[j, k], hi[i, k]
+    ids[i], ids[j] = ids[j], ids[i]
+
+
+@numba.njit(nogil=True, cache=True)
+def _bin(x, cmin, scale, last):
+    """Bin of centroid coordinate x; NaN (inf - inf of float32-overflowed
+    boxes) goes to bin 0, as the partition does: both call this."""
+    t = (x - cmin) * scale
+    if t >= last:
+        return last
+    if t > 0:
+        return int(t)
+    return 0
+
+
+@numba.njit(nogil=True, cache=True)
+def _binned_split(c, lo, hi, ids, s, e, box, cnt, blo, bhi, r_area, r_cnt):
+    """Binned SAH over rows [s, e): the cheapest of the n_bins - 1 planes
+    per axis. Partitions the rows in place and returns the first right row,
+    with the two sides' boxes in box[0:6], box[6:12]; -1 (rows untouched)
+    when every centroid falls in one bin on every axis. Scratch: cnt (3,
+    n_bins) int64, blo and bhi (3, n_bins, 3) float32, r_area (n_bins,),
+    r_cnt (n_bins,) int64."""
+    n_bins = cnt.shape[1]
+    cmin = np.empty(3)
+    scale = np.zeros(3)
+    for k in range(3):
+        a, b = np.inf, -np.inf
+        for i in range(s, e):
+            a = min(a, c[i, k])
+            b = max(c[i, k], b)
+        cmin[k] = a
+        if b - a > 0 and b - a < np.inf:      # skip flat axes (and inf extents)
+            scale[k] = n_bins / (b - a)
+    last = n_bins - 1
+    cnt[:] = 0
+    blo[:] = np.inf
+    bhi[:] = -np.inf
+    for i in range(s, e):
+        for a in range(3):
+            if scale[a] > 0:
+                j = _bin(c[i, a], cmin[a], scale[a], last)
+                cnt[a, j] += 1
+                for k in range(3):
+                    blo[a, j, k] = min(blo[a, j, k], lo[i, k])
+                    bhi[a, j, k] = max(hi[i, k], bhi[a, j, k])
+    # Sweep each axis: right side = bins [j+1, n_bins) accumulated from the
+    # end, then left side = bins [0, j] from the start.
+    best, best_a, best_j = np.inf, -1, -1
+    for a in range(3):
+        if scale[a] == 0:
+            continue
+        l0, l1, l2, h0, h1, h2 = np.inf, np.inf, np.inf, -np.inf, -np.inf, -np.inf
+        m = 0
+        for j in range(last, 0, -1):
+            l0, l1, l2 = min(l0, blo[a, j, 0]), min(l1, blo[a, j, 1]), min(l2, blo[a, j, 2])
+            h0, h1, h2 = max(h0, bhi[a, j, 0]), max(h1, bhi[a, j, 1]), max(h2, bhi[a, j, 2])
+            m += cnt[a, j]
+            r_area[j], r_cnt[j] = _box_area(l0, l1, l2, h0, h1, h2), m
+        l0, l1, l2, h0, h1, h2 = np.inf, np.inf, np.inf, -np.inf, -np.inf, -np.inf
+        m = 0
+        for j in range(last):
+            l0, l1, l2 = min(l0, blo[a, j, 0]), min(l1, blo[a, j, 1]), min(l2, blo[a, j, 2])
+            h0, h1, h2 = max(h0, bhi[a, j, 0]), max(h1, bhi[a, j, 1]), max(h2, bhi[a, j, 2])
+            m += cnt[a, j]
+            if m > 0 and r_cnt[j + 1] > 0:
+                cost = m * _box_area(l0, l1, l2, h0, h1, h2) + r_cnt[j + 1] * r_area[j + 1]
+                if cost < best:
+                    best, best_a, best_j = cost, a, j
+    if best_a < 0:
+        return -1
+    # The two sides' boxes are unions of their bins' boxes (every row was binned).
+    for k in range(3):
+        box[k], box[3 + k], box[6 + k], box[9 + k] = np.inf, -np.inf, np.inf, -np.inf
+        for j in range(n_bins):
+            side = 0 if j <= best_j else 6
+            box[side + k] = min(box[side + k], blo[best_a, j, k])
+            box[side + 3 + k] = max(box[side + 3 + k], bhi[best_a, j, k])
+    i, j = s, e - 1
+    while i <= j:
+        if _bin(c[i, best_a], cmin[best_a], scale[best_a], last) <= best_j:
+            i += 1
+        else:
+            _swap(c, lo, hi, ids, i, j)
+            j -= 1
+    return i
+
+
+@numba.njit(nogil=True, cache=True)
+def _sweep_split(c, lo, hi, ids, s, e, box, order, r_area, tmp_f, tmp_i):
+    """Exact SAH over rows [s, e) (2 <= e - s <= len(r_area)): every split
+    between neighbours in centroid order on each axis is costed. Leaves the
+    rows sorted along the best axis and returns the first right row, with
+    the two sides' boxes in box[0:6], box[6:12]. order (3, P), r_area (P,),
+    tmp_f (P, 9), tmp_i (P,): scratch."""
+    m = e - s
+    best, best_a, best_p = np.inf, 0, 0
+    for a in range(3):
+        for i in range(m):                    # stable insertion sort by centroid
+            v = c[s + i, a]
+            j = i
+            while j > 0 and c[s + order[a, j - 1], a] > v:
+                order[a, j] = order[a, j - 1]
+                j -= 1
+            order[a, j] = i
+        l0, l1, l2, h0, h1, h2 = np.inf, np.inf, np.inf, -np.inf, -np.inf, -np.inf
+        for i in range(m - 1, 0, -1):         # r_area[i]: sorted rows [i, m)
+            r = s + order[a, i]
+            l0, l1, l2 = min(l0, lo[r, 0]), min(l1, lo[r, 1]), min(l2, lo[r, 2])
+            h0, h1, h2 = max(h0, hi[r, 0]), max(h1, hi[r, 1]), max(h2, hi[r, 2])
+            r_area[i] = _box_area(l0, l1, l2, h0, h1, h2)
+        l0, l1, l2, h0, h1, h2 = np.inf, np.inf, np.inf, -np.inf, -np.inf, -np.inf
+        for i in range(m - 1):                # split after sorted position i
+            r = s + order[a, i]
+            l0, l1, l2 = min(l0, lo[r, 0]), min(l1, lo[r, 1]), min(l2, lo[r, 2])
+            h0, h1, h2 = max(h0, hi[r, 0]), max(h1, hi[r, 1]), max(h2, hi[r, 2])
+            cost = (i + 1) * _box_area(l0, l1, l2, h0, h1, h2) + (m - 1 - i) * r_area[i + 1]
+            if cost < best:
+                best, best_a, best_p = cost, a, i
+    for i in range(m):                        # rows in the best axis' order
+        r = s + order[best_a, i]
+        for k in range(3):
+            tmp_f[i, k], tmp_f[i, 3 + k], tmp_f[i, 6 + k] = c[r, k], lo[r, k], hi[r, k]
+        tmp_i[i] = ids[r]
+    for i in range(m):
+        for k in range(3):
+            c[s + i, k], lo[s + i, k], hi[s + i, k] = tmp_f[i, k], tmp_f[i, 3 + k], tmp_f[i, 6 + k]
+        ids[s + i] = tmp_i[i]
+    mid = s + best_p + 1
+    _bounds(lo, hi, s, mid, box, 0)
+    _bounds(lo, hi, mid, e, box, 6)
+    return mid
+
+
+@numba.njit(nogil=True, cache=True)
+def _split_node(c, lo, hi, ids, s, e, box, bins):
+    """Binned-SAH split of rows [s, e), or at their middle when no plane
+    separates any centroids (all equal). Returns the first right row.
+    bins: scratch from :func:`_bin_scratch`."""
+    mid = _binned_split(c, lo, hi, ids, s, e, box, *bins)
+    if mid < 0:
+        mid = s + (e - s) // 2
+        _bounds(lo, hi, s, mid, box, 0)
+        _bounds(lo, hi, mid, e, box, 6)
+    return mid
+
+
+@numba.njit(nogil=True, cache=True)
+def _bin_scratch(n_bins):
+    """Scratch arrays of :func:`_binned_split` (allocated once per build)."""
+    return (np.zeros((3, n_bins), dtype=np.int64), np.empty((3, n_bins, 3), dtype=np.float32),
+            np.empty((3, n_bins, 3), dtype=np.float32), np.empty(n_bins), np.empty(n_bins, dtype=np.int64))
+
+
+@numba.njit(nogil=True, cache=True)
+def _build_rows(c, lo, hi, ids, max_leaf, n_bins, sweep_max, max_depth, node_f, node_u):
+    """Depth-first build over rows (n >= 2; permuted in place) into node_f
+    (n-1, 12) and node_u (n-1, 4) (the module's layout; leaf offsets are row
+    positions). A node is numbered when it is taken from the stack and its
+    first child is taken next, so the first child follows its parent.
+    Returns (nodes, leaves, depth); depth > max_depth means the build
+    stopped there (the tree does not fit the traversal stack)."""
+    stack = np.empty((max_depth + 2, 5), dtype=np.int64)    # start, end, parent, slot, depth
+    stack[0, 0], stack[0, 1], stack[0, 2], stack[0, 3], stack[0, 4] = 0, len(ids), -1, 0, 1
+    top = 1
+    box = np.empty(12, dtype=np.float32)
+    bins = _bin_scratch(n_bins)
+    order = np.empty((3, sweep_max), dtype=np.int64)
+    r_area = np.empty(sweep_max)
+    tmp_f = np.empty((sweep_max, 9), dtype=np.float32)
+    tmp_i = np.empty(sweep_max, dtype=np.int64)
+    n_nodes, n_leaves, depth = 0, 0, 0
+    while top > 0:
+        top -= 1
+        s, e, parent, slot, d = stack[top, 0], stack[top, 1], stack[top, 2], stack[top, 3], stack[top, 4]
+        if d > max_depth:
+            return n_nodes, n_leaves, d
+        node = n_nodes
+        n_nodes += 1
+        depth = max(depth, d)
+        if parent >= 0:
+            node_u[parent, 2 * slot], node_u[parent, 2 * slot + 1] = node, 0
+        if e - s <= sweep_max:
+            mid = _sweep_split(c, lo, hi, ids, s, e, box, order, r_area, tmp_f, tmp_i)
+        else:
+            mid = _split_node(c, lo, hi, ids, s, e, box, bins)
+        node_f[node] = box
+        for k in (1, 0):                      # push the second child first: the first is taken next
+            cs, ce = (s, mid) if k == 0 else (mid, e)
+            if ce - cs <= max_leaf:
+                node_u[node, 2 * k], node_u[node, 2 * k + 1] = cs, ce - cs
+                n_leaves += 1
+            else:
+                stack[top, 0], stack[top, 1], stack[top, 2], stack[top, 3], stack[top, 4] = cs, ce, node, k, d + 1
+                top += 1
+    return n_nodes, n_leaves, depth
 
 
 def _join(a, b):
@@ -285,159 +413,6 @@ def _join(a, b):
                np.concatenate([a.prim_order, b.prim_order]), depth=depth,
                n_leaves=a.n_leaves + b.n_leaves)
 
-
-def _stable_partition(go_right, seg, starts, seg_count, k):
-    """Destinations that put, within each segment, the primitives going left
-    first, then those going right, each in their previous order (O(n), no sort).
-    Returns (dest, n_left per segment)."""
-    gl = (~go_right).astype(np.int64)
-    n_left = np.add.reduceat(gl, starts)          # segments are never empty
-    cl = np.cumsum(gl) - gl                       # exclusive prefix count of lefts
-    rank_l = cl - np.repeat(cl[starts], seg_count)
-    cr = np.arange(len(gl)) - cl                  # exclusive prefix count of rights
-    rank_r = cr - np.repeat(cr[starts], seg_count)
-    dest = np.where(gl == 1, np.repeat(starts, seg_count) + rank_l,
-                    np.repeat(starts + n_left, seg_count) + rank_r)
-    return dest, n_left
-
-
-def _sweep_partition(c, lo, hi, seg_count):
-    """Exact SAH partition of small nodes (contiguous segments of `seg_count`
-    primitives, centroids c, boxes lo, hi) along each node's longest centroid
-    axis: every split between neighbours in centroid order is costed, all
-    nodes at once in arrays padded to the largest node. Returns go_right."""
-    k = len(seg_count)
-    P = int(seg_count.max())
-    starts = _starts(seg_count)
-    j = np.arange(P)
-    valid = j[None, :] < seg_count[:, None]
-    idx = np.where(valid, starts[:, None] + j[None, :], 0)
-    ext = np.maximum.reduceat(c, starts, axis=0) - np.minimum.reduceat(c, starts, axis=0)
-    axis = np.argmax(ext, axis=1)
-    order = np.argsort(np.where(valid, c[idx, axis[:, None]], np.inf), axis=1, kind="stable")
-    sidx = np.take_along_axis(idx, order, 1)
-    sval = np.take_along_axis(valid, order, 1)[..., None]
-    slo = np.where(sval, lo[sidx], np.inf)             # padding: empty boxes
-    shi = np.where(sval, hi[sidx], -np.inf)
-    n_left = np.arange(1, P)[None, :]                   # split after sorted position i
-    n_right = seg_count[:, None] - n_left
-    left, right = _split_areas(slo, shi)
-    cost = n_left * left + n_right * np.where(n_right > 0, right, 0)
-    pos = np.argmin(np.where(n_right > 0, cost, np.inf), axis=1)
-    rank = np.empty_like(order)
-    np.put_along_axis(rank, order, np.broadcast_to(j, order.shape), 1)
-    return (rank > pos[:, None])[valid]
-
-
-def _sah_partition(c, lo, hi, seg_count, n_bins, fallback):
-    """Binned-SAH partition of primitives with centroids c and boxes lo, hi
-    ((m, 3) float32, contiguous per node; node sizes `seg_count`). Returns
-    go_right (bool per primitive); nodes where no plane separates anything
-    (all centroids in one bin) keep `fallback`."""
-    k = len(seg_count)
-    starts = _starts(seg_count)
-    seg = np.repeat(np.arange(k, dtype=np.int32), seg_count)
-    cmin = np.minimum.reduceat(c, starts, axis=0)
-    cmax = np.maximum.reduceat(c, starts, axis=0)
-    ext = cmax - cmin
-    scale = np.where(ext > 0, n_bins / np.where(ext > 0, ext, 1.0), 0.0).astype(np.float32)
-    # Large nodes bin an evenly strided sample of at most SAH_SAMPLES primitives:
-    # the cost estimate hardly changes, and the top levels stop dominating the build.
-    stride = np.maximum(1, seg_count // SAH_SAMPLES)
-    if np.any(stride > 1):
-        local = np.arange(len(c)) - np.repeat(starts, seg_count)
-        sub = np.flatnonzero(local % np.repeat(stride, seg_count) == 0)
-        cs, los, his, segs = c.take(sub, 0), lo.take(sub, 0), hi.take(sub, 0), seg.take(sub)
-    else:
-        cs, los, his, segs = c, lo, hi, seg
-    n_s = np.bincount(segs, minlength=k)
-    b = ((cs - np.repeat(cmin, n_s, axis=0)) * np.repeat(scale, n_s, axis=0)).astype(np.int32)
-    np.clip(b, 0, n_bins - 1, out=b)
-    b = np.ascontiguousarray(b.T)                 # (3, m): one contiguous row per axis
-    segb = segs * np.int32(n_bins)
-    plo = [np.ascontiguousarray(los[:, j]) for j in range(3)]
-    phi = [np.ascontiguousarray(his[:, j]) for j in range(3)]
-    best_cost = np.full(k, np.inf)
-    best_axis = np.zeros(k, dtype=np.int64)
-    best_split = np.zeros(k, dtype=np.int64)
-    for a in range(3):
-        key = segb + b[a]
-        cnt = np.bincount(key, minlength=k * n_bins).reshape(k, n_bins)
-        blo = np.full((3, k * n_bins), np.inf, dtype=np.float32)
-        bhi = np.full((3, k * n_bins), -np.inf, dtype=np.float32)
-        for j in range(3):                  # 1-D ufunc.at takes numpy's fast path
-            np.minimum.at(blo[j], key, plo[j])
-            np.maximum.at(bhi[j], key, phi[j])
-        blo = blo.reshape(3, k, n_bins).transpose(1, 2, 0)
-        bhi = bhi.reshape(3, k, n_bins).transpose(1, 2, 0)
-        # Sweep: left side = bins [0, s], right side = bins [s+1, n_bins).
-        lcnt = np.cumsum(cnt, axis=1)[:, :-1]
-        rcnt = np.cumsum(cnt[:, ::-1], axis=1)[:, ::-1][:, 1:]
-        la, ra = _split_areas(blo, bhi)
-        cost = lcnt * np.where(lcnt > 0, la, 0) + rcnt * np.where(rcnt > 0, ra, 0)
-        cost = np.where((lcnt > 0) & (rcnt > 0), cost, np.inf)
-        s = np.argmin(cost, axis=1)
-        cbest = cost[np.arange(k), s]
-        better = cbest < best_cost
-        best_cost = np.where(better, cbest, best_cost)
-        best_axis = np.where(better, a, best_axis)
-        best_split = np.where(better, s, best_split)
-    # Partition every primitive by the chosen plane (bin index along the best axis).
-    ok = np.repeat(np.isfinite(best_cost), seg_count)
-    ax = np.repeat(best_axis, seg_count)
-    cax = np.take_along_axis(c, ax[:, None], axis=1)[:, 0]
-    bin_ax = ((cax - np.repeat(cmin[np.arange(k), best_axis], seg_count)) *
-              np.repeat(scale[np.arange(k), best_axis], seg_count)).astype(np.int32)
-    right = np.clip(bin_ax, 0, n_bins - 1) > np.repeat(best_split, seg_count)
-    return np.where(ok, right, fallback)
-
-
-def _flatten(left, leaf_start, leaf_count, box_lo, box_hi, prim_order, levels):
-    """BFS tree -> depth-first interior-node arrays with child boxes in parents.
-
-    Depth-first (preorder) indices are computed without a Python loop over
-    nodes: subtree sizes bottom-up, then index(left child) = index(parent) + 1
-    and index(right child) = index(parent) + 1 + interior nodes under the left.
-    """
-    f32 = lambda a, d: np.nextafter(a.astype(np.float32), d)   # round outwards: conservative
-    if leaf_count[0] > 0:   # a single primitive: a root whose two slots hold the same leaf
-        box = np.concatenate([f32(box_lo[0], -np.inf), f32(box_hi[0], np.inf)])
-        s, c = leaf_start[0], leaf_count[0]
-        return BVH(np.concatenate([box, box]).astype(np.float32),
-                   np.array([s, c, s, c], dtype=np.uint32), prim_order, depth=1, n_leaves=1)
-    m = len(left)
-    interior = left >= 0
-    size = interior.astype(np.int64)              # interior nodes in each subtree
-    ids = np.nonzero(interior)[0]
-    # Interior nodes level by level from the root (one numpy step per level).
-    frontier = np.array([0])
-    level_nodes = []
-    while len(frontier):
-        level_nodes.append(frontier)
-        kids = np.concatenate([left[frontier], left[frontier] + 1])
-        frontier = kids[interior[kids]]
-    for lv in reversed(level_nodes):
-        l, r = left[lv], left[lv] + 1
-        size[lv] = 1 + size[l] * interior[l] + size[r] * interior[r]
-    pre = np.zeros(m, dtype=np.int64)
-    for lv in level_nodes:
-        l, r = left[lv], left[lv] + 1
-        pre[l] = pre[lv] + 1
-        pre[r] = pre[lv] + 1 + size[l] * interior[l]
-    n_int = int(interior.sum())
-    node_f = np.empty((n_int, 12), dtype=np.float32)
-    node_u = np.empty((n_int, 4), dtype=np.uint32)
-    src = ids
-    dst = pre[ids]
-    for k in range(2):
-        cid = left[src] + k
-        node_f[dst, 6 * k:6 * k + 3] = f32(box_lo[cid], -np.inf)
-        node_f[dst, 6 * k + 3:6 * k + 6] = f32(box_hi[cid], np.inf)
-        is_leaf = leaf_count[cid] > 0
-        node_u[dst, 2 * k] = np.where(is_leaf, leaf_start[cid], pre[cid])
-        node_u[dst, 2 * k + 1] = np.where(is_leaf, leaf_count[cid], 0)
-    return BVH(node_f.reshape(-1), node_u.reshape(-1), prim_order, depth=len(level_nodes),
-               n_leaves=int((leaf_count > 0).sum()))
 
 
 def node_levels(bvh):
