@@ -14,7 +14,8 @@ median of the per-run ratios. Ours is
 tracer.accel.traverse.closest_hit with its default schedule="auto" (packet
 for the coherent rays, persistent for the incoherent ones: the column
 "schedule"). Build times are medians of 3 builds each, measured before any
-rays are traced (Embree's: mi.load_dict of the mesh). Embree is timed with
+rays are traced (Embree's: mi.load_dict of the mesh); "our SAH" is our
+tree's SAH cost (tracer.accel.bvh.sah_cost). Embree is timed with
 ray_intersect_preliminary (traversal only, like ours) in its best mode for
 the rays: coherent=True for the camera rays (what Mitsuba's own integrators
 pass for them: Embree's stream/packet path), coherent=False for the
@@ -109,7 +110,7 @@ def main():
     import mitsuba as mi
     import trimesh
     import tracer
-    from tracer.accel.bvh import build_bvh
+    from tracer.accel.bvh import build_bvh, sah_cost
     from tracer.accel.traverse import _schedule, closest_hit
     from tracer.geometry.interaction import surface_interaction
     mi.set_variant("llvm_ad_rgb")
@@ -119,7 +120,7 @@ def main():
         print("no meshes found under ../shared/real-assets; nothing to measure")
         return
     print(f"{'mesh':>5} {'tris':>8} {'rays':>11} {'schedule':>10} {'ours Mray/s':>12} "
-          f"{'Embree Mray/s':>14} {'ratio':>6} {'vs default':>10} {'our build s':>11} {'Embree build s':>14}"
+          f"{'Embree Mray/s':>14} {'ratio':>6} {'vs default':>10} {'our build s':>11} {'our SAH':>8} {'Embree build s':>14}"
           + (f" {'full ours':>10} {'full Embree':>11} {'full ratio':>10}" if args.full else ""))
     tmp = tempfile.mkdtemp()
     t = tracer.T()
@@ -133,6 +134,7 @@ def main():
         tv = V[F].astype(np.float32)
         lo, hi = tv.min(1), tv.max(1)
         our_build = time_it(lambda: build_bvh(lo, hi), 3)
+        our_sah = sah_cost(build_bvh(lo, hi))
         mesh = mi.Mesh("m", vertex_count=len(V), face_count=len(F))
         p = mi.traverse(mesh)
         p["vertex_positions"] = dr.ravel(mi.Point3f(*(V[:, k].astype(np.float32) for k in range(3))))
@@ -196,7 +198,7 @@ def main():
             kind = "coherent" if coherent else "incoherent"
             sched = _schedule("auto", D, n)
             line = (f"{label:>5} {len(F):>8} {kind:>11} {sched:>10} {rate[0]:>12.2f} {rate[1]:>14.2f} "
-                    f"{ratio[0]:>6.2f} {ratio[1]:>10.2f} {our_build:>11.3f} {emb_build:>14.3f}")
+                    f"{ratio[0]:>6.2f} {ratio[1]:>10.2f} {our_build:>11.3f} {our_sah:>8.2f} {emb_build:>14.3f}")
             if args.full:
                 line += f" {rate[4]:>10.2f} {rate[5]:>11.2f} {ratio[2]:>10.2f}"
             print(line)

@@ -6,7 +6,7 @@ import tracer
 from tracer.accel.brute import brute_force_intersect
 import tracer.accel.bvh as bvh_mod
 import tracer.accel.traverse as traverse_mod
-from tracer.accel.bvh import LEAF_BIT, LEAF_SHIFT, build_bvh, device_nodes
+from tracer.accel.bvh import LEAF_BIT, LEAF_SHIFT, build_bvh, device_nodes, sah_cost
 from tracer.accel.traverse import any_hit, closest_hit
 from tracer.geometry import INDEX_MASK, TYPE_SHIFT
 
@@ -200,17 +200,6 @@ def check_tree(b, lo, hi, rng):
             assert np.all(hi[p] <= nf[node, 6 * k + 3:6 * k + 6] + 1e-7)
     leaf_sizes = [c for i in range(b.n_nodes) for c in (nu[i, 1], nu[i, 3]) if c]
     assert max(leaf_sizes) <= 4
-
-
-def sah_cost(b):
-    nf = b.node_f.reshape(-1, 12).astype(np.float64)
-    nu = b.node_u.reshape(-1, 4)
-    root = bvh_mod._area(np.minimum(nf[0, 0:3], nf[0, 6:9]), np.maximum(nf[0, 3:6], nf[0, 9:12]))
-    cost = 1.0
-    for k in range(2):
-        a = bvh_mod._area(nf[:, 6 * k:6 * k + 3], nf[:, 6 * k + 3:6 * k + 6]) / root
-        cost += np.sum(a * np.maximum(nu[:, 2 * k + 1], 1))
-    return cost
 
 
 def test03b_tree_costs_no_more_than_the_numpy_build(rng):
