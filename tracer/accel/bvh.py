@@ -127,17 +127,18 @@ def build_bvh(lo, hi, max_leaf=MAX_LEAF, n_bins=N_BINS, threads=None, sweep_max=
     built in two threads (the compiled code releases the GIL), then joined
     under a new root (:func:`_build_split`). Returns a :class:`BVH`.
 
-    Measured (2 cores, shared machine; medians of 5 builds with the range,
-    side by side in one process with the level-by-level numpy build this
-    replaced; SAH cost by :func:`sah_cost`): 100k dragon 0.33 s -> 0.06 s
-    (0.06-0.07), SAH 45.70 -> 45.17; 1M (ten dragons, two threads) 2.99 s
-    (2.41-3.15) -> 0.48 s (0.39-0.65), one thread 0.86 s, SAH 70.56 ->
-    67.34. The sweep below 16 primitives gives the same SAH cost as binning
+    Measured (2 cores shared with another engineer's tests; three sessions,
+    medians of 5-7 builds each and the range over all, side by side in one
+    process with the level-by-level numpy build this replaced; SAH cost by
+    :func:`sah_cost`): 100k dragon 0.33-0.35 s -> 0.061-0.064 s
+    (0.059-0.065), SAH 45.70 -> 45.17; 1M (ten dragons, two threads)
+    2.99-4.20 s (2.41-4.49) -> 0.48-0.86 s (0.39-1.29), SAH 70.56 -> 67.34.
+    The sweep below 16 primitives gives the same SAH cost as binning
     there (45.17 / 67.35) but builds the 100k dragon in 0.064 s instead of
     0.080 (no per-node bin reset); 32 bins: SAH 44.73 / 66.85 at +10% build
     time. Reproduce: ``examples/bench_traversal.py --sizes 100k,1M`` (build
     time and SAH columns). The first call of a new install compiles for
-    6.5 s; numba caches the machine code (``cache=True``) and later
+    6.5-7.3 s; numba caches the machine code (``cache=True``) and later
     processes load it in 0.2 s.
     """
     c, lo, hi, ids = _rows(lo, hi)
@@ -156,7 +157,7 @@ def _build_part(c, lo, hi, ids, max_leaf, n_bins, sweep_max):
                        np.array([[0, 1, 0, 1]], dtype=np.uint32), ids, depth=1, n_leaves=1)
     node_f = np.empty((n - 1, 12), dtype=np.float32)   # n - 1 interior nodes at most
     node_u = np.empty((n - 1, 4), dtype=np.uint32)
-    n_nodes, n_leaves, depth = _build_rows(c, lo, hi, ids, max_leaf, n_bins, max(sweep_max, 1),
+    n_nodes, n_leaves, depth = _build_rows(c, lo, hi, ids, max_leaf, n_bins, sweep_max,
                                            MAX_DEPTH, node_f, node_u)
     _check_depth(depth)
     return _finish(node_f[:n_nodes], node_u[:n_nodes], ids, depth, n_leaves)
@@ -183,8 +184,10 @@ def _root_split(lo, hi, n_bins):
 def _build_split(c, lo, hi, ids, max_leaf, n_bins, sweep_max):
     """Root split by binned SAH; both halves built concurrently, then joined.
 
-    Measured on 1M triangles (10 dragons, 2 cores, medians of 5): one
-    thread 0.86 s (0.74-1.30), two 0.49 s (0.45-0.85).
+    Measured on 1M triangles (10 dragons, 2 cores; two rounds of 5 builds
+    each, alternating): one thread medians 0.86 / 0.87 s (0.74-1.30), two
+    0.49 / 0.80 s (0.45-1.03): the machine's other load took the second
+    core in the second round.
     """
     m = _split_node(c, lo, hi, ids, 0, len(ids), np.empty(12, np.float32), _bin_scratch(n_bins))
 
@@ -226,8 +229,8 @@ def _swap(c, lo, hi, ids, i, j):
 
 @numba.njit(nogil=True, cache=True)
 def _bin(x, cmin, scale, last):
-    """Bin of centroid coordinate x; NaN (inf - inf of float32-overflowed
-    boxes) goes to bin 0, as the partition does: both call this."""
+    """Bin (0..last) of centroid coordinate x, the same in the binning and
+    the partition (both call this); a NaN coordinate goes to bin 0."""
     t = (x - cmin) * scale
     if t >= last:
         return last
