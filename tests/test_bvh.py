@@ -182,11 +182,14 @@ def test03e_refit_keeps_the_tree_and_bounds_moved_primitives(rng, n):
 
 def check_tree(b, lo, hi, rng):
     """Every primitive in exactly one leaf, child boxes contain their
-    primitives, leaves of at most 4."""
+    primitives, leaves of at most 4, an interior first child right after
+    its parent (depth-first)."""
     n = len(lo)
     assert sorted(b.prim_order.tolist()) == list(range(n))
     nf = b.node_f.reshape(-1, 12)
     nu = b.node_u.reshape(-1, 4)
+    first = np.flatnonzero(nu[:, 1] == 0)
+    assert np.array_equal(nu[first, 0], first + 1)
 
     def prims_under(off, cnt):
         if cnt:
