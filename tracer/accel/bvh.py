@@ -127,12 +127,12 @@ def build_bvh(lo, hi, max_leaf=MAX_LEAF, n_bins=N_BINS, threads=None, sweep_max=
     built in two threads (the compiled code releases the GIL), then joined
     under a new root (:func:`_build_split`). Returns a :class:`BVH`.
 
-    Measured (2 cores shared with another engineer's tests; three sessions,
+    Measured (2 cores shared with another engineer's tests; four sessions,
     medians of 5-7 builds each and the range over all, side by side in one
     process with the level-by-level numpy build this replaced; SAH cost by
-    :func:`sah_cost`): 100k dragon 0.33-0.35 s -> 0.061-0.064 s
-    (0.059-0.065), SAH 45.70 -> 45.17; 1M (ten dragons, two threads)
-    2.99-4.20 s (2.41-4.49) -> 0.48-0.86 s (0.39-1.29), SAH 70.56 -> 67.34.
+    :func:`sah_cost`): 100k dragon 0.33-0.35 s -> 0.061-0.067 s
+    (0.059-0.114), SAH 45.70 -> 45.17; 1M (ten dragons, two threads)
+    2.99-4.20 s (2.41-7.74) -> 0.48-0.98 s (0.39-1.38), SAH 70.56 -> 67.34.
     The sweep below 16 primitives gives the same SAH cost as binning
     there (45.17 / 67.35) but builds the 100k dragon in 0.064 s instead of
     0.080 (no per-node bin reset); 32 bins: SAH 44.73 / 66.85 at +10% build
