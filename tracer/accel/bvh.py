@@ -136,7 +136,8 @@ def build_bvh(lo, hi, max_leaf=MAX_LEAF, n_bins=N_BINS, threads=None, sweep_max=
     The sweep below 16 primitives gives the same SAH cost as binning
     there (45.17 / 67.35) but builds the 100k dragon in 0.064 s instead of
     0.080 (no per-node bin reset); 32 bins: SAH 44.73 / 66.85 at +10% build
-    time. Reproduce: ``examples/bench_traversal.py --sizes 100k,1M`` (build
+    time; binning a strided sample of 4096-8192 rows in larger nodes: 0.89x
+    CPU time at 1M but SAH 67.50 there, not kept. Reproduce: ``examples/bench_traversal.py --sizes 100k,1M`` (build
     time and SAH columns). The first call of a new install compiles for
     6.5-7.3 s; numba caches the machine code (``cache=True``) and later
     processes load it in 0.2 s.
