@@ -6,7 +6,7 @@ import tracer
 from tracer.accel.brute import brute_force_intersect
 import tracer.accel.bvh as bvh_mod
 import tracer.accel.traverse as traverse_mod
-from tracer.accel.bvh import LEAF_BIT, LEAF_SHIFT, build_bvh, device_nodes
+from tracer.accel.bvh import LEAF_BIT, LEAF_SHIFT, build_bvh, device_nodes, sah_cost
 from tracer.accel.traverse import any_hit, closest_hit
 from tracer.geometry import INDEX_MASK, TYPE_SHIFT
 
@@ -182,11 +182,14 @@ def test03e_refit_keeps_the_tree_and_bounds_moved_primitives(rng, n):
 
 def check_tree(b, lo, hi, rng):
     """Every primitive in exactly one leaf, child boxes contain their
-    primitives, leaves of at most 4."""
+    primitives, leaves of at most 4, an interior first child right after
+    its parent (depth-first)."""
     n = len(lo)
     assert sorted(b.prim_order.tolist()) == list(range(n))
     nf = b.node_f.reshape(-1, 12)
     nu = b.node_u.reshape(-1, 4)
+    first = np.flatnonzero(nu[:, 1] == 0)
+    assert np.array_equal(nu[first, 0], first + 1)
 
     def prims_under(off, cnt):
         if cnt:
@@ -202,29 +205,19 @@ def check_tree(b, lo, hi, rng):
     assert max(leaf_sizes) <= 4
 
 
-def sah_cost(b):
-    nf = b.node_f.reshape(-1, 12).astype(np.float64)
-    nu = b.node_u.reshape(-1, 4)
-    root = bvh_mod._area(np.minimum(nf[0, 0:3], nf[0, 6:9]), np.maximum(nf[0, 3:6], nf[0, 9:12]))
-    cost = 1.0
-    for k in range(2):
-        a = bvh_mod._area(nf[:, 6 * k:6 * k + 3], nf[:, 6 * k + 3:6 * k + 6]) / root
-        cost += np.sum(a * np.maximum(nu[:, 2 * k + 1], 1))
-    return cost
-
-
-def test03b_small_node_sah_sweep_lowers_the_tree_cost(rng):
-    """Small nodes split by the exact SAH sweep give a cheaper tree (SAH
-    cost: node visits plus primitive tests, by area) than the Morton-median
-    split they replaced, and sweeping up to 16 primitives beats up to 8."""
+def test03b_tree_costs_no_more_than_the_numpy_build(rng):
+    """The tree's SAH cost (node visits plus primitive tests, by area) is at
+    most the 177.44 that the earlier level-by-level numpy build (binned SAH
+    on samples, Morton median and exact sweeps below) gave on this input,
+    and the exact sweep of small nodes costs no more than binning them."""
     c = rng.uniform(-1, 1, (20000, 3)) * [1, 0.3, 0.6]
     lo, hi = c - rng.uniform(0, 0.05, (20000, 3)), c + rng.uniform(0, 0.05, (20000, 3))
     cost = {}
-    for m in (0, 8, 16):
+    for m in (1, 16):
         b = build_bvh(lo, hi, sweep_max=m)
         check_tree(b, lo, hi, rng)
         cost[m] = sah_cost(b)
-    assert cost[8] < 0.97 * cost[0] and cost[16] < cost[8]
+    assert cost[16] <= cost[1] and cost[16] < 177.44
 
 
 def test03c_device_node_records_decode_to_the_tree(rng):
