@@ -5,13 +5,14 @@ image, and the edge term leaves the primal image bit for bit unchanged."""
 import os
 import warnings
 
+import drjit as dr
 import numpy as np
 import pytest
 
 import tracer
 
 from conftest import ROOT, mat, scene_dict
-from gradkit import attach, central, forward, reverse, with_and_without_edges
+from gradkit import attach, central, forward, restore, reverse, with_and_without_edges
 
 CLOCK = os.path.join(ROOT, "assets", "clock.ply")
 LIGHT = [{"type": "pointlight", "position": [-3, 1, -2], "intensity": [1, 1, 1]}]
@@ -140,3 +141,23 @@ def test05_forward_mode_gives_the_reverse_mode_derivative():
     g, _ = reverse(scene, key, 0, edge_samples=64)
     fwd = forward(scene, key, (1, 0, 0), edge_samples=64)
     assert abs(fwd - g) <= 1e-3 * abs(g), (fwd, g)
+
+
+def test06_a_progressive_render_gets_the_edge_term():
+    """A time- or error-bounded render with gradients adds the same edge
+    terms as a fixed-spp one (before, it silently had the interior only)."""
+    scene = sphere_scene()
+    key = "scene.shapes[0].radius"
+    fixed, _ = reverse(scene, key, 0, spp=16, edge_samples=64)
+    p = tracer.traverse(scene)
+    x, base = attach(p, key)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        img = tracer.render(scene, integrator="singlepath", target_error=1e-9, spp=16,
+                            batch_spp=8, seed=1, edge_samples=64)
+    dr.backward(dr.sum(img.tensor.array))
+    g = float(dr.grad(x)[0])
+    restore(p, key, base)
+    assert img.stats["edges"]["edge_samples"] > 100
+    fd = central(scene, key, 0)
+    assert abs(g - fd) <= 0.1 * abs(fd), (g, fixed, fd)

@@ -197,7 +197,7 @@ def render(scene, spp=None, seed=None, pattern=None, features=None, progress=Fal
                                  max_spp=spp, seed=seed, pattern=pattern, features=features,
                                  progress=progress, pass_lanes=pass_lanes,
                                  integrator=integrator, min_weight=min_weight,
-                                 count_rays=count_rays)
+                                 count_rays=count_rays, edge_samples=edge_samples)
         img.stats.update(frozen=False, frozen_fallback="a progressive render decides on the "
                          "host after each batch" if frozen else None)
         return img
@@ -551,7 +551,7 @@ MIN_BATCHES = 4          # below this the batch variance is too noisy to stop on
 def render_progressive(scene, time_budget=None, target_error=None, batch_spp=4, max_spp=None,
                        seed=None, pattern=None, features=None, progress=False,
                        pass_lanes=PASS_LANES, integrator="whitted", min_weight=None,
-                       count_rays=False):
+                       count_rays=False, edge_samples=None):
     """Render in batches of `batch_spp` samples until `time_budget` seconds
     of rendering (compile time excluded) are spent, the estimated RMS error
     of the displayed image falls below `target_error`, or `max_spp` samples
@@ -566,6 +566,8 @@ def render_progressive(scene, time_budget=None, target_error=None, batch_spp=4, 
     the time spent so far plus the slowest batch yet fits the budget.
     pattern : "stratified" (default; within each batch) or "random"; a
     deterministic pattern ("center") has no variance to estimate.
+    edge_samples : the edge terms of a single-path render with gradients,
+    as in :func:`render` (added once, after the last batch).
     """
     scene.check_variant("tracer.render_progressive")
     check_llvm()
@@ -587,7 +589,7 @@ def render_progressive(scene, time_budget=None, target_error=None, batch_spp=4, 
                          '"stratified" or "random"')
     _, seed, pattern, feats = _resolve(scene, batch_spp, seed, pattern, features)
     _check_options(integrator, pass_lanes, min_weight, count_rays)
-    gradients.check(scene, integrator)
+    gradients.check(scene, integrator, lens=feats.lens)
     feats = feats.replace(count_rays=bool(count_rays))
     rays = 0 if count_rays else None
     cam = scene.camera
@@ -623,9 +625,15 @@ def render_progressive(scene, time_budget=None, target_error=None, batch_spp=4, 
             slowest = max(slowest, time.perf_counter() - tb - (ks.compile_s - c0))
         if bar is not None:
             bar.close()
-        tensor = _to_image(cam, total * dr.opaque(t.Float, 1.0 / b))
+        img_acc = total * dr.opaque(t.Float, 1.0 / b)
+        # the edge terms, as a fixed-spp render adds them (they do not depend on spp)
+        edge_stats = _add_edge_term(scene, feats, integrator, seed, edge_samples, min_weight)
+        if edge_stats is not None:
+            dr.eval(img_acc)
+            img_acc = dr.replace_grad(img_acc, img_acc + edge_stats.pop("term"))
+        tensor = _to_image(cam, img_acc)
     stats = {"features": feats.names(), "mode": mode, "integrator": integrator,
-             "spp": b * batch_spp, "pattern": pattern, "seed": seed, "width": cam.width,
+             "edges": edge_stats, "spp": b * batch_spp, "pattern": pattern, "seed": seed, "width": cam.width,
              "height": cam.height, "passes": b, "samples_per_pass": batch_spp, "batches": b,
              "estimated_error": err if b >= 2 else None, "time_budget": time_budget,
              "target_error": target_error, "rays": rays, **ks.as_dict()}
