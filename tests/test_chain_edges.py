@@ -156,3 +156,32 @@ def test05_a_shadow_seen_in_a_mirror_moves_with_the_light(comp, monkeypatch):
     monkeypatch.setattr(tracer.chain_edges, "chain_edge_term", lambda *a, **k: (None, None))
     without, _ = reverse(scene, key, comp, 16, None, 1, weights)
     assert abs(without - fd) > 0.1 * abs(fd), (without, fd)
+
+
+def lens_scene():
+    """A defocused sphere over a floor, seen through a thin lens."""
+    light = [{"type": "pointlight", "position": [-3, 1, -2], "intensity": [1, 1, 1]}]
+    shapes = [{"type": "sphere", "center": [0.1, 0.05, 0], "radius": 0.5,
+               "material": mat((0.8, 0.6, 0.4), ks=0.0)},
+              {"type": "plane", "v0": [-3, -0.7, -3], "v1": [3, -0.7, -3], "v2": [3, -0.7, 4],
+               "v3": [-3, -0.7, 4], "material": mat((0.7, 0.7, 0.7), ks=0.0)}]
+    d = scene_dict(shapes, lights=light, width=W, height=W)
+    d["camera"].update(type="thinlens", aperture=0.15, focusdistance=2.0)
+    return tracer.scene_from_dict(d)
+
+
+@pytest.mark.parametrize("key,comp", [("scene.shapes[0].radius", 0),
+                                      ("scene.lightsources[0].position", 1)])
+def test06_thin_lens_silhouettes_and_shadows(key, comp):
+    """With a thin lens the line sampling takes the edges seen directly
+    too, one lens point per line (measured: the radius within 2-3%, the
+    light's height within 1.6-2.4% of central differences over two seeds;
+    the interior alone is 68% / 14% off)."""
+    scene = lens_scene()
+    fd = gradkit.central(scene, key, comp, spp=1024)
+    g, img = reverse(scene, key, comp, 16, None, 1)
+    interior, _ = reverse(scene, key, comp, 16, 0, 1)
+    assert img.stats["edges"]["chain_edges"] > 500
+    assert abs(fd) > 100
+    assert abs(g - fd) <= 0.05 * abs(fd), (g, interior, fd)
+    assert abs(interior - fd) > 0.1 * abs(fd), (g, interior, fd)

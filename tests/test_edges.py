@@ -91,15 +91,19 @@ def test02_primal_image_is_bit_identical(maker, key):
         assert np.array_equal(on.numpy(), plain)
 
 
-def test03_thin_lens_gets_no_edge_term():
-    """The edge term needs the single-path integrator and a pinhole camera."""
+def test03_thin_lens_edges_go_to_line_sampling():
+    """Edge sampling projects through a pinhole; with a thin lens the line
+    sampling of tracer.chain_edges takes the edges seen directly instead
+    (tests/test_chain_edges.py test06 checks its derivatives)."""
     scene = sphere_scene()
-    attach(tracer.traverse(scene), "scene.shapes[0].radius")
+    p = tracer.traverse(scene)
+    _, base = attach(p, "scene.shapes[0].radius")
     feats = scene.features.replace(lens=True)
     with warnings.catch_warnings(record=True):
         warnings.simplefilter("always")
         img = tracer.render(scene, integrator="singlepath", spp=4, features=feats)
-    assert img.stats["edges"] is None
+    restore(p, "scene.shapes[0].radius", base)
+    assert "edge_samples" not in img.stats["edges"] and img.stats["edges"]["chain_edges"] > 100
 
 
 def test04_sphere_edge_term_is_the_projected_area_derivative():

@@ -53,13 +53,21 @@ shape does not change (a mesh occluding itself), and chains through
 cylinders (their hit point does not follow a moving ray; such crossings
 are dropped; cylinders also as shadow receivers).
 
+With a thin lens (features.lens) every line gets one lens point (uniform
+on the disk, as the renderer's) and the term also takes the edges and
+shadow boundaries seen directly (k = 0), which tracer.edges and
+tracer.shadow_edges project through a pinhole; every pixel gets lines
+then (a defocused edge lies elsewhere for every lens point, so no pilot
+finds it).
+
 Measured: tests/test_chain_edges.py.
 """
 import drjit as dr
 import numpy as np
 
-from .camera import pinhole_rays
+from .camera import camera_rays
 from .edges import _f, _u, concat, splat
+from .sampling import concentric_disk
 from .accel.traverse import PrelimHit, closest_hit
 from .geometry import CYLINDER, INDEX_MASK, SPHERE, TRIANGLE, TYPE_SHIFT, sphere, triangle
 from .geometry.interaction import surface_interaction
@@ -112,7 +120,7 @@ def _shadows(scene, f, si, active, n_lights):
     return bits, occluders
 
 
-def _walk(scene, f, X, Y, bits, q_r, min_weight, keep=False, U=None, n_lights=0):
+def _walk(scene, f, X, Y, bits, q_r, min_weight, keep=False, U=None, n_lights=0, lens=(None, None)):
     """Detached chains from image positions (X, Y) (Floats). Each vertex's
     record (``out.shape``) is its shape id and, for the first `n_lights`
     point lights (at most SHADOW_LIGHTS), one bit per light that is hidden
@@ -129,7 +137,7 @@ def _walk(scene, f, X, Y, bits, q_r, min_weight, keep=False, U=None, n_lights=0)
     out = _Walk()
     out.shape, out.sid, out.hits, out.rays, out.W, out.shadow = [], [], [], [], [], []
     with dr.suspend_grad():
-        o, d = pinhole_rays(scene.camera, zero, zero, t.Float(X), t.Float(Y))
+        o, d = camera_rays(scene.camera, f, zero, zero, t.Float(X), t.Float(Y), *lens)
         alive = dr.full(t.Bool, True, n)
         W = dr.full(t.Float, 1.0, n)         # chain weight / choice probability
         Wt = dr.full(t.Float, 1.0, n)        # the tree's weight (its min_weight cut)
@@ -202,15 +210,16 @@ def _first_diff(sa, sb):
     return k, real
 
 
-def _replay(scene, f, X, Y, hits, bits, kmax, k):
+def _replay(scene, f, X, Y, hits, bits, kmax, k, lens=(None, None)):
     """The chain's k-th ray (o, d) from image positions (X, Y) through the
     primitives `hits` (one PrelimHit per vertex, lanes' own), re-intersected
     so that the ray follows the scene's values (and X, Y), and the point p
-    where it meets hits[k]. k: UInt32 per lane (<= kmax)."""
+    where it meets hits[k]. k: UInt32 per lane (<= kmax). lens: the lanes'
+    thin-lens points (Floats), (None, None) for a pinhole."""
     t = T()
     n = dr.width(X)
     zero = dr.zeros(t.UInt32, n)
-    o, d = pinhole_rays(scene.camera, zero, zero, X, Y)
+    o, d = camera_rays(scene.camera, f, zero, zero, X, Y, *lens)
     p = dr.zeros(t.Array3f, n)
     for j in range(kmax + 1):
         on = k > j
@@ -282,9 +291,16 @@ class _Lines:
         self.vert = np.tile(np.repeat([0, 1], lines), len(pixels))
         strat = np.tile(np.arange(lines), 2 * len(pixels))
         self.off = (strat + rng.random(len(self.pix))) / lines
+        self.lens = None
         self.px = (self.pix % W).astype(np.float64)
         self.py = (self.pix // W).astype(np.float64)
         self.n = len(self.pix)
+
+    def lens_of(self, line):
+        """The thin-lens points (Floats) of lines `line`, (None, None) without a lens."""
+        if self.lens is None:
+            return None, None
+        return _f(self.lens[0][line]), _f(self.lens[1][line])
 
     def points(self, line, s):
         """Image positions (host float64) of parameter s along lines `line`."""
@@ -293,29 +309,35 @@ class _Lines:
                 np.where(h, self.py[line] + self.off[line], self.py[line] + s))
 
 
-def _search(scene, f, mw, L, rng, n_lights):
+def _search(scene, f, mw, L, rng, n_lights, k_min):
     """One chain per line, chosen at its midpoint, and the coarse search
     along it. Returns (cand: the intervals (line * K_POINTS + i) whose ends
-    first differ at a vertex k >= 1, k per interval, the coarse records
+    first differ at a vertex k >= k_min, k per interval, the coarse records
     (nb + 1, lines, K_POINTS + 1), walk_at(line, s, keep))."""
     nb = f.nbounces
     U = [_f(rng.random(L.n)) for _ in range(nb)]
     X, Y = L.points(np.arange(L.n), np.full(L.n, 0.5))
-    mid = _walk(scene, f, _f(X), _f(Y), None, None, mw, U=U, n_lights=n_lights)
+    if f.lens:
+        # one lens point per line (uniform on the disk, as the renderer's):
+        # the line integrates the image over the pixel at that lens point
+        lx, ly = concentric_disk(_f(rng.random(L.n)), _f(rng.random(L.n)))
+        L.lens = (np.asarray(lx.numpy(), np.float64), np.asarray(ly.numpy(), np.float64))
+    mid = _walk(scene, f, _f(X), _f(Y), None, None, mw, U=U, n_lights=n_lights,
+                lens=L.lens_of(np.arange(L.n)))
     bits_np = np.asarray(mid.bits.numpy(), np.uint32)
     q_np = [np.asarray(q.numpy(), np.float64) for q in mid.q_r]
 
     def walk_at(line, s, keep=False):
         X, Y = L.points(line, s)
         return _walk(scene, f, _f(X), _f(Y), _u(bits_np[line]), [_f(q[line]) for q in q_np],
-                     mw, keep=keep, n_lights=n_lights)
+                     mw, keep=keep, n_lights=n_lights, lens=L.lens_of(line))
 
     P = K_POINTS + 1
     coarse = walk_at(np.repeat(np.arange(L.n), P), np.tile(np.arange(P) / K_POINTS, L.n))
     S = np.stack(coarse.shape).reshape(nb + 1, L.n, P)
     k, real = _first_diff([S[j, :, :-1].ravel() for j in range(nb + 1)],
                           [S[j, :, 1:].ravel() for j in range(nb + 1)])
-    cand = np.flatnonzero(real & (k >= 1))
+    cand = np.flatnonzero(real & (k >= k_min))
     walk_at.bits = bits_np
     return cand, k, S, walk_at
 
@@ -328,8 +350,12 @@ def chain_edge_term(scene, feats, seed, lines=None, min_weight=None,
     each direction per pixel near an edge (default DEFAULT_LINES)."""
     t = T()
     nb = feats.nbounces
-    if feats.lens or feats.mode == "binary" or nb == 0 or \
-            not (feats.reflection or feats.refraction) or scene.n_prims == 0:
+    # With a thin lens this term also takes what the camera sees directly
+    # (vertex 0: silhouettes and shadow boundaries), which tracer.edges and
+    # tracer.shadow_edges project through a pinhole only.
+    k_min = 0 if feats.lens else 1
+    chains = nb > 0 and (feats.reflection or feats.refraction)
+    if feats.mode == "binary" or scene.n_prims == 0 or not (chains or feats.lens):
         return None, None
     f = feats.replace(count_rays=False, shadows=False)
     mw = dr.opaque(t.Float, tol.MIN_RAY_WEIGHT if min_weight is None else float(min_weight))
@@ -337,21 +363,26 @@ def chain_edge_term(scene, feats, seed, lines=None, min_weight=None,
     W, H = cam.width, cam.height
     rng = np.random.default_rng([int(seed) & 0xFFFFFFFF, 0xC4A1])
     lines = int(DEFAULT_LINES if lines is None else lines)
-    # --- a pilot (one line of each direction per pixel) finds the pixels
-    # near chain edges; the final lines go to those and their neighbours ---
-    pilot = _Lines(W, np.arange(W * H), 1, rng)
     n_lights = min(scene.n_lights, SHADOW_LIGHTS) if feats.shadows else 0
-    cand, *_ = _search(scene, f, mw, pilot, rng, n_lights)
-    if len(cand) == 0:
-        return None, None
-    hot = np.zeros((H + 2, W + 2), bool)
-    hit_pix = pilot.pix[cand // K_POINTS]
-    for dy in (0, 1, 2):
-        for dx in (0, 1, 2):
-            hot[hit_pix // W + dy, hit_pix % W + dx] = True
-    hot = hot[1:-1, 1:-1]
+    if feats.lens:
+        # a defocused edge lies elsewhere for every lens point: no pilot can
+        # say where, so every pixel gets the lines
+        hot = np.ones((H, W), bool)
+    else:
+        # a pilot (one line of each direction per pixel) finds the pixels
+        # near chain edges; the final lines go to those and their neighbours
+        pilot = _Lines(W, np.arange(W * H), 1, rng)
+        cand, *_ = _search(scene, f, mw, pilot, rng, n_lights, k_min)
+        if len(cand) == 0:
+            return None, None
+        hot = np.zeros((H + 2, W + 2), bool)
+        hit_pix = pilot.pix[cand // K_POINTS]
+        for dy in (0, 1, 2):
+            for dx in (0, 1, 2):
+                hot[hit_pix // W + dy, hit_pix % W + dx] = True
+        hot = hot[1:-1, 1:-1]
     L = _Lines(W, np.flatnonzero(hot.ravel()), lines, rng)
-    cand, k, S, walk_at = _search(scene, f, mw, L, rng, n_lights)
+    cand, k, S, walk_at = _search(scene, f, mw, L, rng, n_lights, k_min)
     bits_np = walk_at.bits
     stats = {"chain_pixels": int(hot.sum()), "chain_lines": L.n,
              "chain_crossings": int(len(cand))}
@@ -374,7 +405,7 @@ def chain_edge_term(scene, feats, seed, lines=None, min_weight=None,
         shape_a = [np.where(same_as_a, wm.shape[j], shape_a[j]) for j in range(nb + 1)]
     wa, wb = walk_at(line, sa, keep=True), walk_at(line, sb, keep=True)
     kk, real = _first_diff(wa.shape, wb.shape)
-    ok = real & (kk >= 1) & (kk <= nb)
+    ok = real & (kk >= k_min) & (kk <= nb)
     kk = np.minimum(kk, nb)
     cols = np.arange(len(kk))
     host = lambda hs, a: np.stack([np.asarray(getattr(h, a).numpy(), np.float64) for h in hs])
@@ -444,7 +475,9 @@ def chain_edge_term(scene, feats, seed, lines=None, min_weight=None,
         take = lambda v: dr.gather(type(v), v, lanes)
         hh = [PrelimHit(take(h.t), take(h.prim_ref), take(h.b1), take(h.b2)) for h in hits]
         kl = take(kd)
-        o, d, p = _replay(scene, f, X, Y, hh, take(bits), int(kk[sel].max()), kl)
+        lx, ly = L.lens_of(line[sel])
+        lens = (None, None) if lx is None else (take(lx), take(ly))
+        o, d, p = _replay(scene, f, X, Y, hh, take(bits), int(kk[sel].max()), kl, lens)
         lp = dr.gather(t.Array3f, scene.light_p, take(li))
         sh = take(is_shadow)
         return _edge_function(scene, take(own), take(hb["b1"]), take(hb["b2"]),

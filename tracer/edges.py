@@ -434,9 +434,7 @@ def primary_edge_term(scene, feats, seed, density=DEFAULT_EDGE_SAMPLES, min_weig
     None when nothing applies. Also returns a stats dict."""
     t = T()
     if feats.lens:
-        _warn("silhouette derivatives (edge sampling) need a pinhole camera: the thin-lens "
-              "render gets the interior derivatives only")
-        return None, None
+        return None, None      # a pinhole projection: tracer.chain_edges takes the thin lens
     shapes = getattr(scene, "_ad_shapes", None)
     smp = sample_edges(scene, density, seed, shapes)
     if smp is None:

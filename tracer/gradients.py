@@ -15,18 +15,19 @@ for its error. Entries:
 * "silhouettes": "interior" plus the edges the camera sees directly:
   silhouettes and boundary edges of triangles, planes and meshes, mesh
   creases (normal jumps), and sphere outlines, by edge sampling
-  (tracer.edges; pinhole camera); the edges seen in mirrors and through
+  (tracer.edges; with a thin lens, tracer.chain_edges' line sampling);
+  the edges seen in mirrors and through
   glass, by line sampling (tracer.chain_edges); and the point lights'
   shadow boundaries these values' occluders cast and their receivers
   carry, on the surfaces the camera sees directly (tracer.shadow_edges)
   and those seen in mirrors and through glass (tracer.chain_edges);
 * "shadows": "interior" plus the moving boundaries of point lights' hard
   shadows on the surfaces the camera sees directly, by edge sampling
-  (tracer.shadow_edges; pinhole camera), and those seen in mirrors and
+  (tracer.shadow_edges; thin lens: tracer.chain_edges), and those seen in mirrors and
   through glass, by line sampling (tracer.chain_edges);
 * "refracted edges": "interior" plus the edges and shadow boundaries seen
   through glass, which the refractive index moves, by line sampling
-  (tracer.chain_edges; pinhole camera);
+  (tracer.chain_edges);
 * "no: ...": refused with that reason and what to use instead.
 """
 import warnings
@@ -96,11 +97,10 @@ def kind_of(key, shape_type=None):
 _warned = set()
 
 
-def check(scene, integrator, lens=False):
+def check(scene, integrator):
     """Raise ValueError for scene values with gradients whose derivative
     `integrator` would get wrong; warn (once per kind) where it is the
-    interior derivative only (geometry: plus the silhouettes seen directly
-    by a pinhole camera, tracer.edges)."""
+    interior derivative only, or what the edge terms leave out."""
     g = dr.grad_enabled
     m = scene.mat
     for flag in ("isreflective", "isrefractive"):
@@ -116,7 +116,7 @@ def check(scene, integrator, lens=False):
                 raise ValueError(f"the scene's {what} carries gradients, and {WHITTED_WEIGHTS}")
     interior = [w for w, on in (("geometry", geometry), ("refractiveindex", g(m["refractiveindex"])),
                                 ("light positions", g(scene.light_p))) if on]
-    single = integrator == "singlepath" and not lens
+    single = integrator == "singlepath"     # (pinhole or thin lens: the edge terms apply)
     for w in interior:
         if w == "geometry" and single:
             msg = ("derivatives w.r.t. geometry are those of the shading inside surfaces, of "

@@ -205,7 +205,7 @@ def render(scene, spp=None, seed=None, pattern=None, features=None, progress=Fal
     t = T()
     spp, seed, pattern, feats = _resolve(scene, spp, seed, pattern, features)
     _check_options(integrator, pass_lanes, min_weight, count_rays)
-    gradients.check(scene, integrator, lens=feats.lens)
+    gradients.check(scene, integrator)
     feats = feats.replace(count_rays=bool(count_rays))
     cam = scene.camera
     fallback = None
@@ -258,27 +258,29 @@ def _add_edge_term(scene, feats, integrator, seed, edge_samples, min_weight):
     t0 = time.perf_counter()
     tile_order(cam)
     term, st = None, None
-    if geometry:
+    # (with a thin lens the line sampling of tracer.chain_edges takes the
+    # edges seen directly too: these two project through a pinhole)
+    if geometry and not feats.lens:
         term, st = edges.primary_edge_term(scene, feats, seed, density, min_weight,
                                            tile_inverse=cam._tile_order[4])
     # shadow boundaries of point lights on the surfaces seen directly
     # (tracer.shadow_edges): they move with the lights and the occluders
-    s_term, s_st = shadow_edges.shadow_edge_term(scene, feats, seed, density, min_weight,
-                                                 tile_inverse=cam._tile_order[4])
-    if s_term is not None:
-        term = s_term if term is None else term + s_term
-        st = dict(st or {}, **s_st)
-    # edges and shadow boundaries seen in mirrors and through glass
-    # (tracer.chain_edges): they move with the geometry, the refractive index
-    # and the lights
-    if geometry or eta or dr.grad_enabled(scene.light_p):
-        lines = max(1, math.ceil(density * chain_edges.DEFAULT_LINES /
-                                 edges.DEFAULT_EDGE_SAMPLES))
-        c_term, c_st = chain_edges.chain_edge_term(scene, feats, seed, lines, min_weight,
-                                                   tile_inverse=cam._tile_order[4])
-        if c_term is not None:
-            term = c_term if term is None else term + c_term
-            st = dict(st or {}, **c_st)
+    if not feats.lens:
+        s_term, s_st = shadow_edges.shadow_edge_term(scene, feats, seed, density, min_weight,
+                                                     tile_inverse=cam._tile_order[4])
+        if s_term is not None:
+            term = s_term if term is None else term + s_term
+            st = dict(st or {}, **s_st)
+    # edges and shadow boundaries seen in mirrors and through glass, and with
+    # a thin lens those seen directly too (tracer.chain_edges): they move with
+    # the geometry, the refractive index and the lights
+    lines = max(1, math.ceil(density * chain_edges.DEFAULT_LINES /
+                             edges.DEFAULT_EDGE_SAMPLES))
+    c_term, c_st = chain_edges.chain_edge_term(scene, feats, seed, lines, min_weight,
+                                               tile_inverse=cam._tile_order[4])
+    if c_term is not None:
+        term = c_term if term is None else term + c_term
+        st = dict(st or {}, **c_st)
     if term is None:
         return None
     st["term"] = term
@@ -589,7 +591,7 @@ def render_progressive(scene, time_budget=None, target_error=None, batch_spp=4, 
                          '"stratified" or "random"')
     _, seed, pattern, feats = _resolve(scene, batch_spp, seed, pattern, features)
     _check_options(integrator, pass_lanes, min_weight, count_rays)
-    gradients.check(scene, integrator, lens=feats.lens)
+    gradients.check(scene, integrator)
     feats = feats.replace(count_rays=bool(count_rays))
     rays = 0 if count_rays else None
     cam = scene.camera
