@@ -158,30 +158,42 @@ def test05_a_shadow_seen_in_a_mirror_moves_with_the_light(comp, monkeypatch):
     assert abs(without - fd) > 0.1 * abs(fd), (without, fd)
 
 
-def lens_scene():
-    """A defocused sphere over a floor, seen through a thin lens."""
-    light = [{"type": "pointlight", "position": [-3, 1, -2], "intensity": [1, 1, 1]}]
-    shapes = [{"type": "sphere", "center": [0.1, 0.05, 0], "radius": 0.5,
-               "material": mat((0.8, 0.6, 0.4), ks=0.0)},
-              {"type": "plane", "v0": [-3, -0.7, -3], "v1": [3, -0.7, -3], "v2": [3, -0.7, 4],
-               "v3": [-3, -0.7, 4], "material": mat((0.7, 0.7, 0.7), ks=0.0)}]
-    d = scene_dict(shapes, lights=light, width=W, height=W)
-    d["camera"].update(type="thinlens", aperture=0.15, focusdistance=2.0)
+def lens_scene(occluder="sphere"):
+    """A defocused sphere (or cylinder) over a floor, seen through a thin lens."""
+    if occluder == "sphere":
+        light = [{"type": "pointlight", "position": [-3, 1, -2], "intensity": [1, 1, 1]}]
+        occ = {"type": "sphere", "center": [0.1, 0.05, 0], "radius": 0.5,
+               "material": mat((0.8, 0.6, 0.4), ks=0.0)}
+        view = dict(focus=2.0, aperture=0.15)
+    else:
+        light = [{"type": "pointlight", "position": [0.5, 1.2, -0.3], "intensity": [1, 1, 1]}]
+        occ = {"type": "cylinder", "center": [0.0, -0.1, 0.3], "axis": [0, 1, 0], "radius": 0.25,
+               "height": 0.35, "material": mat((0.2, 0.2, 0.8), ks=0.0)}
+        view = dict(focus=3.3, aperture=0.1, position=(0, 0.8, -3), look_at=(0, -0.4, 0.3))
+    shapes = [occ, {"type": "plane", "v0": [-3, -0.7, -3], "v1": [3, -0.7, -3],
+                    "v2": [3, -0.7, 4], "v3": [-3, -0.7, 4],
+                    "material": mat((0.7, 0.7, 0.7), ks=0.0)}]
+    d = scene_dict(shapes, lights=light, width=W, height=W,
+                   position=view.get("position", (0, 0, -3)), look_at=view.get("look_at", (0, 0, 0)))
+    d["camera"].update(type="thinlens", aperture=view["aperture"], focusdistance=view["focus"])
     return tracer.scene_from_dict(d)
 
 
-@pytest.mark.parametrize("key,comp", [("scene.shapes[0].radius", 0),
-                                      ("scene.lightsources[0].position", 1)])
-def test06_thin_lens_silhouettes_and_shadows(key, comp):
+@pytest.mark.parametrize("occluder,key,comp", [("sphere", "scene.shapes[0].radius", 0),
+                                               ("sphere", "scene.lightsources[0].position", 1),
+                                               ("cylinder", "scene.lightsources[0].position", 0)])
+def test06_thin_lens_silhouettes_and_shadows(occluder, key, comp):
     """With a thin lens the line sampling takes the edges seen directly
     too, one lens point per line (measured: the radius within 2-3%, the
-    light's height within 1.6-2.4% of central differences over two seeds;
-    the interior alone is 68% / 14% off)."""
-    scene = lens_scene()
+    light's height within 1.6-2.4% of central differences over two seeds,
+    the light's x over a cylinder's shadow -263 to -291 over four seeds
+    against -280, a 10% bound; the interior alone is 68% / 14% / 48% off)."""
+    scene = lens_scene(occluder)
+    bound = 0.1 if occluder == "cylinder" else 0.05
     fd = gradkit.central(scene, key, comp, spp=1024)
     g, img = reverse(scene, key, comp, 16, None, 1)
     interior, _ = reverse(scene, key, comp, 16, 0, 1)
     assert img.stats["edges"]["chain_edges"] > 500
     assert abs(fd) > 100
-    assert abs(g - fd) <= 0.05 * abs(fd), (g, interior, fd)
+    assert abs(g - fd) <= bound * abs(fd), (g, interior, fd)
     assert abs(interior - fd) > 0.1 * abs(fd), (g, interior, fd)

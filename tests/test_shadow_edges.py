@@ -18,7 +18,11 @@ LIGHT_KEY = "scene.lightsources[0].position"
 def floor_scene(occluder="sphere"):
     shapes = [{"type": "plane", "v0": [-3, -0.7, -3], "v1": [3, -0.7, -3], "v2": [3, -0.7, 4],
                "v3": [-3, -0.7, 4], "material": mat((0.8, 0.8, 0.8), ks=0.0)}]
-    if occluder == "sphere":
+    if occluder.startswith("cylinder"):
+        axis = [0, 1, 0] if occluder == "cylinder" else [1, 0.3, 0.2]
+        shapes.append({"type": "cylinder", "center": [0.0, -0.1, 0.3], "axis": axis,
+                       "radius": 0.25, "height": 0.35, "material": mat((0.2, 0.2, 0.8), ks=0.0)})
+    elif occluder == "sphere":
         shapes.append({"type": "sphere", "center": [0.0, 0.0, 0.3], "radius": 0.35,
                        "material": mat((0.2, 0.2, 0.8), ks=0.0)})
     else:
@@ -43,7 +47,11 @@ def scene_of(occluder):
 # alone is at least: the triangle's shadow moves little along x)
 CASES = [("sphere", LIGHT_KEY, 0, 0.15), ("sphere", LIGHT_KEY, 1, 0.15),
          ("sphere", LIGHT_KEY, 2, 0.15), ("triangle", LIGHT_KEY, 0, 0.0),
-         ("triangle", LIGHT_KEY, 1, 0.15), ("sphere", "scene.shapes[1].radius", 0, 0.15)]
+         ("triangle", LIGHT_KEY, 1, 0.15), ("sphere", "scene.shapes[1].radius", 0, 0.15),
+         # a cylinder's shadow: its body's two tangent lines and its rims
+         # (measured within 0.1-4.5%)
+         ("cylinder", LIGHT_KEY, 0, 0.15), ("cylinder", LIGHT_KEY, 1, 0.15),
+         ("cylinder", LIGHT_KEY, 2, 0.15), ("cylinder-tilted", LIGHT_KEY, 2, 0.15)]
 
 
 @pytest.mark.parametrize("occluder,key,comp,off", CASES,

@@ -51,7 +51,12 @@ Unbiased up to what the search misses: two crossings between neighbouring
 points (features narrower than 1/K_POINTS px), edges where the chain's
 shape does not change (a mesh occluding itself), and chains through
 cylinders (their hit point does not follow a moving ray; such crossings
-are dropped; cylinders also as shadow receivers).
+are dropped; cylinders also as shadow receivers; as occluders they have
+their edge functions). Where the occluder has several edges near the
+crossing (a triangle's corner, a cylinder's tangent line meeting its rim),
+the edge function used is the candidate that changes sign across the
+crossing (_pick_candidate); the nearest-barycentric guess before gave a
+cylinder's shadow corners motions 10-400x too large.
 
 With a thin lens (features.lens) every line gets one lens point (uniform
 on the disk, as the renderer's) and the term also takes the edges and
@@ -69,7 +74,9 @@ from .camera import camera_rays
 from .edges import _f, _u, concat, splat
 from .sampling import concentric_disk
 from .accel.traverse import PrelimHit, closest_hit
-from .geometry import CYLINDER, INDEX_MASK, SPHERE, TRIANGLE, TYPE_SHIFT, sphere, triangle
+from .geometry import CYLINDER, INDEX_MASK, SPHERE, TRIANGLE, TYPE_SHIFT, cylinder, sphere, \
+    triangle
+from .geometry.quadratic import quadric_roots
 from .geometry.interaction import surface_interaction
 from .geometry.offset import spawn_to
 from .integrators.shading import shade_hit, trace
@@ -243,29 +250,63 @@ def _replay(scene, f, X, Y, hits, bits, kmax, k, lens=(None, None)):
     return o, d, p
 
 
-def _edge_function(scene, ref, b1, b2, o, d):
-    """g of the occluding primitive `ref` for rays (o, d): > 0 on its side of
-    the edge the ray grazes. Triangles: the barycentric (of the ray's
-    crossing of the plane) of the vertex opposite the edge nearest the
-    traversal's hit (b1, b2); spheres: radius - distance of the ray's line
-    from the centre."""
+CANDIDATES = 3        # edge functions tried per occluder (a triangle's three edges)
+
+
+def _edge_functions(scene, ref, b1, o, d):
+    """The candidate edge functions g of the occluding primitive `ref` for
+    rays (o, d), each > 0 on the primitive's side of its edge (NaN where a
+    primitive has fewer): a triangle's three barycentrics (of the ray's
+    crossing of its plane); a sphere's radius - distance of the ray's line
+    from the centre; a cylinder's (b1: the part hit) body: 1 - distance of
+    the ray's line from the axis / r (a tangent line) and 1 - |z| / h of the
+    body hit (a rim), a cap: 1 - distance of the ray's cap-plane point from
+    the cap's centre / r (its rim). Which one the ray grazes is decided by
+    the caller: the one that changes sign across the crossing."""
     t = T()
     kind = ref >> TYPE_SHIFT
     idx = ref & INDEX_MASK
+    nan = dr.full(t.Float, dr.nan, dr.width(ref))
     is_tri = kind == TRIANGLE
     v0, v1, v2 = triangle.gather(scene, idx, is_tri)
-    s0 = dr.dot(d, dr.cross(v1 - o, v2 - o))
-    s1 = dr.dot(d, dr.cross(v2 - o, v0 - o))
-    s2 = dr.dot(d, dr.cross(v0 - o, v1 - o))
-    b0 = 1.0 - b1 - b2
-    sel = dr.select((b0 <= b1) & (b0 <= b2), s0, dr.select(b1 <= b2, s1, s2))
-    g_tri = sel / (s0 + s1 + s2)
+    s = [dr.dot(d, dr.cross(v1 - o, v2 - o)), dr.dot(d, dr.cross(v2 - o, v0 - o)),
+         dr.dot(d, dr.cross(v0 - o, v1 - o))]
+    tot = s[0] + s[1] + s[2]
+    g = [dr.select(is_tri, sj / tot, nan) for sj in s]
     k4 = idx * 4
     is_sph = kind == SPHERE
     c = t.Array3f(*[dr.gather(t.Float, scene.sph_f, k4 + i, is_sph) for i in range(3)])
     r = dr.abs(dr.gather(t.Float, scene.sph_f, k4 + 3, is_sph))
-    g_sph = r - dr.norm(dr.cross(c - o, d)) / dr.norm(d)
-    return dr.select(is_tri, g_tri, g_sph)
+    g[0] = dr.select(is_sph, r - dr.norm(dr.cross(c - o, d)) / dr.norm(d), g[0])
+    if len(scene.host.cyl_r):
+        is_cyl = kind == CYLINDER
+        body = is_cyl & (b1 == cylinder.PART_BODY)
+        cc, ca, cr, ch, _ = cylinder.gather(scene, idx, is_cyl)
+        nrm = dr.cross(d, ca)
+        g_side = 1.0 - dr.abs(dr.dot(cc - o, nrm)) / (dr.norm(nrm) * cr)
+        f = o - cc
+        fp, dp = f - dr.dot(f, ca) * ca, d - dr.dot(d, ca) * ca
+        _, tn, _ = quadric_roots(fp, dp, cr * cr)
+        g_rim = 1.0 - dr.abs(dr.dot(f + tn * d, ca)) / ch
+        cap = cc + dr.select(b1 == cylinder.PART_TOP, ch, -ch) * ca
+        tc = dr.dot(cap - o, ca) / dr.dot(d, ca)
+        g_cap = 1.0 - dr.norm(o + tc * d - cap) / cr
+        g[0] = dr.select(is_cyl, dr.select(body, g_side, g_cap), g[0])
+        g[1] = dr.select(body, g_rim, dr.select(is_cyl, nan, g[1]))
+        g[2] = dr.select(is_cyl, nan, g[2])
+    return g
+
+
+def _pick_candidate(gp, gm):
+    """Per crossing, the candidate whose edge function changes sign between
+    the replays just before and after it along its line (gp, gm: (C, m)),
+    the one whose zero lies nearest the crossing where several do; -1 where
+    none does (a corner: dropped)."""
+    with np.errstate(invalid="ignore", divide="ignore"):
+        change = np.isfinite(gp) & np.isfinite(gm) & (np.sign(gp) != np.sign(gm)) & (gp != gm)
+        off = np.where(change, np.abs((gp + gm) / (gp - gm)), np.inf)
+    best = np.argmin(off, 0)
+    return np.where(np.isfinite(off.min(0)), best, -1)
 
 
 def _cat3(a, b):
@@ -426,11 +467,11 @@ def chain_edge_term(scene, feats, seed, lines=None, min_weight=None,
                                             for h in hs]) for hs in w.shadow])  # (nb+1, lights, n)
         occ_ref = np.where(own_a, occ(wa)[kk, light, cols], occ(wb)[kk, light, cols])
         own_ref = np.where(shadow, occ_ref, own_ref)
-    # cylinders neither as the occluder nor along the chain (their hit does
-    # not follow a moving ray), nor as a shadow's receiver
+    # no cylinder along the chain (its hit does not follow a moving ray) nor
+    # as a shadow's receiver; as the occluder it has its edge function
     kinds = refs >> TYPE_SHIFT
     before = np.arange(nb + 1)[:, None] < (kk + shadow)[None, :]
-    ok &= ~np.any(before & (kinds == CYLINDER), 0) & ((own_ref >> TYPE_SHIFT) != CYLINDER)
+    ok &= ~np.any(before & (kinds == CYLINDER), 0)
     ok &= own_ref != 0xFFFFFFFF
     stats["chain_edges"] = int((ok & ~shadow).sum())
     stats["chain_shadow_edges"] = int((ok & shadow).sum())
@@ -445,15 +486,13 @@ def chain_edge_term(scene, feats, seed, lines=None, min_weight=None,
     bits = _u(bits_np[line[sel]])
     Wk = _pick([g(w) for w in wa.W], kd, nb)
     own = _u(own_ref[sel].astype(np.uint32))
-    # the owner's traversal barycentrics (which edge of a triangle)
-    hb = {}
-    for a in ("b1", "b2"):
-        rec = np.where(own_a, host(wa.hits, a)[kk, cols], host(wb.hits, a)[kk, cols])
-        if n_lights:
-            sh_rec = lambda w: np.stack([host(hs, a) for hs in w.shadow])
-            rec = np.where(shadow, np.where(own_a, sh_rec(wa)[kk, light, cols],
-                                            sh_rec(wb)[kk, light, cols]), rec)
-        hb[a] = _f(rec[sel])
+    # the owner's hit record b1 (a cylinder's part)
+    part = np.where(own_a, host(wa.hits, "b1")[kk, cols], host(wb.hits, "b1")[kk, cols])
+    if n_lights:
+        sh_rec = lambda w: np.stack([host(hs, "b1") for hs in w.shadow])
+        part = np.where(shadow, np.where(own_a, sh_rec(wa)[kk, light, cols],
+                                         sh_rec(wb)[kk, light, cols]), part)
+    part = _f(part[sel])
     is_shadow = t.Bool(_u(shadow[sel].astype(np.uint32)) > 0)
     li = _u(light[sel])
     # --- the jump: the tree from vertex k on either side ---
@@ -471,7 +510,7 @@ def chain_edge_term(scene, feats, seed, lines=None, min_weight=None,
         dr.eval(jump)
 
     def edge_g(X, Y, lanes):
-        """g at image positions (X, Y) for crossings `lanes` (UInt32)."""
+        """The candidate g's at image positions (X, Y) for crossings `lanes` (UInt32)."""
         take = lambda v: dr.gather(type(v), v, lanes)
         hh = [PrelimHit(take(h.t), take(h.prim_ref), take(h.b1), take(h.b2)) for h in hits]
         kl = take(kd)
@@ -480,8 +519,8 @@ def chain_edge_term(scene, feats, seed, lines=None, min_weight=None,
         o, d, p = _replay(scene, f, X, Y, hh, take(bits), int(kk[sel].max()), kl, lens)
         lp = dr.gather(t.Array3f, scene.light_p, take(li))
         sh = take(is_shadow)
-        return _edge_function(scene, take(own), take(hb["b1"]), take(hb["b2"]),
-                              dr.select(sh, p, o), dr.select(sh, lp - p, d))
+        return _edge_functions(scene, take(own), take(part),
+                               dr.select(sh, p, o), dr.select(sh, lp - p, d))
 
     # --- g and its image gradient at the crossing ---
     s_c = 0.5 * (sa[sel] + sb[sel])
@@ -492,14 +531,21 @@ def chain_edge_term(scene, feats, seed, lines=None, min_weight=None,
                     _f(np.concatenate([yc, yc, yc + h, yc - h])),
                     dr.arange(t.UInt32, 4 * m) % m)
         dr.eval(g4)
-        g4 = np.asarray(g4.numpy(), np.float64).reshape(4, m)
+        g4 = np.stack([np.asarray(g.numpy(), np.float64).reshape(4, m) for g in g4])  # (C, 4, m)
+    horiz = L.vert[line[sel]] == 0
+    pick = _pick_candidate(np.where(horiz, g4[:, 0], g4[:, 2]), np.where(horiz, g4[:, 1], g4[:, 3]))
+    cols = np.arange(m)
+    g4 = g4[np.maximum(pick, 0), :, cols].T                                      # (4, m)
     gx = (g4[0] - g4[1]) / (2 * h)
     gy = (g4[2] - g4[3]) / (2 * h)
-    along = np.where(L.vert[line[sel]] == 0, gx, gy)
+    along = np.where(horiz, gx, gy)
     den = np.abs(gx) + np.abs(gy)
-    fine = np.isfinite(den) & (den > 0) & np.isfinite(along)
+    fine = np.isfinite(den) & (den > 0) & np.isfinite(along) & (pick >= 0)
     wgt = np.where(fine, np.sign(along) / np.where(fine, den, 1.0), 0.0) / L.lines
-    gc = edge_g(_f(xc), _f(yc), dr.arange(t.UInt32, m))
+    stats["chain_dropped"] = int((~fine).sum())
+    cand_g = edge_g(_f(xc), _f(yc), dr.arange(t.UInt32, m))
+    pk = _u(np.maximum(pick, 0))
+    gc = dr.select(pk == 0, cand_g[0], dr.select(pk == 1, cand_g[1], cand_g[2]))
     move = -(gc - dr.detach(gc))
     move = dr.select(dr.isfinite(move), move, 0.0)
     term = jump * (move * _f(wgt))
@@ -507,3 +553,4 @@ def chain_edge_term(scene, feats, seed, lines=None, min_weight=None,
     out = splat(term, pos, W, H, tile_inverse)
     stats["chain_samples"] = m
     return out, stats
+

@@ -130,8 +130,8 @@ def check(scene, integrator):
         elif w == "light positions" and single:
             msg = ("derivatives w.r.t. light positions are those of the shading inside surfaces "
                    "and of the shadow boundaries seen directly (edge sampling) and in mirrors and "
-                   "through glass (line sampling); shadows cast by cylinders are not "
-                   "differentiated (README, 'What is differentiable')")
+                   "through glass (line sampling); shadows on cylinders seen in mirrors, "
+                   "through glass or a thin lens are not (README, 'What is differentiable')")
         else:
             msg = (f"derivatives w.r.t. {w} are those of the shading inside surfaces: "
                    f"silhouettes, shadow boundaries and edges seen through glass or in "

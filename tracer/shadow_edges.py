@@ -47,8 +47,12 @@ the sphere, 3.3% / 0.3% for the triangle, and the sphere's radius
 floor tilted or a sphere floor lifted) within 0.2% / 1%; with its plane
 held fixed, as before, 17-83% short.
 
-Not covered: cylinders as occluders or as moving receivers, and the
-thin-lens camera. Shadows seen in mirrors and through
+Cylinders as occluders: their body's two tangent lines as seen from the
+light (which move with it) and both cap rims (creases: a silhouette where
+only one face sees the light; elsewhere a sample's jump is 0 by itself);
+measured within 0.1-4.5% for an upright and a tilted one (test01).
+
+Not covered here: the thin-lens camera (tracer.chain_edges takes it). Shadows seen in mirrors and through
 glass are tracer.chain_edges' part.
 """
 import math
@@ -59,12 +63,13 @@ import numpy as np
 from .edges import (_View, _f, _u, _sphere_circle, _circle_points, concat, edge_points,
                     jump_across, splat, triangle_edges)
 from .integrators.shading import trace
-from .geometry import INDEX_MASK, SPHERE, TRIANGLE, TYPE_SHIFT, sphere, triangle
+from .geometry import INDEX_MASK, SPHERE, TRIANGLE, TYPE_SHIFT, cylinder, sphere, triangle
 from .types import T
 
 PILOT_SAMPLES = 2048        # uniform samples that find where the shadow edges land on the screen
 MAX_SAMPLES = 1 << 20
 SPHERE_ARCS = 16            # pieces of a sphere's silhouette circle (for the importance)
+CYL_SEGMENTS = 8            # pieces of each of a cylinder body's two tangent lines
 UNIFORM_MIX = 0.2           # share of the final samples drawn uniform in 3-D edge length
 PAST_EDGE = 1e-4            # the receiver ray starts this far (relative) past the edge point
 SPHERE_CLEAR = 1e-3         # the ray past a sphere's edge starts this far (x radius) outside it
@@ -107,7 +112,86 @@ def _pieces(scene):
             out.append(dict(light=li, kind="sph", sphere=np.full(SPHERE_ARCS, k), center=c,
                             phi0=phi[:-1], dphi=np.diff(phi), circ=circ,
                             len=np.full(SPHERE_ARCS, circ["rho"] * 2 * math.pi / SPHERE_ARCS)))
+        for k in range(len(h.cyl_r)):
+            out.extend(_cylinder_pieces(h, k, li, L))
     return out, Ls
+
+
+def _cyl_frame(a):
+    """Unit u, v completing the unit axis a (host)."""
+    x = np.zeros(3)
+    x[int(np.argmin(np.abs(a)))] = 1.0
+    u = x - (x @ a) * a
+    u /= np.linalg.norm(u)
+    return u, np.cross(a, u)
+
+
+def _cylinder_pieces(h, k, li, L):
+    """A capped cylinder's candidate silhouette as seen from the light L:
+    the body's two tangent lines (CYL_SEGMENTS pieces each; none when the
+    light is within the radius of the axis) and both cap rims (SPHERE_ARCS
+    arcs each: a rim is a crease, a silhouette where only one of its two
+    faces sees the light; elsewhere a sample's jump is 0 by itself)."""
+    c, a = np.asarray(h.cyl_c[k], np.float64), np.asarray(h.cyl_a[k], np.float64)
+    r, hh = abs(float(h.cyl_r[k])), float(h.cyl_h[k])
+    geo = dict(c=c, a=a, r=r, h=hh, L=np.asarray(L, np.float64))
+    pieces = []
+    q = L - c
+    qp = q - (q @ a) * a
+    if np.linalg.norm(qp) > r * (1 + 1e-9):
+        z = np.linspace(-hh, hh, CYL_SEGMENTS + 1)
+        for sign in (-1.0, 1.0):
+            pieces.append(dict(light=li, kind="cyl", cyl=np.full(CYL_SEGMENTS, k), geo=geo,
+                               sign=np.full(CYL_SEGMENTS, sign), z0=z[:-1], dz=np.diff(z),
+                               len=np.diff(z)))
+    u, v = _cyl_frame(a)
+    phi = np.linspace(0.0, 2 * math.pi, SPHERE_ARCS + 1)
+    for cap in (-1.0, 1.0):
+        pieces.append(dict(light=li, kind="rim", cyl=np.full(SPHERE_ARCS, k), geo=geo,
+                           cap=np.full(SPHERE_ARCS, cap), phi0=phi[:-1], dphi=np.diff(phi),
+                           u=u, v=v, len=np.full(SPHERE_ARCS, r * 2 * math.pi / SPHERE_ARCS)))
+    return pieces
+
+
+def _body_line(c, a, r, L, sign, z, xp=np):
+    """Points of a cylinder body's tangent line as seen from L (numpy rows,
+    or Dr.Jit arrays: the device version carries the light's gradients)."""
+    if xp is np:
+        dot, cross, col = (lambda x, y: np.einsum("ij,ij->i", x, y)), np.cross, \
+            (lambda s: np.asarray(s)[:, None])
+    else:
+        dot, cross, col = dr.dot, dr.cross, (lambda s: s)
+    q = L - c
+    qp = q - col(dot(q, a)) * a
+    rho = xp.sqrt(dot(qp, qp))
+    w = qp / col(rho)
+    w2 = cross(a, w)
+    ca = r / rho
+    sa = xp.sqrt(xp.maximum(1.0 - ca * ca, 0.0))
+    return c + col(z) * a + col(r * ca) * w + col(sign * r * sa) * w2
+
+
+def _cylinder_samples(pc, e, f):
+    """Host records of samples (piece indices e, fractions f) on a cylinder
+    piece list `pc`: the point, its unit tangent, and what the device needs
+    to rebuild it."""
+    g = pc["geo"]
+    L = g["L"]
+    n = len(e)
+    c, a = np.repeat(g["c"][None], n, 0), np.repeat(g["a"][None], n, 0)
+    if pc["kind"] == "cyl":
+        z = pc["z0"][e] + f * pc["dz"][e]
+        P = _body_line(c, a, g["r"], np.repeat(L[None], n, 0), pc["sign"][e], z)
+        # outward, off the body: the grazing ray past it must not hit it again
+        out = P - c - (np.einsum("ij,ij->i", P - c, a))[:, None] * a
+        return dict(cyl=pc["cyl"][e], sign=pc["sign"][e], z=z, e=P, tau=a,
+                    out=SPHERE_CLEAR * out)
+    phi = pc["phi0"][e] + f * pc["dphi"][e]
+    radial = np.cos(phi)[:, None] * pc["u"] + np.sin(phi)[:, None] * pc["v"]
+    P = c + (pc["cap"][e] * g["h"])[:, None] * a + g["r"] * radial
+    tau = -np.sin(phi)[:, None] * pc["u"] + np.cos(phi)[:, None] * pc["v"]
+    out = SPHERE_CLEAR * (g["r"] * radial + (pc["cap"][e] * g["r"])[:, None] * a)
+    return dict(cyl=pc["cyl"][e], e=P, tau=tau, out=out)
 
 
 def _draw(pieces, p, n, rng):
@@ -134,7 +218,9 @@ def _draw(pieces, p, n, rng):
             e, f, w, piece = np.zeros(1, np.int64), np.full(1, 0.5), np.zeros(1), np.full(1, base)
         r = dict(kind=pc["kind"], light=np.full(len(e), pc["light"]), w3=w,
                  piece=piece)
-        if pc["kind"] == "tri":
+        if pc["kind"] in ("cyl", "rim"):
+            r.update(_cylinder_samples(pc, e, f))
+        elif pc["kind"] == "tri":
             A, B = pc["A"][e], pc["B"][e]
             r.update(rows=pc["rows"][e], sa=pc["sa"][e], sb=pc["sb"][e], s=f,
                      e=A + f[:, None] * (B - A),
@@ -201,6 +287,16 @@ def _receivers(scene, feats, view, Ls, recs):
     return ok, r0, nr, x, nimg, jac, ref
 
 
+def _cylinder_points(scene, rec, Lp):
+    """Device points of cylinder edge samples: a body tangent line's point
+    follows the light Lp (its tangent angle does); a rim point is fixed."""
+    t = T()
+    if rec["kind"] == "rim":
+        return t.Array3f(*[_f(rec["e"][:, k]) for k in range(3)])
+    c, a, r, _, _ = cylinder.gather(scene, _u(rec["cyl"]))
+    return _body_line(c, a, r, Lp, _f(rec["sign"]), _f(rec["z"]), xp=dr)
+
+
 def _receiver_plane(scene, ref, r0, nr):
     """The receivers' tangent planes (point, normal) at r0 (normals nr), as
     Array3f that follow the receivers' own values: a triangle's plane
@@ -262,7 +358,8 @@ def shadow_edge_term(scene, feats, seed, density, min_weight=None, tile_inverse=
         base += m
         li = _u(r["light"])
         Lp = dr.gather(t.Array3f, scene.light_p, li)
-        e = edge_points(scene, r, Lp)
+        e = _cylinder_points(scene, r, Lp) if r["kind"] in ("cyl", "rim") else \
+            edge_points(scene, r, Lp)
         R0, NR = _receiver_plane(scene, ref[sl], r0[sl], nr[sl])
         tt = dr.dot(R0 - Lp, NR) / dr.dot(e - Lp, NR)
         rp = Lp + tt * (e - Lp)
