@@ -98,10 +98,11 @@ def test03_thin_lens_edges_go_to_line_sampling():
     scene = sphere_scene()
     p = tracer.traverse(scene)
     _, base = attach(p, "scene.shapes[0].radius")
-    feats = scene.features.replace(lens=True)
+    feats = scene.features.replace(lens=True, jitter=True)
     with warnings.catch_warnings(record=True):
         warnings.simplefilter("always")
-        img = tracer.render(scene, integrator="singlepath", spp=4, features=feats)
+        img = tracer.render(scene, integrator="singlepath", spp=4, pattern="stratified",
+                            features=feats)
     restore(p, "scene.shapes[0].radius", base)
     assert "edge_samples" not in img.stats["edges"] and img.stats["edges"]["chain_edges"] > 100
 
@@ -165,3 +166,17 @@ def test06_a_progressive_render_gets_the_edge_term():
     assert img.stats["edges"]["edge_samples"] > 100
     fd = central(scene, key, 0)
     assert abs(g - fd) <= 0.1 * abs(fd), (g, fixed, fd)
+
+
+def test07_point_sampled_pixels_get_no_edge_term():
+    """Pattern "center" samples each pixel at one point: an edge moving
+    across a pixel changes it only where it crosses the centre, so the
+    derivative is the interior one, and no box-filter edge term is added."""
+    scene = sphere_scene()
+    p = tracer.traverse(scene)
+    _, base = attach(p, "scene.shapes[0].radius")
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        img = tracer.render(scene, integrator="singlepath", spp=1, pattern="center")
+    restore(p, "scene.shapes[0].radius", base)
+    assert img.stats["edges"] is None

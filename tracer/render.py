@@ -243,11 +243,19 @@ def render(scene, spp=None, seed=None, pattern=None, features=None, progress=Fal
 
 
 def _add_edge_term(scene, feats, integrator, seed, edge_samples, min_weight):
-    """The primary-silhouette term (tracer.edges) as {"term": Array3f in tile
-    order, stats...}, or None where it does not apply."""
+    """The edge terms (tracer.edges, shadow_edges, chain_edges) as {"term":
+    Array3f in tile order, stats...}, or None where they do not apply.
+
+    They are the boundary terms of pixel integrals (the box filter): a
+    render whose samples sit at the pixel centre (pattern "center", or the
+    scene's pixeljitter off) is a point sample of each pixel, whose
+    derivative is the interior one (an edge moving across a pixel changes
+    it only where it crosses the centre), so it gets none."""
     from . import edges
     density = edges.DEFAULT_EDGE_SAMPLES if edge_samples is None else float(edge_samples)
     if not density > 0 or integrator != "singlepath" or feats.mode == "binary":
+        return None
+    if not (feats.jitter and scene.desc.sampling.pixel_jitter):
         return None
     geometry = dr.grad_enabled(scene.tri_f) or dr.grad_enabled(scene.sph_f)
     eta = dr.grad_enabled(scene.mat["refractiveindex"])
