@@ -504,7 +504,9 @@ def chain_edge_term(scene, feats, seed, lines=None, min_weight=None,
         Lr = radiance(scene, feats.replace(count_rays=False), o2, d2, min_weight=min_weight,
                       depth=t.UInt32(concat([t.Float(kd), t.Float(kd)])))
         i2 = dr.arange(t.UInt32, m)
-        jump = Wk * (dr.gather(t.Array3f, Lr, i2) - dr.gather(t.Array3f, Lr, i2 + m))
+        # (counts opaque: a literal would make a kernel per crossing count)
+        jump = Wk * (dr.gather(t.Array3f, Lr, i2) -
+                     dr.gather(t.Array3f, Lr, i2 + dr.opaque(t.UInt32, m)))
         jump = dr.select(dr.isfinite(jump.x) & dr.isfinite(jump.y) & dr.isfinite(jump.z),
                          jump, 0.0)
         dr.eval(jump)
@@ -516,7 +518,7 @@ def chain_edge_term(scene, feats, seed, lines=None, min_weight=None,
         kl = take(kd)
         lx, ly = L.lens_of(line[sel])
         lens = (None, None) if lx is None else (take(lx), take(ly))
-        o, d, p = _replay(scene, f, X, Y, hh, take(bits), int(kk[sel].max()), kl, lens)
+        o, d, p = _replay(scene, f, X, Y, hh, take(bits), nb, kl, lens)
         lp = dr.gather(t.Array3f, scene.light_p, take(li))
         sh = take(is_shadow)
         return _edge_functions(scene, take(own), take(part),
@@ -529,7 +531,7 @@ def chain_edge_term(scene, feats, seed, lines=None, min_weight=None,
         h = H_GRAD
         g4 = edge_g(_f(np.concatenate([xc + h, xc - h, xc, xc])),
                     _f(np.concatenate([yc, yc, yc + h, yc - h])),
-                    dr.arange(t.UInt32, 4 * m) % m)
+                    dr.arange(t.UInt32, 4 * m) % dr.opaque(t.UInt32, m))
         dr.eval(g4)
         g4 = np.stack([np.asarray(g.numpy(), np.float64).reshape(4, m) for g in g4])  # (C, 4, m)
     horiz = L.vert[line[sel]] == 0

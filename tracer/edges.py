@@ -419,10 +419,13 @@ def splat(term, x, W, H, tile_inverse=None):
 
 
 def concat(parts):
-    """One Float of the Floats `parts`, in order."""
+    """One Float of the Floats `parts`, in order. Not dr.concat: it writes
+    the second part at its offset as a literal, so a kernel per part size
+    (a fit whose edge sample counts changed every step compiled a kernel
+    every step); the offset here is opaque."""
     out = parts[0]
     for p in parts[1:]:
-        out = dr.concat([out, p]) if hasattr(dr, "concat") else _concat(out, p)
+        out = _concat(out, p)
     return out
 
 
@@ -474,5 +477,5 @@ def _concat(a, b):
     na, nb = dr.width(a), dr.width(b)
     out = dr.zeros(t.Float, na + nb)
     dr.scatter(out, a, dr.arange(t.UInt32, na))
-    dr.scatter(out, b, dr.arange(t.UInt32, nb) + na)
+    dr.scatter(out, b, dr.arange(t.UInt32, nb) + dr.opaque(t.UInt32, na))
     return out

@@ -331,7 +331,9 @@ def _fetch(features, O, D, TMAX, rid):
     packet loop, d is kept only where spheres or cylinders need it and the
     shear only for triangles (fewer loop variables)."""
     t = T()
-    ok = rid < dr.width(O)
+    # the ray count opaque: as a literal it made a kernel per batch size (the
+    # edge terms' walks, whose sizes change every fit step, compiled each time)
+    ok = rid < dr.opaque(t.UInt32, dr.width(O))
     o = dr.gather(t.Array3f, O, rid, ok)
     d = dr.gather(t.Array3f, D, rid, ok)
     keep_d = features.spheres or features.cylinders
@@ -388,7 +390,7 @@ def _coherent(d):
     t = T()
     n = dr.width(d)
     m = min(n - 1, 4096)
-    i = dr.arange(t.UInt32, m) * ((n - 1) // m)
+    i = dr.arange(t.UInt32, m) * dr.opaque(t.UInt32, (n - 1) // m)   # (a literal: a kernel per n)
     a, b = dr.gather(t.Array3f, d, i), dr.gather(t.Array3f, d, i + 1)
     cos = dr.dot(a, b) * dr.rsqrt(dr.squared_norm(a) * dr.squared_norm(b))
     return dr.mean(cos)[0] > 0.9
