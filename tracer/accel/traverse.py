@@ -25,6 +25,7 @@ from ..geometry import cylinder, sphere, triangle
 from ..geometry.triangle import RayShear
 from ..types import T
 from .bvh import LEAF_BIT, LEAF_SHIFT, MAX_DEPTH, NODE_WORDS
+from .wide import WIDE_STACK
 
 COUNT_MASK = (1 << LEAF_SHIFT) - 1
 OFFSET_MASK = (1 << (31 - LEAF_SHIFT)) - 1
@@ -107,12 +108,16 @@ def _max(a, b):
 
 def _box_test(lo, hi, o, inv_d, tmax):
     """Slab test of one box per lane (inv_d has no infinities, see _inv_dir).
-    The far distance is widened by BOX_WIDEN so rounding never culls a
-    primitive. Returns (hit, t_near)."""
+    Returns (hit, t_near) (:func:`_slab_span`)."""
     t0 = (lo - o) * inv_d
     t1 = (hi - o) * inv_d
-    tn = _min(t0, t1)
-    tf = _max(t0, t1)
+    return _slab_span(_min(t0, t1), _max(t0, t1), tmax)
+
+
+def _slab_span(tn, tf, tmax):
+    """Per-axis entry and exit distances (Array3f) -> (hit, t_near) of the
+    box they bound along the ray within [0, tmax]. The far distance is
+    widened by BOX_WIDEN so rounding never culls a primitive."""
     t_near = _max(_max(tn.x, tn.y), _max(tn.z, 0))
     t_far = _min(_min(tf.x, tf.y), _min(tf.z, tmax)) * tol.BOX_WIDEN
     return t_near <= t_far, t_near
@@ -230,29 +235,20 @@ def _leaf_test(scene, features, ray, direct, pi, t_best, ref_best, b1, b2, activ
 
 @dr.syntax
 def _next_child(scene, node, has_node, o, inv_d, t_best, stack, sp):
-    """Where `has_node`: test both children of `node`, push the farther hit
-    one and go to the nearer; where neither is hit (or there is no node),
-    pop the stack. Returns (go : a child reference to visit, child, sp,
-    exhausted : the stack was empty, the ray is done)."""
+    """Where `has_node`: test the children of `node` (two, or four in the
+    wide layout: scene.node_width), push the farther hit ones and go to the
+    nearest; where none is hit (or there is no node), pop the stack.
+    Returns (go : a child reference to visit, child, sp, exhausted : the
+    stack was empty, the ray is done)."""
     t = T()
     go = t.Bool(False)
     child = t.UInt32(0)
     exhausted = t.Bool(False)
     if has_node:
-        # --- both children of `node`: visit the nearer, push the farther ---
-        w = _node_words(scene, node)
-        g = [t.Float(dr.reinterpret_array(t.Float32, x)) for x in w[:12]]
-        h0, tn0 = _box_test(t.Array3f(g[0], g[1], g[2]), t.Array3f(g[3], g[4], g[5]),
-                            o, inv_d, t_best)
-        h1, tn1 = _box_test(t.Array3f(g[6], g[7], g[8]), t.Array3f(g[9], g[10], g[11]),
-                            o, inv_d, t_best)
-        ref0, ref1 = w[12], w[13]
-        first1 = (h1 & ~h0) | (h0 & h1 & (tn1 < tn0))
-        if h0 & h1:
-            stack[sp] = dr.select(first1, ref0, ref1)
-            sp += 1
-        go = h0 | h1
-        child = dr.select(first1, ref1, ref0)
+        if dr.hint(scene.node_width == 4, mode="scalar"):
+            go, child, sp = _children4(scene, node, o, inv_d, t_best, stack, sp)
+        else:
+            go, child, sp = _children2(scene, node, o, inv_d, t_best, stack, sp)
     if ~go:
         if sp > 0:
             sp -= 1
@@ -261,6 +257,63 @@ def _next_child(scene, node, has_node, o, inv_d, t_best, stack, sp):
         else:
             exhausted = t.Bool(True)
     return go, child, sp, exhausted
+
+
+@dr.syntax
+def _children2(scene, node, o, inv_d, t_best, stack, sp):
+    """Both children of binary node `node`: visit the nearer hit one, push
+    the farther. Returns (go : some child is hit, child : the nearer, sp)."""
+    t = T()
+    w = _node_words(scene, node)
+    g = [t.Float(dr.reinterpret_array(t.Float32, x)) for x in w[:12]]
+    h0, tn0 = _box_test(t.Array3f(g[0], g[1], g[2]), t.Array3f(g[3], g[4], g[5]),
+                        o, inv_d, t_best)
+    h1, tn1 = _box_test(t.Array3f(g[6], g[7], g[8]), t.Array3f(g[9], g[10], g[11]),
+                        o, inv_d, t_best)
+    ref0, ref1 = w[12], w[13]
+    first1 = (h1 & ~h0) | (h0 & h1 & (tn1 < tn0))
+    if h0 & h1:
+        stack[sp] = dr.select(first1, ref0, ref1)
+        sp += 1
+    return h0 | h1, dr.select(first1, ref1, ref0), sp
+
+
+def _children4(scene, node, o, inv_d, t_best, stack, sp):
+    """The four children of wide node `node` (tracer.accel.wide records):
+    decode each quantised box plane in float32 exactly as the host checked
+    it (origin + q * 2^e, one rounding), slab-test the box, sort the four
+    by t_near (misses and empty slots last) with a 5-comparator network,
+    go to the nearest and push the other hit ones far to near (each written
+    unconditionally, sp advanced only for hits). Per axis only the plane
+    the ray enters by (lo where the direction is positive) and the one it
+    leaves by are decoded: for ordered boxes the same distances as
+    _box_test's min/max. Returns (go, child, sp)."""
+    t = T()
+    w = _node_words(scene, node)
+    f32 = t.Float32
+    origin = [dr.reinterpret_array(f32, w[a]) for a in range(3)]
+    scale = [dr.reinterpret_array(f32, ((w[3] >> (8 * a)) & 0xFF) << 23) for a in range(3)]
+    pos = [inv_d[a] >= 0 for a in range(3)]
+    w_in = [dr.select(pos[a], w[4 + a], w[7 + a]) for a in range(3)]     # plane words per axis
+    w_out = [dr.select(pos[a], w[7 + a], w[4 + a]) for a in range(3)]
+
+    def dist(word, c, a):    # distance to child c's plane along axis a
+        p = dr.fma(f32((word >> (8 * c)) & 0xFF), scale[a], origin[a])
+        return (t.Float(p) - o[a]) * inv_d[a]
+    key, ref = [], []
+    for c in range(4):
+        hit, tn = _slab_span(t.Array3f(*(dist(w_in[a], c, a) for a in range(3))),
+                             t.Array3f(*(dist(w_out[a], c, a) for a in range(3))), t_best)
+        key.append(dr.select(hit & (w[10 + c] != 0), tn, dr.inf))
+        ref.append(w[10 + c])
+    for i, j in ((0, 1), (2, 3), (0, 2), (1, 3), (1, 2)):
+        swap = key[j] < key[i]
+        key[i], key[j] = dr.select(swap, key[j], key[i]), dr.select(swap, key[i], key[j])
+        ref[i], ref[j] = dr.select(swap, ref[j], ref[i]), dr.select(swap, ref[i], ref[j])
+    for c in (3, 2, 1):
+        stack[sp] = ref[c]
+        sp += dr.select(key[c] < dr.inf, t.UInt32(1), t.UInt32(0))
+    return key[0] < dr.inf, ref[0], sp
 
 
 @dr.syntax
@@ -302,6 +355,11 @@ def _step_while_while(scene, features, ray, inv_d, stack, st, active, any_hit: b
     return done, TraversalState(sp, node, has_node, pi, pe, t_best, ref_best, b1, b2)
 
 
+def _stack_size(scene):
+    """Traversal stack entries: one per level (binary), three (wide)."""
+    return WIDE_STACK if scene.node_width == 4 else MAX_DEPTH + 1
+
+
 @dr.syntax
 def _traverse(scene, features, o, d, tmax, any_hit: bool, active, step=_step):
     """Packet schedule: lane i traces ray i until it is done (each
@@ -310,7 +368,7 @@ def _traverse(scene, features, o, d, tmax, any_hit: bool, active, step=_step):
     n = dr.width(o)
     ray = (o, d, RayShear(o, d) if features.triangles else None)
     inv_d = _inv_dir(d)
-    stack = dr.alloc_local(t.UInt32, MAX_DEPTH + 1)  # child references still to visit
+    stack = dr.alloc_local(t.UInt32, _stack_size(scene))  # child references still to visit
     st = TraversalState.start(n, tmax, active)       # traversal state of each lane's ray
     live = t.Bool(active) | dr.zeros(t.Bool, n)      # lanes still traversing
 
@@ -358,7 +416,7 @@ def _traverse_persistent(scene, features, O, D, TMAX, any_hit: bool):
 
     rid = dr.arange(t.UInt32, W)
     ok, o, d, shear, inv_d, st = _fetch(features, O, D, TMAX, rid)
-    stack = dr.alloc_local(t.UInt32, MAX_DEPTH + 1)
+    stack = dr.alloc_local(t.UInt32, _stack_size(scene))
     busy = t.Bool(ok)                           # tracing ray `rid` (else waiting for one)
     live = t.Bool(ok)                           # the queue still had a ray for this lane
     k = dr.zeros(t.UInt32, W)                   # iteration count (the same in every lane)

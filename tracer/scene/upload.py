@@ -11,6 +11,7 @@ import drjit as dr
 from ..errors import VariantError
 from ..types import T
 from ..accel.bvh import NODE_WORDS, device_nodes
+from ..accel.wide import device_nodes4
 from ..geometry import cylinder, sphere, triangle
 from .build import MATERIAL_COLORS, MATERIAL_FLAGS, MATERIAL_SCALARS, HostScene, camera_frame
 from .features import Features
@@ -98,6 +99,9 @@ class Camera:
         self.focus_distance = _float([self.focus_distance_h])
 
 
+NODE_WIDTH = 2    # the BVH layout scenes trace with (Scene.use_node_width)
+
+
 class Scene:
     """A loaded scene: its description, features and device arrays.
 
@@ -146,10 +150,27 @@ class Scene:
         self.n_prims = host.n_prims
         self.tri_leaf_order = host.tri_leaf_order
         if host.bvh is not None:
-            self.node_w = _words64(device_nodes(host.bvh))
             self.prim_refs = _uint(host.prim_refs)
         else:
-            self.node_w, self.prim_refs = _words64(np.zeros(NODE_WORDS, np.uint32)), _uint([])
+            self.prim_refs = _uint([])
+        self.use_node_width(getattr(self, "node_width", NODE_WIDTH))
+
+    def use_node_width(self, width):
+        """Upload the BVH as binary (2) or 4-wide quantised (4) node records
+        (tracer.accel.wide) and trace with that layout from now on (each
+        compiles its own kernel). A tree the wide layout cannot hold stays
+        binary. Returns the width in use."""
+        host = self.host
+        rec = None
+        if host.bvh is not None and width == 4:
+            rec = device_nodes4(host.bvh)
+        if rec is not None:
+            self.node_width = 4
+        else:
+            self.node_width = 2
+            rec = device_nodes(host.bvh) if host.bvh is not None else np.zeros(NODE_WORDS, np.uint32)
+        self.node_w = _words64(rec)
+        return self.node_width
 
     def _texture(self, img, eight_bit):
         """Texture2f of one image: bilinear, repeat wrap. In physical mode

@@ -1,0 +1,140 @@
+"""4-wide BVH with quantised child boxes, collapsed from the binary BVH.
+
+The binary tree of :func:`tracer.accel.bvh.build_bvh` is collapsed top-down
+(:func:`collapse`): a wide node starts with a binary node's two children and
+repeatedly replaces its interior child of largest surface area by that
+child's two children (Embree's rule) until it has four children or only
+leaves. Leaves are the binary tree's leaves (same child references).
+
+Device record (:func:`device_nodes4`), 16 uint32 words, one 64-byte line,
+read like the binary record with 7 64-bit gathers but holding 4 boxes:
+
+``0-2``   origin.xyz: float32, the union of the children's boxes' lower corner
+``3``     exponent bytes ex | ey << 8 | ez << 16: the axis' scale is 2^(e-127)
+``4-9``   planes lo.x, lo.y, lo.z, hi.x, hi.y, hi.z: byte c of a word is child c's
+          quantised plane q (0-255); the plane is origin + q * scale
+``10-13`` child references (as the binary record's; 0: no child, as the root
+          is never a child)
+
+Power-of-two scales make q * scale exact, so origin + q * scale is rounded
+once whether the kernel computes it with an fma or a multiply and an add;
+the host computes the same float32 values and moves q outwards until every
+decoded box contains its child's box, so the traversal tests boxes that
+contain the binary tree's (the same hits; only more boxes pass).
+"""
+import numpy as np
+
+from .bvh import LEAF_BIT, LEAF_SHIFT, NODE_WORDS, _area
+
+WIDE_STACK = 121         # traversal stack of the wide layout: 3 pushes per level
+WIDE_MAX_DEPTH = (WIDE_STACK - 1) // 3
+E_MIN = 27               # smallest stored exponent byte (2^-100): no denormal scales
+
+
+def collapse(bvh):
+    """Binary BVH -> wide-node topology: a list of levels from the root, each
+    (slots : (k, 4) int64 binary child ids 2 * node + side, -1 for none).
+    Wide node indices run level by level (breadth first), each node's
+    interior children consecutive. Depends only on ``node_u`` and the
+    boxes' areas, so a refit keeps it (the plan may then differ from what a
+    fresh collapse would pick, which costs speed, not correctness)."""
+    f = bvh.node_f.reshape(-1, 2, 6)
+    u = bvh.node_u.reshape(-1, 2, 2).astype(np.int64)
+    interior = u[:, :, 1] == 0                      # per binary child id (node, side)
+    area = np.where(interior, _area(f[:, :, :3].astype(np.float64), f[:, :, 3:].astype(np.float64)),
+                    -1.0).reshape(-1)
+    interior = interior.reshape(-1)
+    target = u[:, :, 0].reshape(-1)                 # interior child's binary node index
+    levels = []
+    frontier = np.array([0])
+    while len(frontier):
+        k = len(frontier)
+        slots = np.full((k, 4), -1, dtype=np.int64)
+        slots[:, 0], slots[:, 1] = 2 * frontier, 2 * frontier + 1
+        rows = np.arange(k)
+        for free in (2, 3):                         # expand the largest interior child
+            a = np.where(slots >= 0, area[np.maximum(slots, 0)], -1.0)
+            j = np.argmax(a, axis=1)
+            sel = a[rows, j] >= 0
+            c = target[slots[rows[sel], j[sel]]]
+            slots[rows[sel], j[sel]] = 2 * c
+            slots[rows[sel], free] = 2 * c + 1
+        levels.append(slots)
+        inner = (slots >= 0) & interior[np.maximum(slots, 0)]
+        frontier = target[slots[inner]]             # row-major: each node's children together
+    return levels
+
+
+def device_nodes4(bvh, levels=None):
+    """(n_wide * 16,) uint32: the wide traversal's node records (module doc),
+    or None where the layout cannot hold the tree (a box that is not finite
+    in float32, or deeper than WIDE_MAX_DEPTH wide levels)."""
+    levels = collapse(bvh) if levels is None else levels
+    f = bvh.node_f.reshape(-1, 6).astype(np.float32)          # per binary child id
+    if not np.all(np.isfinite(f)) or len(levels) > WIDE_MAX_DEPTH:
+        return None
+    u = bvh.node_u.reshape(-1, 2).astype(np.int64)
+    slots = np.concatenate(levels)
+    n = len(slots)
+    valid = slots >= 0
+    s = np.maximum(slots, 0)
+    lo = np.where(valid[..., None], f[s, :3], np.inf).astype(np.float32)    # (n, 4, 3)
+    hi = np.where(valid[..., None], f[s, 3:], -np.inf).astype(np.float32)
+    origin = lo.min(1)
+    top = hi.max(1)
+    # wide index of every interior child: breadth first, row-major
+    interior = valid & (u[s, 1] == 0)
+    ref = np.zeros((n, 4), dtype=np.uint64)
+    ref[interior] = 1 + np.arange(int(interior.sum()), dtype=np.uint64)
+    leaf = valid & ~interior
+    if u[s[leaf], 0].max(initial=0) >= 1 << (31 - LEAF_SHIFT):
+        raise ValueError("BVH too large for 32-bit child references")
+    ref[leaf] = (np.uint64(LEAF_BIT) | (u[s[leaf], 0].astype(np.uint64) << np.uint64(LEAF_SHIFT))
+                 | u[s[leaf], 1].astype(np.uint64))
+
+    ext = top.astype(np.float64) - origin.astype(np.float64)               # (n, 3)
+    with np.errstate(divide="ignore"):
+        e = np.ceil(np.log2(np.where(ext > 0, ext / 255.0, 1.0)))
+    eb = np.clip(e + 127, E_MIN, 254).astype(np.int64)
+    lo_q = hi_q = None
+    for _ in range(8):          # widen the scale of axes whose planes do not fit in a byte
+        scale = (eb.astype(np.uint32) << np.uint32(23)).view(np.float32)[:, None, :]   # (n, 1, 3)
+        o = origin[:, None, :]
+        lo_q = np.floor((lo.astype(np.float64) - o) / scale)
+        hi_q = np.ceil((hi.astype(np.float64) - o) / scale)
+        lo_q = np.clip(np.where(valid[..., None], lo_q, 0), 0, 255).astype(np.float32)
+        hi_q = np.clip(np.where(valid[..., None], hi_q, 0), 0, 256).astype(np.float32)
+        for _ in range(4):      # float32 decode as the kernel does it; move planes outwards
+            bad_lo = valid[..., None] & (o + lo_q * scale > lo)
+            bad_hi = valid[..., None] & (o + hi_q * scale < hi)
+            if not (bad_lo.any() or bad_hi.any()):
+                break
+            lo_q = np.where(bad_lo, np.maximum(lo_q - 1, 0), lo_q)
+            hi_q = hi_q + bad_hi
+        over = (hi_q > 255) | (valid[..., None] & (o + hi_q * scale < hi))
+        if not over.any():
+            break
+        eb = eb + over.any(1)
+    else:
+        raise AssertionError("wide BVH quantisation did not converge")
+    rec = np.zeros((n, NODE_WORDS), dtype=np.uint32)
+    rec[:, 0:3] = origin.view(np.uint32)
+    rec[:, 3] = (eb[:, 0] | (eb[:, 1] << 8) | (eb[:, 2] << 16)).astype(np.uint32)
+    shift = (8 * np.arange(4, dtype=np.uint32))[None, :]
+    for a in range(3):
+        rec[:, 4 + a] = np.bitwise_or.reduce(lo_q[:, :, a].astype(np.uint32) << shift, axis=1)
+        rec[:, 7 + a] = np.bitwise_or.reduce(hi_q[:, :, a].astype(np.uint32) << shift, axis=1)
+    rec[:, 10:14] = ref.astype(np.uint32)
+    return rec.reshape(-1)
+
+
+def decode4(rec):
+    """Records -> (lo, hi : (n, 4, 3) float32 boxes as the kernel decodes
+    them, ref : (n, 4) uint32). For tests."""
+    rec = rec.reshape(-1, NODE_WORDS)
+    origin = rec[:, 0:3].view(np.float32)[:, None, :]
+    eb = (rec[:, 3:4] >> (8 * np.arange(3, dtype=np.uint32))) & 0xFF
+    scale = (eb << np.uint32(23)).view(np.float32)[:, None, :]
+    q = (rec[:, 4:10, None] >> (8 * np.arange(4, dtype=np.uint32))[None, None, :]) & 0xFF  # (n, 6, 4)
+    q = q.transpose(0, 2, 1).astype(np.float32)
+    return origin + q[..., :3] * scale, origin + q[..., 3:] * scale, rec[:, 10:14]
