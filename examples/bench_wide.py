@@ -31,16 +31,19 @@ def main():
     ap.add_argument("--sizes", default="100k,1M")
     ap.add_argument("--schedules", default="auto,packet,persistent")
     ap.add_argument("--rays", default="coherent,incoherent")
+    ap.add_argument("--fold", action="store_true")
+    ap.add_argument("--extra", default="", help="variants: Scene attributes set True, a+b,c")
     args = ap.parse_args()
     import drjit as dr
     import trimesh
     import tracer
     from tracer.accel.traverse import closest_hit
     from bench_traversal import meshes, rays
+    import tracer.accel.traverse as tr
     ms = [m for m in meshes(False) if m[0] in args.sizes.split(",")]
     tmp = tempfile.mkdtemp()
-    print(f"{'mesh':>5} {'rays':>10} {'schedule':>10} {'binary Mray/s':>13} {'wide Mray/s':>11} "
-          f"{'ratio':>6} {'min':>5} {'max':>5}")
+    print(f"{'mesh':>5} {'rays':>10} {'schedule':>10} {'binary Mray/s':>13} | variant Mray/s "
+          f"x(median of per-run ratios to binary) (min-max)")
     for label, V, F in ms:
         path = os.path.join(tmp, f"{label}.ply")
         trimesh.Trimesh(V, F, process=False).export(path)
@@ -51,6 +54,17 @@ def main():
         s2.use_node_width(2)
         s4 = copy.copy(s2)
         assert s4.use_node_width(4) == 4
+        variants = [("binary", s2), ("wide", s4)]
+        if args.fold:
+            s4f = copy.copy(s4)
+            s4f.wide_fold = True
+            variants.append(("wide-fold", s4f))
+        for v in args.extra.split(","):
+            if v:
+                sv = copy.copy(s4)
+                for a in v.split("+"):
+                    setattr(sv, a, True)
+                variants.append((v, sv))
         for kind in args.rays.split(","):
             o, d = rays(V, kind == "coherent")
             O, D = s2.device_rays(o, d)
@@ -61,22 +75,25 @@ def main():
                     dr.eval(h.t, h.prim_ref, h.b1, h.b2)
                     dr.sync_thread()
                     return h
-                a, b = run(s2), run(s4)
-                for x, y in ((a.t, b.t), (a.prim_ref, b.prim_ref), (a.b1, b.b1)):
-                    if not np.array_equal(x.numpy(), y.numpy()):
-                        raise SystemExit(f"{label} {kind} {sched}: binary and wide hits differ")
-                ts = {2: [], 4: []}
+                ref = run(s2)
+                for name, sc in variants[1:]:
+                    h = run(sc)
+                    for x, y in ((ref.t, h.t), (ref.prim_ref, h.prim_ref), (ref.b1, h.b1)):
+                        if not np.array_equal(x.numpy(), y.numpy()):
+                            raise SystemExit(f"{label} {kind} {sched}: binary and {name} hits differ")
+                ts = [[] for _ in variants]
                 for _ in range(args.runs):
-                    for w, sc in ((2, s2), (4, s4)):
+                    for k, (_, sc) in enumerate(variants):
                         t0 = time.perf_counter()
                         run(sc)
-                        ts[w].append(time.perf_counter() - t0)
+                        ts[k].append(time.perf_counter() - t0)
                 n = len(o)
-                r = [t2 / t4 for t2, t4 in zip(ts[2], ts[4])]
-                print(f"{label:>5} {kind:>10} {sched:>10} {n / statistics.median(ts[2]) / 1e6:>13.2f} "
-                      f"{n / statistics.median(ts[4]) / 1e6:>11.2f} {statistics.median(r):>6.2f} "
-                      f"{min(r):>5.2f} {max(r):>5.2f}", flush=True)
-
+                line = f"{label:>5} {kind:>10} {sched:>10} {n / statistics.median(ts[0]) / 1e6:>13.2f}"
+                for k in range(1, len(variants)):
+                    r = [a / b for a, b in zip(ts[0], ts[k])]
+                    line += (f" | {variants[k][0]} {n / statistics.median(ts[k]) / 1e6:.2f} Mray/s"
+                             f" x{statistics.median(r):.2f} ({min(r):.2f}-{max(r):.2f})")
+                print(line, flush=True)
 
 if __name__ == "__main__":
     main()

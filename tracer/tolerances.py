@@ -51,6 +51,13 @@ PRECISE_QUADRIC_RATIO = 256.0
 # culls a primitive that the exact box test would keep (cracks between nodes).
 BOX_WIDEN = 1.0 + 2.0 * gamma(3, False)
 
+# The same for the 4-wide BVH's quantised boxes (tracer.accel.wide): a plane's
+# distance there is fma(q, 2^e / d, (origin - o) / d), four rounded operations
+# (with the reciprocal) where the binary test has three. Its other error, up to
+# gamma(2) q 2^e / |d|, is a shift of the plane by a tiny fraction of a
+# quantisation step, which the host's margin (wide.PLANE_MARGIN) covers.
+WIDE_BOX_WIDEN = 1.0 + 2.0 * gamma(4, False)
+
 # Direction components that are exactly 0 are replaced by this (with their
 # sign) in the box test, so 1/d stays finite and (lo - o)/d is never 0*inf = NaN
 # when a ray lies in the plane of a box face.

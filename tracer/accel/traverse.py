@@ -114,12 +114,12 @@ def _box_test(lo, hi, o, inv_d, tmax):
     return _slab_span(_min(t0, t1), _max(t0, t1), tmax)
 
 
-def _slab_span(tn, tf, tmax):
+def _slab_span(tn, tf, tmax, widen=tol.BOX_WIDEN):
     """Per-axis entry and exit distances (Array3f) -> (hit, t_near) of the
     box they bound along the ray within [0, tmax]. The far distance is
-    widened by BOX_WIDEN so rounding never culls a primitive."""
+    widened by `widen` so rounding never culls a primitive."""
     t_near = _max(_max(tn.x, tn.y), _max(tn.z, 0))
-    t_far = _min(_min(tf.x, tf.y), _min(tf.z, tmax)) * tol.BOX_WIDEN
+    t_far = _min(_min(tf.x, tf.y), _min(tf.z, tmax)) * widen
     return t_near <= t_far, t_near
 
 
@@ -278,32 +278,38 @@ def _children2(scene, node, o, inv_d, t_best, stack, sp):
     return h0 | h1, dr.select(first1, ref1, ref0), sp
 
 
+
+
+
 def _children4(scene, node, o, inv_d, t_best, stack, sp):
     """The four children of wide node `node` (tracer.accel.wide records):
-    decode each quantised box plane in float32 exactly as the host checked
-    it (origin + q * 2^e, one rounding), slab-test the box, sort the four
-    by t_near (misses and empty slots last) with a 5-comparator network,
-    go to the nearest and push the other hit ones far to near (each written
-    unconditionally, sp advanced only for hits). Per axis only the plane
-    the ray enters by (lo where the direction is positive) and the one it
-    leaves by are decoded: for ordered boxes the same distances as
-    _box_test's min/max. Returns (go, child, sp)."""
+    slab-test their quantised boxes, sort the four by t_near (misses and
+    empty slots last) with a 5-comparator network, go to the nearest and
+    push the other hit ones far to near (each written unconditionally, sp
+    advanced only for hits: a symbolic `if` around the pushes measured no
+    faster). Per axis only the planes the ray enters by (lo where the
+    direction is positive) and leaves by are decoded, which for ordered
+    boxes gives _box_test's min/max. A plane origin + q * 2^e is at
+    distance q * (2^e / d) + (origin - o) / d: one fma per plane with
+    per-node constants (3-4% faster than decoding the plane first, 100k
+    dragon); its rounding is covered by the host's margin
+    (wide.PLANE_MARGIN) and WIDE_BOX_WIDEN. Returns (go, child, sp)."""
     t = T()
     w = _node_words(scene, node)
-    f32 = t.Float32
-    origin = [dr.reinterpret_array(f32, w[a]) for a in range(3)]
-    scale = [dr.reinterpret_array(f32, ((w[3] >> (8 * a)) & 0xFF) << 23) for a in range(3)]
+    base = [(t.Float(dr.reinterpret_array(t.Float32, w[a])) - o[a]) * inv_d[a] for a in range(3)]
+    step = [t.Float(dr.reinterpret_array(t.Float32, ((w[3] >> (8 * a)) & 0xFF) << 23)) * inv_d[a]
+            for a in range(3)]
     pos = [inv_d[a] >= 0 for a in range(3)]
     w_in = [dr.select(pos[a], w[4 + a], w[7 + a]) for a in range(3)]     # plane words per axis
     w_out = [dr.select(pos[a], w[7 + a], w[4 + a]) for a in range(3)]
 
-    def dist(word, c, a):    # distance to child c's plane along axis a
-        p = dr.fma(f32((word >> (8 * c)) & 0xFF), scale[a], origin[a])
-        return (t.Float(p) - o[a]) * inv_d[a]
+    def dist(word, c, a):    # distance to child c's plane (byte c of `word`) along axis a
+        return dr.fma(t.Float((word >> (8 * c)) & 0xFF), step[a], base[a])
     key, ref = [], []
     for c in range(4):
         hit, tn = _slab_span(t.Array3f(*(dist(w_in[a], c, a) for a in range(3))),
-                             t.Array3f(*(dist(w_out[a], c, a) for a in range(3))), t_best)
+                             t.Array3f(*(dist(w_out[a], c, a) for a in range(3))), t_best,
+                             tol.WIDE_BOX_WIDEN)
         key.append(dr.select(hit & (w[10 + c] != 0), tn, dr.inf))
         ref.append(w[10 + c])
     for i, j in ((0, 1), (2, 3), (0, 2), (1, 3), (1, 2)):

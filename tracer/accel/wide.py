@@ -16,11 +16,13 @@ read like the binary record with 7 64-bit gathers but holding 4 boxes:
 ``10-13`` child references (as the binary record's; 0: no child, as the root
           is never a child)
 
-Power-of-two scales make q * scale exact, so origin + q * scale is rounded
-once whether the kernel computes it with an fma or a multiply and an add;
-the host computes the same float32 values and moves q outwards until every
-decoded box contains its child's box, so the traversal tests boxes that
-contain the binary tree's (the same hits; only more boxes pass).
+The host moves each plane q outwards until the decoded box (float32
+origin + q * scale, exact with a power-of-two scale but for one rounding)
+contains its child's box with a margin of PLANE_MARGIN steps (or q = 0,
+the origin itself), so the traversal tests boxes that contain the binary
+tree's: the same hits, only more boxes pass. The margin covers the
+kernel's folded distance fma(q, scale / d, (origin - o) / d), whose
+rounding moves a plane by at most ~2^-23 q steps (tolerances.WIDE_BOX_WIDEN).
 """
 import numpy as np
 
@@ -29,6 +31,8 @@ from .bvh import LEAF_BIT, LEAF_SHIFT, NODE_WORDS, _area
 WIDE_STACK = 121         # traversal stack of the wide layout: 3 pushes per level
 WIDE_MAX_DEPTH = (WIDE_STACK - 1) // 3
 E_MIN = 27               # smallest stored exponent byte (2^-100): no denormal scales
+E_MAX = 127 + 28         # largest: 2^28 / TINY_DIRECTION stays finite in float32
+PLANE_MARGIN = 2.0**-10  # decoded planes lie this many steps outside the box, at least
 
 
 def collapse(bvh):
@@ -68,7 +72,8 @@ def collapse(bvh):
 def device_nodes4(bvh, levels=None):
     """(n_wide * 16,) uint32: the wide traversal's node records (module doc),
     or None where the layout cannot hold the tree (a box that is not finite
-    in float32, or deeper than WIDE_MAX_DEPTH wide levels)."""
+    in float32 or wider than 255 * 2^28, or deeper than WIDE_MAX_DEPTH wide
+    levels)."""
     levels = collapse(bvh) if levels is None else levels
     f = bvh.node_f.reshape(-1, 6).astype(np.float32)          # per binary child id
     if not np.all(np.isfinite(f)) or len(levels) > WIDE_MAX_DEPTH:
@@ -95,23 +100,25 @@ def device_nodes4(bvh, levels=None):
     ext = top.astype(np.float64) - origin.astype(np.float64)               # (n, 3)
     with np.errstate(divide="ignore"):
         e = np.ceil(np.log2(np.where(ext > 0, ext / 255.0, 1.0)))
-    eb = np.clip(e + 127, E_MIN, 254).astype(np.int64)
-    lo_q = hi_q = None
+    eb = np.clip(e + 127, E_MIN, E_MAX + 1).astype(np.int64)
+    vm = valid[..., None]
+    lo64, hi64 = lo.astype(np.float64), hi.astype(np.float64)
+    o = origin[:, None, :]
     for _ in range(8):          # widen the scale of axes whose planes do not fit in a byte
+        if eb.max() > E_MAX:
+            return None
         scale = (eb.astype(np.uint32) << np.uint32(23)).view(np.float32)[:, None, :]   # (n, 1, 3)
-        o = origin[:, None, :]
-        lo_q = np.floor((lo.astype(np.float64) - o) / scale)
-        hi_q = np.ceil((hi.astype(np.float64) - o) / scale)
-        lo_q = np.clip(np.where(valid[..., None], lo_q, 0), 0, 255).astype(np.float32)
-        hi_q = np.clip(np.where(valid[..., None], hi_q, 0), 0, 256).astype(np.float32)
-        for _ in range(4):      # float32 decode as the kernel does it; move planes outwards
-            bad_lo = valid[..., None] & (o + lo_q * scale > lo)
-            bad_hi = valid[..., None] & (o + hi_q * scale < hi)
+        m = PLANE_MARGIN * scale.astype(np.float64)
+        lo_q = np.clip(np.where(vm, np.floor((lo64 - o - m) / scale), 0), 0, 255).astype(np.float32)
+        hi_q = np.clip(np.where(vm, np.ceil((hi64 - o + m) / scale), 0), 0, 256).astype(np.float32)
+        for _ in range(4):      # the float32 decode; move planes outwards where it falls short
+            bad_lo = vm & (lo_q > 0) & ((o + lo_q * scale).astype(np.float64) > lo64 - m)
+            bad_hi = vm & ((o + hi_q * scale).astype(np.float64) < hi64 + m)
             if not (bad_lo.any() or bad_hi.any()):
                 break
-            lo_q = np.where(bad_lo, np.maximum(lo_q - 1, 0), lo_q)
+            lo_q = lo_q - bad_lo
             hi_q = hi_q + bad_hi
-        over = (hi_q > 255) | (valid[..., None] & (o + hi_q * scale < hi))
+        over = (hi_q > 255) | bad_hi
         if not over.any():
             break
         eb = eb + over.any(1)
