@@ -1,14 +1,15 @@
-"""Binary against 4-wide quantised BVH nodes (tracer.accel.wide), paired in
-one process on the same rays and tree.
+"""Binary against 4-wide quantised BVH nodes (tracer.accel.wide): the same
+tree and rays, paired in one process.
 
-    .venv/bin/python examples/bench_wide.py [--runs 5] [--sizes 100k,1M] [--schedules auto,packet,persistent]
+    .venv/bin/python examples/bench_wide.py [--runs 7] [--sizes 100k,1M] [--quick]
 
-Meshes and rays as examples/bench_traversal.py (coherent 1024x768 camera
+Meshes and rays are examples/bench_traversal.py's (coherent 1024x768 camera
 rays in 4x4 tiles, incoherent random rays). For each mesh, ray kind and
-schedule the two layouts are timed alternately (binary, wide, binary, ...),
---runs times each; printed: each one's median Mray/s and the median, min
-and max of the per-run ratios wide/binary (rays/s). Both must return the
-same hits (checked first).
+closest_hit schedule the two layouts are timed alternately (binary, wide,
+binary, ...), --runs times each. Printed: each layout's median Mray/s and
+the median, min and max of the per-run ratios wide / binary in rays/s (a
+pair is adjacent in time, so a burst of load on a shared machine hits
+both). Both must return the same hits, bit for bit (checked first).
 """
 import argparse
 import copy
@@ -27,47 +28,37 @@ sys.path.insert(0, os.path.join(ROOT, "examples"))
 
 def main():
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--runs", type=int, default=5)
-    ap.add_argument("--sizes", default="100k,1M")
+    ap.add_argument("--runs", type=int, default=7)
+    ap.add_argument("--sizes", default="100k,1M", help="meshes to measure (comma list of 10k,100k,1M)")
     ap.add_argument("--schedules", default="auto,packet,persistent")
-    ap.add_argument("--rays", default="coherent,incoherent")
-    ap.add_argument("--fold", action="store_true")
-    ap.add_argument("--extra", default="", help="variants: Scene attributes set True, a+b,c")
+    ap.add_argument("--quick", action="store_true", help="256x192 rays")
     args = ap.parse_args()
     import drjit as dr
     import trimesh
     import tracer
     from tracer.accel.traverse import closest_hit
     from bench_traversal import meshes, rays
-    import tracer.accel.traverse as tr
-    ms = [m for m in meshes(False) if m[0] in args.sizes.split(",")]
+    ms = [m for m in meshes("1M" not in args.sizes) if m[0] in args.sizes.split(",")]
+    if not ms:
+        print("no meshes found under ../shared/real-assets; nothing to measure")
+        return
+    side = (256, 192) if args.quick else (1024, 768)
     tmp = tempfile.mkdtemp()
-    print(f"{'mesh':>5} {'rays':>10} {'schedule':>10} {'binary Mray/s':>13} | variant Mray/s "
-          f"x(median of per-run ratios to binary) (min-max)")
+    print(f"{'mesh':>5} {'rays':>10} {'schedule':>10} {'binary Mray/s':>13} {'wide Mray/s':>11} "
+          f"{'wide/binary':>11} {'min':>5} {'max':>5}")
     for label, V, F in ms:
         path = os.path.join(tmp, f"{label}.ply")
         trimesh.Trimesh(V, F, process=False).export(path)
-        s2 = tracer.scene_from_dict({
+        binary = tracer.scene_from_dict({
             "camera": {"width": 8, "height": 8, "position": [0, 0, -5], "lookAt": [0, 0, 0],
                        "upVector": [0, 1, 0], "fov": 40},
             "scene": {"shapes": [{"type": "trianglemesh", "file": path, "material": {}}]}})
-        s2.use_node_width(2)
-        s4 = copy.copy(s2)
-        assert s4.use_node_width(4) == 4
-        variants = [("binary", s2), ("wide", s4)]
-        if args.fold:
-            s4f = copy.copy(s4)
-            s4f.wide_fold = True
-            variants.append(("wide-fold", s4f))
-        for v in args.extra.split(","):
-            if v:
-                sv = copy.copy(s4)
-                for a in v.split("+"):
-                    setattr(sv, a, True)
-                variants.append((v, sv))
-        for kind in args.rays.split(","):
-            o, d = rays(V, kind == "coherent")
-            O, D = s2.device_rays(o, d)
+        binary.use_node_width(2)
+        wide = copy.copy(binary)            # the same tables, its own node records
+        assert wide.use_node_width(4) == 4
+        for kind in ("coherent", "incoherent"):
+            o, d = rays(V, kind == "coherent", side)
+            O, D = binary.device_rays(o, d)
             dr.eval(O, D)
             for sched in args.schedules.split(","):
                 def run(sc):
@@ -75,25 +66,22 @@ def main():
                     dr.eval(h.t, h.prim_ref, h.b1, h.b2)
                     dr.sync_thread()
                     return h
-                ref = run(s2)
-                for name, sc in variants[1:]:
-                    h = run(sc)
-                    for x, y in ((ref.t, h.t), (ref.prim_ref, h.prim_ref), (ref.b1, h.b1)):
-                        if not np.array_equal(x.numpy(), y.numpy()):
-                            raise SystemExit(f"{label} {kind} {sched}: binary and {name} hits differ")
-                ts = [[] for _ in variants]
+                a, b = run(binary), run(wide)
+                for x, y in ((a.t, b.t), (a.prim_ref, b.prim_ref), (a.b1, b.b1), (a.b2, b.b2)):
+                    if not np.array_equal(x.numpy(), y.numpy()):
+                        raise SystemExit(f"{label} {kind} {sched}: binary and wide hits differ")
+                ts = ([], [])
                 for _ in range(args.runs):
-                    for k, (_, sc) in enumerate(variants):
+                    for k, sc in enumerate((binary, wide)):
                         t0 = time.perf_counter()
                         run(sc)
                         ts[k].append(time.perf_counter() - t0)
                 n = len(o)
-                line = f"{label:>5} {kind:>10} {sched:>10} {n / statistics.median(ts[0]) / 1e6:>13.2f}"
-                for k in range(1, len(variants)):
-                    r = [a / b for a, b in zip(ts[0], ts[k])]
-                    line += (f" | {variants[k][0]} {n / statistics.median(ts[k]) / 1e6:.2f} Mray/s"
-                             f" x{statistics.median(r):.2f} ({min(r):.2f}-{max(r):.2f})")
-                print(line, flush=True)
+                r = [t2 / t4 for t2, t4 in zip(*ts)]
+                print(f"{label:>5} {kind:>10} {sched:>10} {n / statistics.median(ts[0]) / 1e6:>13.2f} "
+                      f"{n / statistics.median(ts[1]) / 1e6:>11.2f} {statistics.median(r):>11.2f} "
+                      f"{min(r):>5.2f} {max(r):>5.2f}", flush=True)
+
 
 if __name__ == "__main__":
     main()

@@ -153,6 +153,27 @@ def test01d_coherent_rays_use_while_while_step_with_the_same_hits(rng):
         assert np.array_equal(x.b1.numpy(), y.b1.numpy())
 
 
+def test01e_wide_and_binary_layouts_give_the_same_hits(rng):
+    """The 4-wide quantised layout (tracer.accel.wide) finds the binary
+    layout's hits bit for bit: both schedules, mask and tmax, any-hit."""
+    scene = random_scene(rng)
+    o, d = random_rays(rng, 70_000, scene)
+    t = tracer.T()
+    active = t.Bool(rng.random(70_000) < 0.9)
+    tmax = t.Float(rng.uniform(0.5, 6.0, 70_000).astype(np.float32))
+    out = {}
+    for width in (2, 4):
+        assert scene.use_node_width(width) == width
+        out[width] = [closest_hit(scene, scene.features, o, d, tmax, active, schedule=s)
+                      for s in ("packet", "persistent")]
+        out[width].append(any_hit(scene, scene.features, o, d, tmax, active))
+    for a, b in zip(out[2][:2], out[4][:2]):
+        for x, y in ((a.t, b.t), (a.prim_ref, b.prim_ref), (a.b1, b.b1), (a.b2, b.b2)):
+            np.testing.assert_array_equal(x.numpy(), y.numpy())
+    np.testing.assert_array_equal(out[2][2].numpy(), out[4][2].numpy())
+    assert np.isfinite(out[4][0].t.numpy()).sum() > 10_000
+
+
 def test03_build_covers_every_primitive_once_and_boxes_contain_children(rng, monkeypatch):
     lo = rng.uniform(-1, 1, (5000, 3))
     hi = lo + rng.uniform(0, 0.1, (5000, 3))
@@ -238,6 +259,49 @@ def test03c_device_node_records_decode_to_the_tree(rng):
     np.testing.assert_array_equal(leaf, nu[:, 1] > 0)
     np.testing.assert_array_equal(np.where(leaf, (ref & ~LEAF_BIT) >> LEAF_SHIFT, ref), nu[:, 0])
     np.testing.assert_array_equal(np.where(leaf, ref & 7, 0), nu[:, 1])
+
+
+@pytest.mark.parametrize("n,offset,flat", [(1, 0.0, False), (7, 0.0, False), (5000, 0.0, False),
+                                           (5000, 1e6, False), (3000, 0.5, True)])
+def test03f_wide_records_contain_the_binary_boxes(rng, n, offset, flat):
+    """Every primitive sits in exactly one leaf of the collapsed tree (the
+    one-primitive root references its leaf twice), each decoded child box
+    contains its primitives (far from the origin too, and for a flat axis),
+    and records survive a refit."""
+    from tracer.accel.wide import decode4, device_nodes4
+    lo = rng.uniform(-1, 1, (n, 3)) + offset
+    hi = lo + rng.uniform(0, 0.05, (n, 3))
+    if flat:
+        lo[:, 2] = hi[:, 2] = offset
+    b = build_bvh(lo, hi)
+    for tree, l, h in ((b, lo, hi), (bvh_mod.refit(b, lo + 0.3 * lo[::-1], hi + 0.3 * lo[::-1]),
+                                     lo + 0.3 * lo[::-1], hi + 0.3 * lo[::-1])):
+        blo, bhi, ref = decode4(device_nodes4(tree))
+        seen = np.zeros(n, int)
+        stack, depth = [(0, 1)], 0
+        while stack:
+            node, level = stack.pop()
+            depth = max(depth, level)
+            for c in range(4):
+                r = int(ref[node, c])
+                if r == 0:
+                    continue
+                if r & LEAF_BIT:
+                    off, cnt = (r & ~LEAF_BIT) >> LEAF_SHIFT, r & 7
+                    p = tree.prim_order[off:off + cnt]
+                    seen[p] += 1
+                    assert np.all(l[p] >= blo[node, c]) and np.all(h[p] <= bhi[node, c])
+                else:
+                    stack.append((r, level + 1))
+        assert np.all(seen == (2 if n == 1 else 1))
+        assert depth <= tree.depth
+
+
+def test03g_wide_layout_refuses_boxes_it_cannot_quantise():
+    from tracer.accel.wide import device_nodes4
+    lo = np.array([[0.0, 0, 0], [-1e300, 0, 0], [2, 2, 2]])   # float32: -inf
+    b = build_bvh(lo, lo + 1)
+    assert device_nodes4(b) is None
 
 
 def test04_single_primitive_and_identical_centroids():

@@ -39,6 +39,12 @@ def test03_bench_traversal():
         "full ratio" in out and len(rows) == 2 and all(len(r) == 13 for r in rows))
 
 
+def test03b_bench_wide():
+    out = run("bench_wide.py", "--quick", "--runs", "1", "--sizes", "10k")
+    rows = [l.split() for l in out.splitlines() if l.startswith("  10k")]
+    assert "nothing to measure" in out or (len(rows) == 6 and all(len(r) == 8 for r in rows))
+
+
 def test04_sweep_and_fit():
     out = run("sweep_and_fit.py", "--width", "32", "--steps", "30")
     compiled = [int(l.split()[3]) for l in out.splitlines() if l.startswith("sweep:") and l.split()[1][0].isdigit()]

@@ -99,7 +99,7 @@ class Camera:
         self.focus_distance = _float([self.focus_distance_h])
 
 
-NODE_WIDTH = 2    # the BVH layout scenes trace with (Scene.use_node_width)
+NODE_WIDTH = 4    # the BVH layout scenes trace with (Scene.use_node_width): 4-wide, see README "Performance"
 
 
 class Scene:
