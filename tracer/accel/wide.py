@@ -37,11 +37,10 @@ PLANE_MARGIN = 2.0**-10  # decoded planes lie this many steps outside the box, a
 
 def collapse(bvh):
     """Binary BVH -> wide-node topology: a list of levels from the root, each
-    (slots : (k, 4) int64 binary child ids 2 * node + side, -1 for none).
-    Wide node indices run level by level (breadth first), each node's
-    interior children consecutive. Depends only on ``node_u`` and the
-    boxes' areas, so a refit keeps it (the plan may then differ from what a
-    fresh collapse would pick, which costs speed, not correctness)."""
+    (slots : (k, 4) int64 binary child ids 2 * node + side, -1 for none),
+    the wide nodes in breadth-first order, each node's interior children
+    consecutive in the next level. A refit BVH is collapsed again (on its
+    new boxes' areas; Scene.upload_geometry)."""
     f = bvh.node_f.reshape(-1, 2, 6)
     u = bvh.node_u.reshape(-1, 2, 2).astype(np.int64)
     interior = u[:, :, 1] == 0                      # per binary child id (node, side)
@@ -87,7 +86,7 @@ def device_nodes4(bvh, levels=None):
     hi = np.where(valid[..., None], f[s, 3:], -np.inf).astype(np.float32)
     origin = lo.min(1)
     top = hi.max(1)
-    # wide index of every interior child: breadth first, row-major
+    # breadth-first index of every interior child (row-major); depth first below
     interior = valid & (u[s, 1] == 0)
     ref = np.zeros((n, 4), dtype=np.uint64)
     ref[interior] = 1 + np.arange(int(interior.sum()), dtype=np.uint64)
@@ -132,7 +131,36 @@ def device_nodes4(bvh, levels=None):
         rec[:, 4 + a] = np.bitwise_or.reduce(lo_q[:, :, a].astype(np.uint32) << shift, axis=1)
         rec[:, 7 + a] = np.bitwise_or.reduce(hi_q[:, :, a].astype(np.uint32) << shift, axis=1)
     rec[:, 10:14] = ref.astype(np.uint32)
-    return rec.reshape(-1)
+    # Depth-first order (the first interior child follows its parent), as the
+    # binary nodes: against breadth first (each node's children together)
+    # 1.01x (100k dragon) and 1.03-1.04x (1M, incoherent rays), same hits.
+    pre = _preorder(interior, [len(lv) for lv in levels])
+    rec[:, 10:14] = np.where(interior, pre[np.minimum(ref, n - 1).astype(np.int64)],
+                             ref).astype(np.uint32)
+    out = np.empty_like(rec)
+    out[pre] = rec
+    return out.reshape(-1)
+
+
+def _preorder(interior, level_sizes):
+    """Depth-first (preorder) index of each breadth-first wide node, from
+    the (n, 4) mask of interior children (breadth-first, row-major)."""
+    n = len(interior)
+    parent = np.repeat(np.arange(n), interior.sum(1))       # parent of nodes 1..n-1
+    parent = np.concatenate(([0], parent))
+    starts = np.concatenate(([0], np.cumsum(level_sizes)))
+    size = np.ones(n, dtype=np.int64)
+    for a, b in zip(starts[-2:0:-1], starts[-1:1:-1]):       # levels bottom-up, not the root
+        np.add.at(size, parent[a:b], size[a:b])
+    pre = np.zeros(n, dtype=np.int64)
+    for a, b in zip(starts[1:-1], starts[2:]):
+        ids = np.arange(a, b)
+        s = size[ids]
+        cs = np.cumsum(s) - s                                # exclusive, over the level
+        first = np.r_[True, parent[ids][1:] != parent[ids][:-1]]
+        group = np.maximum.accumulate(np.where(first, np.arange(len(ids)), 0))
+        pre[ids] = pre[parent[ids]] + 1 + cs - cs[group]
+    return pre
 
 
 def decode4(rec):
