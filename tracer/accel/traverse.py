@@ -2,9 +2,11 @@
 
 Each loop iteration does one unit of work per lane (:func:`_step`), so the
 loop body stays small (DRJIT_NOTES section 9): either it tests one primitive
-of the current leaf, or it tests both child boxes of the current node
-(children's boxes are stored in the parent), descends into the nearer child
-and pushes the farther one, or it pops the stack. Two schedules drive it:
+of the current leaf, or it tests the child boxes of the current node
+(children's boxes are stored in the parent: two in the binary layout, four
+quantised ones in the 4-wide layout of tracer.accel.wide, the default),
+descends into the nearest hit child and pushes the others, or it pops the
+stack. Two schedules drive it:
 packet (:func:`_traverse`, lane i traces ray i: coherent rays, and anything
 traced inside another symbolic loop) and persistent
 (:func:`_traverse_persistent`, lanes take rays from a queue: large top-level
