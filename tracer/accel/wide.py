@@ -24,6 +24,8 @@ tree's: the same hits, only more boxes pass. The margin covers the
 kernel's folded distance fma(q, scale / d, (origin - o) / d), whose
 rounding moves a plane by at most ~2^-23 q steps (tolerances.WIDE_BOX_WIDEN).
 """
+import weakref
+
 import numpy as np
 
 from .bvh import LEAF_BIT, LEAF_SHIFT, NODE_WORDS, _area
@@ -39,8 +41,8 @@ def collapse(bvh):
     """Binary BVH -> wide-node topology: a list of levels from the root, each
     (slots : (k, 4) int64 binary child ids 2 * node + side, -1 for none),
     the wide nodes in breadth-first order, each node's interior children
-    consecutive in the next level. A refit BVH is collapsed again (on its
-    new boxes' areas; Scene.upload_geometry)."""
+    consecutive in the next level. :func:`device_nodes4` collapses a tree
+    once and keeps the plan for its refits (:func:`_topology`)."""
     f = bvh.node_f.reshape(-1, 2, 6)
     u = bvh.node_u.reshape(-1, 2, 2).astype(np.int64)
     interior = u[:, :, 1] == 0                      # per binary child id (node, side)
@@ -68,34 +70,21 @@ def collapse(bvh):
     return levels
 
 
-def device_nodes4(bvh, levels=None):
+def device_nodes4(bvh):
     """(n_wide * 16,) uint32: the wide traversal's node records (module doc),
     or None where the layout cannot hold the tree (a box that is not finite
     in float32 or wider than 255 * 2^28, or deeper than WIDE_MAX_DEPTH wide
     levels)."""
-    levels = collapse(bvh) if levels is None else levels
+    topo = _topology(bvh)
     f = bvh.node_f.reshape(-1, 6).astype(np.float32)          # per binary child id
-    if not np.all(np.isfinite(f)) or len(levels) > WIDE_MAX_DEPTH:
+    if topo is None or not np.all(np.isfinite(f)):
         return None
-    u = bvh.node_u.reshape(-1, 2).astype(np.int64)
-    slots = np.concatenate(levels)
-    n = len(slots)
-    valid = slots >= 0
-    s = np.maximum(slots, 0)
+    s, valid, ref, pre = topo
+    n = len(s)
     lo = np.where(valid[..., None], f[s, :3], np.inf).astype(np.float32)    # (n, 4, 3)
     hi = np.where(valid[..., None], f[s, 3:], -np.inf).astype(np.float32)
     origin = lo.min(1)
     top = hi.max(1)
-    # breadth-first index of every interior child (row-major); depth first below
-    interior = valid & (u[s, 1] == 0)
-    ref = np.zeros((n, 4), dtype=np.uint64)
-    ref[interior] = 1 + np.arange(int(interior.sum()), dtype=np.uint64)
-    leaf = valid & ~interior
-    if u[s[leaf], 0].max(initial=0) >= 1 << (31 - LEAF_SHIFT):
-        raise ValueError("BVH too large for 32-bit child references")
-    ref[leaf] = (np.uint64(LEAF_BIT) | (u[s[leaf], 0].astype(np.uint64) << np.uint64(LEAF_SHIFT))
-                 | u[s[leaf], 1].astype(np.uint64))
-
     ext = top.astype(np.float64) - origin.astype(np.float64)               # (n, 3)
     with np.errstate(divide="ignore"):
         e = np.ceil(np.log2(np.where(ext > 0, ext / 255.0, 1.0)))
@@ -130,16 +119,52 @@ def device_nodes4(bvh, levels=None):
     for a in range(3):
         rec[:, 4 + a] = np.bitwise_or.reduce(lo_q[:, :, a].astype(np.uint32) << shift, axis=1)
         rec[:, 7 + a] = np.bitwise_or.reduce(hi_q[:, :, a].astype(np.uint32) << shift, axis=1)
-    rec[:, 10:14] = ref.astype(np.uint32)
-    # Depth-first order (the first interior child follows its parent), as the
-    # binary nodes: against breadth first (each node's children together)
-    # 1.01x (100k dragon) and 1.03-1.04x (1M, incoherent rays), same hits.
-    pre = _preorder(interior, [len(lv) for lv in levels])
-    rec[:, 10:14] = np.where(interior, pre[np.minimum(ref, n - 1).astype(np.int64)],
-                             ref).astype(np.uint32)
+    rec[:, 10:14] = ref
     out = np.empty_like(rec)
-    out[pre] = rec
+    out[pre] = rec                  # depth first (_topology)
     return out.reshape(-1)
+
+
+_TOPOLOGY = {}   # id(node_u) -> (weak reference to node_u, _topology's result)
+
+
+def _topology(bvh):
+    """The collapsed tree's shape: (s : (n, 4) binary child id of each wide
+    child slot, valid : (n, 4) bool, ref : (n, 4) uint32 child references,
+    pre : (n,) each breadth-first node's record index), or None where it is
+    deeper than WIDE_MAX_DEPTH. Cached per binary tree shape (``node_u``,
+    which a refit shares), so a refit re-quantises the boxes under the plan
+    collapsed at the build (as a refit keeps the binary tree)."""
+    key = id(bvh.node_u)
+    hit = _TOPOLOGY.get(key)
+    if hit is not None and hit[0]() is bvh.node_u:
+        return hit[1]
+    levels = collapse(bvh)
+    topo = None
+    if len(levels) <= WIDE_MAX_DEPTH:
+        u = bvh.node_u.reshape(-1, 2).astype(np.int64)
+        slots = np.concatenate(levels)
+        n = len(slots)
+        valid = slots >= 0
+        s = np.maximum(slots, 0)
+        # breadth-first index of every interior child (row-major) ...
+        interior = valid & (u[s, 1] == 0)
+        ref = np.zeros((n, 4), dtype=np.uint64)
+        ref[interior] = 1 + np.arange(int(interior.sum()), dtype=np.uint64)
+        leaf = valid & ~interior
+        if u[s[leaf], 0].max(initial=0) >= 1 << (31 - LEAF_SHIFT):
+            raise ValueError("BVH too large for 32-bit child references")
+        ref[leaf] = (np.uint64(LEAF_BIT) | (u[s[leaf], 0].astype(np.uint64) << np.uint64(LEAF_SHIFT))
+                     | u[s[leaf], 1].astype(np.uint64))
+        # ... and the records in depth-first order (the first interior child
+        # follows its parent), as the binary nodes: against breadth first
+        # (each node's children together) 1.01x (100k dragon) and 1.03-1.04x
+        # (1M, incoherent rays), same hits.
+        pre = _preorder(interior, [len(lv) for lv in levels])
+        ref = np.where(interior, pre[np.minimum(ref, n - 1).astype(np.int64)], ref).astype(np.uint32)
+        topo = (s, valid, ref, pre)
+    _TOPOLOGY[key] = (weakref.ref(bvh.node_u, lambda _, k=key: _TOPOLOGY.pop(k, None)), topo)
+    return topo
 
 
 def _preorder(interior, level_sizes):
