@@ -110,6 +110,7 @@ def main():
     import mitsuba as mi
     import trimesh
     import tracer
+    from tracer.accel import wide
     from tracer.accel.bvh import build_bvh, sah_cost
     from tracer.accel.traverse import _schedule, closest_hit
     from tracer.geometry.interaction import surface_interaction
@@ -120,7 +121,7 @@ def main():
         print("no meshes found under ../shared/real-assets; nothing to measure")
         return
     print(f"{'mesh':>5} {'tris':>8} {'rays':>11} {'schedule':>10} {'ours Mray/s':>12} "
-          f"{'Embree Mray/s':>14} {'ratio':>6} {'vs default':>10} {'our build s':>11} {'our SAH':>8} {'Embree build s':>14}"
+          f"{'Embree Mray/s':>14} {'ratio':>6} {'vs default':>10} {'our build s':>11} {'collapse s':>10} {'our SAH':>8} {'Embree build s':>14}"
           + (f" {'full ours':>10} {'full Embree':>11} {'full ratio':>10}" if args.full else ""))
     tmp = tempfile.mkdtemp()
     t = tracer.T()
@@ -134,7 +135,13 @@ def main():
         tv = V[F].astype(np.float32)
         lo, hi = tv.min(1), tv.max(1)
         our_build = time_it(lambda: build_bvh(lo, hi), 3)
-        our_sah = sah_cost(build_bvh(lo, hi))
+        bvh = build_bvh(lo, hi)
+        our_sah = sah_cost(bvh)
+
+        def collapse():                   # the 4-wide records, from scratch (no cached plan)
+            wide._TOPOLOGY.clear()
+            wide.device_nodes4(bvh)
+        our_collapse = time_it(collapse, 3)
         mesh = mi.Mesh("m", vertex_count=len(V), face_count=len(F))
         p = mi.traverse(mesh)
         p["vertex_positions"] = dr.ravel(mi.Point3f(*(V[:, k].astype(np.float32) for k in range(3))))
@@ -198,7 +205,8 @@ def main():
             kind = "coherent" if coherent else "incoherent"
             sched = _schedule("auto", D, n)
             line = (f"{label:>5} {len(F):>8} {kind:>11} {sched:>10} {rate[0]:>12.2f} {rate[1]:>14.2f} "
-                    f"{ratio[0]:>6.2f} {ratio[1]:>10.2f} {our_build:>11.3f} {our_sah:>8.2f} {emb_build:>14.3f}")
+                    f"{ratio[0]:>6.2f} {ratio[1]:>10.2f} {our_build:>11.3f} {our_collapse:>10.3f} "
+                    f"{our_sah:>8.2f} {emb_build:>14.3f}")
             if args.full:
                 line += f" {rate[4]:>10.2f} {rate[5]:>11.2f} {ratio[2]:>10.2f}"
             print(line)

@@ -36,7 +36,7 @@ def test03_bench_traversal():
     out = run("bench_traversal.py", "--quick", "--runs", "1", "--sizes", "10k", "--full")
     rows = [l.split() for l in out.splitlines() if l.startswith("  10k")]
     assert "nothing to measure" in out or (
-        "full ratio" in out and len(rows) == 2 and all(len(r) == 14 for r in rows))
+        "full ratio" in out and len(rows) == 2 and all(len(r) == 15 for r in rows))
 
 
 def test03b_bench_wide():
