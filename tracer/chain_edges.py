@@ -89,6 +89,7 @@ BISECT = 12           # bisection steps: the bracket ends 2^-12 / K_POINTS px ap
 H_GRAD = 1e-2         # pixels: step of the central differences of g
 Q_MIN = 0.1           # the least probability of either child at a dielectric
 DEFAULT_LINES = 8     # lines of each direction per pixel near a chain edge
+CHUNK_LANES = 1 << 20  # walks run over at most this many points at once
 
 MISS, DEAD = -1, -2   # vertex records: the ray left the scene / the chain ended before
 SHADOW_LIGHTS = 8     # shadow boundaries seen through chains: of the first this many lights
@@ -350,23 +351,36 @@ class _Lines:
                 np.where(h, self.py[line] + self.off[line], self.py[line] + s))
 
 
+def _chunks(n, per):
+    """Index ranges of at most CHUNK_LANES // per of n lines (a walk's
+    records for every lane are held at once: a 640x480 thin-lens render's
+    lines would need some 44M lanes)."""
+    step = max(1, CHUNK_LANES // per)
+    return [np.arange(a, min(n, a + step)) for a in range(0, n, step)]
+
+
 def _search(scene, f, mw, L, rng, n_lights, k_min):
     """One chain per line, chosen at its midpoint, and the coarse search
     along it. Returns (cand: the intervals (line * K_POINTS + i) whose ends
-    first differ at a vertex k >= k_min, k per interval, the coarse records
-    (nb + 1, lines, K_POINTS + 1), walk_at(line, s, keep))."""
+    first differ at a vertex k >= k_min, their k, the records of their left
+    ends (a list over vertices), walk_at(line, s, keep)). The walks run in
+    chunks; only the candidates' records are kept."""
     nb = f.nbounces
-    U = [_f(rng.random(L.n)) for _ in range(nb)]
+    U = [rng.random(L.n) for _ in range(nb)]
     X, Y = L.points(np.arange(L.n), np.full(L.n, 0.5))
     if f.lens:
         # one lens point per line (uniform on the disk, as the renderer's):
         # the line integrates the image over the pixel at that lens point
         lx, ly = concentric_disk(_f(rng.random(L.n)), _f(rng.random(L.n)))
         L.lens = (np.asarray(lx.numpy(), np.float64), np.asarray(ly.numpy(), np.float64))
-    mid = _walk(scene, f, _f(X), _f(Y), None, None, mw, U=U, n_lights=n_lights,
-                lens=L.lens_of(np.arange(L.n)))
-    bits_np = np.asarray(mid.bits.numpy(), np.uint32)
-    q_np = [np.asarray(q.numpy(), np.float64) for q in mid.q_r]
+    bits_np = np.zeros(L.n, np.uint32)
+    q_np = [np.zeros(L.n) for _ in range(nb)]
+    for c in _chunks(L.n, 1):
+        mid = _walk(scene, f, _f(X[c]), _f(Y[c]), None, None, mw, U=[_f(u[c]) for u in U],
+                    n_lights=n_lights, lens=L.lens_of(c))
+        bits_np[c] = mid.bits.numpy()
+        for q, qc in zip(q_np, mid.q_r):
+            q[c] = qc.numpy()
 
     def walk_at(line, s, keep=False):
         X, Y = L.points(line, s)
@@ -374,13 +388,19 @@ def _search(scene, f, mw, L, rng, n_lights, k_min):
                      mw, keep=keep, n_lights=n_lights, lens=L.lens_of(line))
 
     P = K_POINTS + 1
-    coarse = walk_at(np.repeat(np.arange(L.n), P), np.tile(np.arange(P) / K_POINTS, L.n))
-    S = np.stack(coarse.shape).reshape(nb + 1, L.n, P)
-    k, real = _first_diff([S[j, :, :-1].ravel() for j in range(nb + 1)],
-                          [S[j, :, 1:].ravel() for j in range(nb + 1)])
-    cand = np.flatnonzero(real & (k >= k_min))
+    cand, k_cand, shape_a = [], [], []
+    for c in _chunks(L.n, P):
+        coarse = walk_at(np.repeat(c, P), np.tile(np.arange(P) / K_POINTS, len(c)))
+        S = np.stack(coarse.shape).reshape(nb + 1, len(c), P)
+        k, real = _first_diff([S[j, :, :-1].ravel() for j in range(nb + 1)],
+                              [S[j, :, 1:].ravel() for j in range(nb + 1)])
+        hit = np.flatnonzero(real & (k >= k_min))
+        cand.append(c[0] * K_POINTS + hit)
+        k_cand.append(k[hit])
+        shape_a.append(S[:, :, :-1].reshape(nb + 1, -1)[:, hit])
     walk_at.bits = bits_np
-    return cand, k, S, walk_at
+    return (np.concatenate(cand), np.concatenate(k_cand),
+            list(np.concatenate(shape_a, axis=1)), walk_at)
 
 
 def chain_edge_term(scene, feats, seed, lines=None, min_weight=None,
@@ -423,7 +443,7 @@ def chain_edge_term(scene, feats, seed, lines=None, min_weight=None,
                 hot[hit_pix // W + dy, hit_pix % W + dx] = True
         hot = hot[1:-1, 1:-1]
     L = _Lines(W, np.flatnonzero(hot.ravel()), lines, rng)
-    cand, k, S, walk_at = _search(scene, f, mw, L, rng, n_lights, k_min)
+    cand, k_cur, shape_a, walk_at = _search(scene, f, mw, L, rng, n_lights, k_min)
     bits_np = walk_at.bits
     stats = {"chain_pixels": int(hot.sum()), "chain_lines": L.n,
              "chain_crossings": int(len(cand))}
@@ -432,8 +452,6 @@ def chain_edge_term(scene, feats, seed, lines=None, min_weight=None,
     line = cand // K_POINTS
     sa = (cand % K_POINTS) / K_POINTS
     sb = sa + 1.0 / K_POINTS
-    shape_a = [S[j, :, :-1].ravel()[cand] for j in range(nb + 1)]
-    k_cur = k[cand]
     # --- bisection (the host decides, one walk per step) ---
     for _ in range(BISECT):
         sm = 0.5 * (sa + sb)
