@@ -175,16 +175,21 @@ def test05_render_only_options_are_rules_of_the_table():
     bad = [("min_weight", 1), ("min_weight", -0.1), ("min_weight", "0.1"), ("pass_lanes", 0),
            ("pass_lanes", True), ("batch_spp", tol.MAX_BATCH_SPP + 1), ("batch_spp", 0),
            ("time_budget", 0), ("time_budget", float("inf")), ("target_error", -1),
-           ("target_error", "small"), ("integrator", "path")]
+           ("target_error", "small"), ("integrator", "path"), ("edge_samples", -1),
+           ("edge_samples", float("nan")), ("edge_samples", "many"),
+           ("edge_samples", tol.MAX_EDGE_DENSITY * 2)]
     for name, v in bad:
         with pytest.raises(ValueError, match=f"^{name} must be"):
             schema.check_arg(name, v)
     for name, v in [("min_weight", 0), ("min_weight", 0.999), ("pass_lanes", 1),
-                    ("batch_spp", tol.MAX_BATCH_SPP), ("time_budget", 1e-3), ("integrator", "singlepath")]:
+                    ("batch_spp", tol.MAX_BATCH_SPP), ("time_budget", 1e-3), ("integrator", "singlepath"),
+                    ("edge_samples", 0), ("edge_samples", 64)]:
         schema.check_arg(name, v)
     _check_options("whitted", 1, 0.0)
     with pytest.raises(ValueError, match="^min_weight must be a number >= 0 and < 1, got 1$"):
         _check_options("whitted", 1, 1)
+    with pytest.raises(ValueError, match="^edge_samples must be"):
+        _check_options("singlepath", 1, None, edge_samples=-3)
 
 
 # (scene-file shape, field, bad value): geometry keys checked by their scene-file name

@@ -204,7 +204,7 @@ def render(scene, spp=None, seed=None, pattern=None, features=None, progress=Fal
     check_llvm()
     t = T()
     spp, seed, pattern, feats = _resolve(scene, spp, seed, pattern, features)
-    _check_options(integrator, pass_lanes, min_weight, count_rays)
+    _check_options(integrator, pass_lanes, min_weight, count_rays, edge_samples)
     gradients.check(scene, integrator)
     feats = feats.replace(count_rays=bool(count_rays))
     cam = scene.camera
@@ -474,9 +474,11 @@ def _render_adaptive(scene, feats, spp, seed, integrator, min_weight, pass_lanes
     return out
 
 
-def _check_options(integrator, pass_lanes, min_weight, count_rays=False):
+def _check_options(integrator, pass_lanes, min_weight, count_rays=False, edge_samples=None):
     """The render options by their rules (tracer.schema); ValueError naming the argument."""
     schema.check_arg("integrator", integrator)
+    if edge_samples is not None:
+        schema.check_arg("edge_samples", edge_samples)
     if count_rays and integrator != "whitted":
         raise ValueError("count_rays counts the Whitted tree's rays; the single-path "
                          "integrator traces one path of nbounces + 1 rays (plus one shadow ray "
@@ -598,7 +600,7 @@ def render_progressive(scene, time_budget=None, target_error=None, batch_spp=4, 
                          'every batch the same image, so its error cannot be estimated; use '
                          '"stratified" or "random"')
     _, seed, pattern, feats = _resolve(scene, batch_spp, seed, pattern, features)
-    _check_options(integrator, pass_lanes, min_weight, count_rays)
+    _check_options(integrator, pass_lanes, min_weight, count_rays, edge_samples)
     gradients.check(scene, integrator)
     feats = feats.replace(count_rays=bool(count_rays))
     rays = 0 if count_rays else None

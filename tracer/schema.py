@@ -388,6 +388,7 @@ RULES = {
     "min_weight": Rule("number", 0, 1, hi_open=True),
     "pass_lanes": Rule("integer", 1),
     "batch_spp": Rule("integer", 1, tol.MAX_BATCH_SPP),
+    "edge_samples": Rule("number", 0, tol.MAX_EDGE_DENSITY),   # per pixel of edge length; 0: off
     "time_budget": Rule("number", 0, lo_open=True),          # seconds
     "target_error": Rule("number", 0, lo_open=True),         # RMS of display values
 }

@@ -90,6 +90,10 @@ MAX_SPP = 1 << 20             # samples per pixel (scene files, render(), progre
 MAX_SEED = 2**32 - 1          # the seed is a UInt32 on the device
 MAX_BATCH_SPP = 4096          # samples of one progressive batch: the time budget is checked
                               # between batches, so it is kept to within one batch's time
+# render(edge_samples=...): samples per pixel of edge length on the screen
+# (and edge_samples / 4 lines of each direction per pixel near an edge seen
+# through glass); past this a render's edge terms cost more than it does.
+MAX_EDGE_DENSITY = 4096.0
 DEFAULT_PROGRESSIVE_SPP = 1 << 16   # not a limit: the default cap on the samples of a
                                     # progressive render (render(time_budget=...) without spp)
 ADAPTIVE_FIRST_SPP = 4        # pattern "adaptive": the first pass gives every pixel this many
