@@ -85,7 +85,9 @@ from . import tolerances as tol
 from .types import T
 
 K_POINTS = 8          # intervals per line of the coarse search
-BISECT = 12           # bisection steps: the bracket ends 2^-12 / K_POINTS px apart
+BISECT = 12           # the bracket ends 2^-BISECT / K_POINTS px apart
+SPLIT_BITS = 4        # each search step splits a bracket into 2^SPLIT_BITS
+SPLIT = 1 << SPLIT_BITS
 H_GRAD = 1e-2         # pixels: step of the central differences of g
 Q_MIN = 0.1           # the least probability of either child at a dielectric
 DEFAULT_LINES = 8     # lines of each direction per pixel near a chain edge
@@ -452,16 +454,30 @@ def chain_edge_term(scene, feats, seed, lines=None, min_weight=None,
     line = cand // K_POINTS
     sa = (cand % K_POINTS) / K_POINTS
     sb = sa + 1.0 / K_POINTS
-    # --- bisection (the host decides, one walk per step) ---
-    for _ in range(BISECT):
-        sm = 0.5 * (sa + sb)
-        wm = walk_at(line, sm)
-        km, _ = _first_diff(shape_a, wm.shape)
-        same_as_a = km > k_cur         # m agrees with a through vertex k: the edge is in [m, b]
-        sa = np.where(same_as_a, sm, sa)
-        sb = np.where(same_as_a, sb, sm)
-        k_cur = np.where(same_as_a, k_cur, km)
-        shape_a = [np.where(same_as_a, wm.shape[j], shape_a[j]) for j in range(nb + 1)]
+    # --- the search narrows each bracket SPLIT times per step (one walk of
+    # SPLIT - 1 points per bracket, the host decides): the same bracket as
+    # BISECT halvings in a quarter of the walks (each walk's Python tracing
+    # of the traversal, ~2 ms a vertex, was most of the term's time) ---
+    n_c = len(cand)
+    inner = np.arange(1, SPLIT) / SPLIT
+    for _ in range(BISECT // SPLIT_BITS):
+        pts = sa[:, None] + inner[None, :] * (sb - sa)[:, None]              # (n_c, SPLIT - 1)
+        wm = walk_at(np.repeat(line, SPLIT - 1), pts.ravel())
+        rec = np.stack(wm.shape).reshape(nb + 1, n_c, SPLIT - 1)
+        left = np.concatenate([np.stack(shape_a)[:, :, None], rec], axis=2)   # point j - 1
+        agree = np.stack([_first_diff(shape_a, [r[:, j] for r in rec])[0] > k_cur
+                          for j in range(SPLIT - 1)], 1)                     # (n_c, SPLIT - 1)
+        # the first point that no longer agrees with a through vertex k ends
+        # the new bracket; the point before it starts it
+        j = np.where(agree.all(1), SPLIT - 1, np.argmin(agree, 1))         # 0..SPLIT - 1
+        cols = np.arange(n_c)
+        new_a = left[:, cols, j]                                           # (nb + 1, n_c)
+        s_all = np.concatenate([sa[:, None], pts, sb[:, None]], 1)
+        sa, sb = s_all[cols, j], s_all[cols, j + 1]
+        right = rec[:, cols, np.minimum(j, SPLIT - 2)]        # point j + 1 (where j < SPLIT - 1)
+        kn, _ = _first_diff(list(new_a), list(right))
+        k_cur = np.where(j < SPLIT - 1, kn, k_cur)      # (else [last point, b]: k unchanged)
+        shape_a = list(new_a)
     wa, wb = walk_at(line, sa, keep=True), walk_at(line, sb, keep=True)
     kk, real = _first_diff(wa.shape, wb.shape)
     ok = real & (kk >= k_min) & (kk <= nb)
