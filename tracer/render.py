@@ -202,7 +202,6 @@ def render(scene, spp=None, seed=None, pattern=None, features=None, progress=Fal
                          "host after each batch" if frozen else None)
         return img
     check_llvm()
-    t = T()
     spp, seed, pattern, feats = _resolve(scene, spp, seed, pattern, features)
     _check_options(integrator, pass_lanes, min_weight, count_rays, edge_samples)
     gradients.check(scene, integrator)
