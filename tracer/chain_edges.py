@@ -112,6 +112,25 @@ class _Walk:
         self.sid.append(sid)
         self.shape.append(sid * (1 << 32) + bits)
 
+    def halves(self, m):
+        """The walks of lanes [0, m) and [m, 2m) as two _Walks (one walk of
+        both bracket ends: each walk's Python tracing costs more than its lanes)."""
+        t = T()
+        out = []
+        for base in (0, m):
+            idx = dr.arange(t.UInt32, m) + dr.opaque(t.UInt32, base)
+            g = lambda v: dr.gather(type(v), v, idx)
+            h = _Walk()
+            h.sid = [s[base:base + m] for s in self.sid]
+            h.shape = [s[base:base + m] for s in self.shape]
+            cut = lambda p: PrelimHit(g(p.t), g(p.prim_ref), g(p.b1), g(p.b2))
+            h.hits = [cut(p) for p in self.hits]
+            h.shadow = [[cut(p) for p in ps] for ps in self.shadow]
+            h.rays = [(g(o), g(d)) for o, d in self.rays]
+            h.W = [g(w) for w in self.W]
+            out.append(h)
+        return out
+
 
 def _shadows(scene, f, si, active, n_lights):
     """Which of the first n_lights point lights are hidden from the hits si
@@ -478,7 +497,8 @@ def chain_edge_term(scene, feats, seed, lines=None, min_weight=None,
         kn, _ = _first_diff(list(new_a), list(right))
         k_cur = np.where(j < SPLIT - 1, kn, k_cur)      # (else [last point, b]: k unchanged)
         shape_a = list(new_a)
-    wa, wb = walk_at(line, sa, keep=True), walk_at(line, sb, keep=True)
+    wa, wb = walk_at(np.concatenate([line, line]), np.concatenate([sa, sb]), keep=True) \
+        .halves(len(line))
     kk, real = _first_diff(wa.shape, wb.shape)
     ok = real & (kk >= k_min) & (kk <= nb)
     kk = np.minimum(kk, nb)
