@@ -26,6 +26,8 @@ import warnings
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 sys.path.insert(0, ROOT)
 
+from hard_cases import mat  # noqa: E402  (this folder's one material builder)
+
 TRUE = 1.5
 START = 1.3
 KEY = "scene.shapes[0].material.refractiveindex"
@@ -34,11 +36,9 @@ COLOURS = [(0.9, 0.2, 0.2), (0.95, 0.95, 0.9), (0.2, 0.3, 0.9), (0.2, 0.8, 0.3),
 
 
 def material(colour, **kw):
-    m = {"ka": 1.0, "kd": 0.0, "ks": 0.0, "specularexponent": 1, "diffusecolor": list(colour),
-         "specularcolor": [1, 1, 1], "isreflective": False, "reflectivity": 0,
-         "isrefractive": False, "refractiveindex": 1}
-    m.update(kw)
-    return m
+    """Ambient colour only (kd = ks = 0): the same wherever a ray meets it."""
+    return mat(colour, **{"ka": 1.0, "kd": 0.0, "ks": 0.0, "specularexponent": 1,
+                          "reflectivity": 0, **kw})
 
 
 def scene_data(width, height, eta=TRUE, stripes=6, depth=2.0, span=4.0):

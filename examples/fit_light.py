@@ -26,14 +26,14 @@ import warnings
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 sys.path.insert(0, ROOT)
 
+from hard_cases import mat  # noqa: E402  (this folder's one material builder)
+
 TRUE = (0.5, 1.2, -0.3)
 START = (0.1, 1.5, 0.1)
 
 
 def scene_data(width, height):
-    m = lambda c: {"ka": 0.1, "kd": 0.9, "ks": 0.0, "specularexponent": 1,
-                   "diffusecolor": list(c), "specularcolor": [1, 1, 1], "isreflective": False,
-                   "reflectivity": 0, "isrefractive": False, "refractiveindex": 1}
+    m = lambda c: mat(c, ka=0.1, ks=0.0, specularexponent=1, reflectivity=0)
     return {"nbounces": 0, "rendermode": "phong",
             "camera": {"type": "pinhole", "width": width, "height": height,
                        "position": [0, 0.8, -3], "lookAt": [0, -0.4, 0.3], "upVector": [0, 1, 0],
