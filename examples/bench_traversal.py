@@ -59,6 +59,18 @@ def meshes(quick):
     return out
 
 
+def mesh_scene(V, F, path):
+    """A scene of the mesh (V, F) alone, written to `path` as PLY and loaded
+    as a scene file's trianglemesh (so its BVH is the one a render uses)."""
+    import trimesh
+    import tracer
+    trimesh.Trimesh(V, F, process=False).export(path)
+    return tracer.scene_from_dict({
+        "camera": {"width": 8, "height": 8, "position": [0, 0, -5], "lookAt": [0, 0, 0],
+                   "upVector": [0, 1, 0], "fov": 40},
+        "scene": {"shapes": [{"type": "trianglemesh", "file": path, "material": {}}]}})
+
+
 def rays(V, coherent, n_side=(1024, 768), seed=0):
     lo, hi = V.min(0), V.max(0)
     c, r = 0.5 * (lo + hi), 0.5 * np.linalg.norm(hi - lo)
@@ -108,8 +120,6 @@ def main():
     args = ap.parse_args()
     import drjit as dr
     import mitsuba as mi
-    import trimesh
-    import tracer
     from tracer.accel import wide
     from tracer.accel.bvh import build_bvh, sah_cost
     from tracer.accel.traverse import _schedule, closest_hit
@@ -124,14 +134,8 @@ def main():
           f"{'Embree Mray/s':>14} {'ratio':>6} {'vs default':>10} {'our build s':>11} {'collapse s':>10} {'our SAH':>8} {'Embree build s':>14}"
           + (f" {'full ours':>10} {'full Embree':>11} {'full ratio':>10}" if args.full else ""))
     tmp = tempfile.mkdtemp()
-    t = tracer.T()
     for label, V, F in ms:
-        path = os.path.join(tmp, f"{label}.ply")
-        trimesh.Trimesh(V, F, process=False).export(path)
-        scene = tracer.scene_from_dict({
-            "camera": {"width": 8, "height": 8, "position": [0, 0, -5], "lookAt": [0, 0, 0],
-                       "upVector": [0, 1, 0], "fov": 40},
-            "scene": {"shapes": [{"type": "trianglemesh", "file": path, "material": {}}]}})
+        scene = mesh_scene(V, F, os.path.join(tmp, f"{label}.ply"))
         tv = V[F].astype(np.float32)
         lo, hi = tv.min(1), tv.max(1)
         our_build = time_it(lambda: build_bvh(lo, hi), 3)

@@ -34,10 +34,8 @@ def main():
     ap.add_argument("--quick", action="store_true", help="256x192 rays")
     args = ap.parse_args()
     import drjit as dr
-    import trimesh
-    import tracer
     from tracer.accel.traverse import closest_hit
-    from bench_traversal import meshes, rays
+    from bench_traversal import mesh_scene, meshes, rays
     ms = [m for m in meshes("1M" not in args.sizes) if m[0] in args.sizes.split(",")]
     if not ms:
         print("no meshes found under ../shared/real-assets; nothing to measure")
@@ -47,12 +45,7 @@ def main():
     print(f"{'mesh':>5} {'rays':>10} {'schedule':>10} {'binary Mray/s':>13} {'wide Mray/s':>11} "
           f"{'wide/binary':>11} {'min':>5} {'max':>5}")
     for label, V, F in ms:
-        path = os.path.join(tmp, f"{label}.ply")
-        trimesh.Trimesh(V, F, process=False).export(path)
-        binary = tracer.scene_from_dict({
-            "camera": {"width": 8, "height": 8, "position": [0, 0, -5], "lookAt": [0, 0, 0],
-                       "upVector": [0, 1, 0], "fov": 40},
-            "scene": {"shapes": [{"type": "trianglemesh", "file": path, "material": {}}]}})
+        binary = mesh_scene(V, F, os.path.join(tmp, f"{label}.ply"))
         binary.use_node_width(2)
         wide = copy.copy(binary)            # the same tables, its own node records
         assert wide.use_node_width(4) == 4
