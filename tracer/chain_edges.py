@@ -103,6 +103,9 @@ class _Walk:
     shape id (numpy int64), and with keep=True the device hits, rays,
     weights and each light's occluder hit (``shadow``)."""
 
+    def __init__(self):
+        self.shape, self.sid, self.hits, self.rays, self.W, self.shadow = [], [], [], [], [], []
+
     def record(self, shp, hidden, n=None):
         if shp is None:
             sid, bits = np.full(n, DEAD, np.int64), np.zeros(n, np.int64)
@@ -164,7 +167,6 @@ def _walk(scene, f, X, Y, bits, q_r, min_weight, keep=False, U=None, n_lights=0,
     n = dr.width(X)
     zero = dr.zeros(t.UInt32, n)
     out = _Walk()
-    out.shape, out.sid, out.hits, out.rays, out.W, out.shadow = [], [], [], [], [], []
     with dr.suspend_grad():
         o, d = camera_rays(scene.camera, f, zero, zero, t.Float(X), t.Float(Y), *lens)
         alive = dr.full(t.Bool, True, n)
@@ -239,17 +241,19 @@ def _first_diff(sa, sb):
     return k, real
 
 
-def _replay(scene, f, X, Y, hits, bits, kmax, k, lens=(None, None)):
+def _replay(scene, f, X, Y, hits, bits, k, lens=(None, None)):
     """The chain's k-th ray (o, d) from image positions (X, Y) through the
     primitives `hits` (one PrelimHit per vertex, lanes' own), re-intersected
     so that the ray follows the scene's values (and X, Y), and the point p
-    where it meets hits[k]. k: UInt32 per lane (<= kmax). lens: the lanes'
-    thin-lens points (Floats), (None, None) for a pinhole."""
+    where it meets hits[k]. k: UInt32 per lane (<= nbounces; unrolled to
+    nbounces whatever the lanes' k, so the kernel does not depend on them).
+    lens: the lanes' thin-lens points (Floats), (None, None) for a pinhole."""
     t = T()
     n = dr.width(X)
     zero = dr.zeros(t.UInt32, n)
     o, d = camera_rays(scene.camera, f, zero, zero, X, Y, *lens)
     p = dr.zeros(t.Array3f, n)
+    kmax = f.nbounces
     for j in range(kmax + 1):
         on = k > j
         h = hits[j]
@@ -270,9 +274,6 @@ def _replay(scene, f, X, Y, hits, bits, kmax, k, lens=(None, None)):
         o = dr.select(on, dr.select(take, sh.o_r, sh.o_t), o)
         d = dr.select(on, dr.select(take, sh.d_r, sh.d_t), d)
     return o, d, p
-
-
-CANDIDATES = 3        # edge functions tried per occluder (a triangle's three edges)
 
 
 def _edge_functions(scene, ref, b1, o, d):
@@ -335,10 +336,10 @@ def _cat3(a, b):
     return T().Array3f(*[concat([a[i], b[i]]) for i in range(3)])
 
 
-def _pick(records, k, kmax):
+def _pick(records, k):
     """records[k] per lane (k: UInt32), for a list of device values."""
     out = records[0]
-    for j in range(1, kmax + 1):
+    for j in range(1, len(records)):
         out = dr.select(k == j, records[j], out)
     return out
 
@@ -384,8 +385,8 @@ def _search(scene, f, mw, L, rng, n_lights, k_min):
     """One chain per line, chosen at its midpoint, and the coarse search
     along it. Returns (cand: the intervals (line * K_POINTS + i) whose ends
     first differ at a vertex k >= k_min, their k, the records of their left
-    ends (a list over vertices), walk_at(line, s, keep)). The walks run in
-    chunks; only the candidates' records are kept."""
+    ends (a list over vertices), walk_at(line, s, keep), the lines' child
+    bits). The walks run in chunks; only the candidates' records are kept."""
     nb = f.nbounces
     U = [rng.random(L.n) for _ in range(nb)]
     X, Y = L.points(np.arange(L.n), np.full(L.n, 0.5))
@@ -419,9 +420,8 @@ def _search(scene, f, mw, L, rng, n_lights, k_min):
         cand.append(c[0] * K_POINTS + hit)
         k_cand.append(k[hit])
         shape_a.append(S[:, :, :-1].reshape(nb + 1, -1)[:, hit])
-    walk_at.bits = bits_np
     return (np.concatenate(cand), np.concatenate(k_cand),
-            list(np.concatenate(shape_a, axis=1)), walk_at)
+            list(np.concatenate(shape_a, axis=1)), walk_at, bits_np)
 
 
 def chain_edge_term(scene, feats, seed, lines=None, min_weight=None,
@@ -464,8 +464,7 @@ def chain_edge_term(scene, feats, seed, lines=None, min_weight=None,
                 hot[hit_pix // W + dy, hit_pix % W + dx] = True
         hot = hot[1:-1, 1:-1]
     L = _Lines(W, np.flatnonzero(hot.ravel()), lines, rng)
-    cand, k_cur, shape_a, walk_at = _search(scene, f, mw, L, rng, n_lights, k_min)
-    bits_np = walk_at.bits
+    cand, k_cur, shape_a, walk_at, bits_np = _search(scene, f, mw, L, rng, n_lights, k_min)
     stats = {"chain_pixels": int(hot.sum()), "chain_lines": L.n,
              "chain_crossings": int(len(cand))}
     if len(cand) == 0:
@@ -538,7 +537,7 @@ def chain_edge_term(scene, feats, seed, lines=None, min_weight=None,
     hits = [PrelimHit(*(g(getattr(h, a)) for a in ("t", "prim_ref", "b1", "b2")))
             for h in wa.hits]
     bits = _u(bits_np[line[sel]])
-    Wk = _pick([g(w) for w in wa.W], kd, nb)
+    Wk = _pick([g(w) for w in wa.W], kd)
     own = _u(own_ref[sel].astype(np.uint32))
     # the owner's hit record b1 (a cylinder's part)
     part = np.where(own_a, host(wa.hits, "b1")[kk, cols], host(wb.hits, "b1")[kk, cols])
@@ -552,7 +551,7 @@ def chain_edge_term(scene, feats, seed, lines=None, min_weight=None,
     # --- the jump: the tree from vertex k on either side ---
     m = len(sel)
     with dr.suspend_grad():
-        pk = lambda rays, c: _pick([dr.gather(t.Array3f, r[c], idx) for r in rays], kd, nb)
+        pk = lambda rays, c: _pick([dr.gather(t.Array3f, r[c], idx) for r in rays], kd)
         o2 = _cat3(pk(wa.rays, 0), pk(wb.rays, 0))
         d2 = _cat3(pk(wa.rays, 1), pk(wb.rays, 1))
         Lr = radiance(scene, feats.replace(count_rays=False), o2, d2, min_weight=min_weight,
@@ -572,7 +571,7 @@ def chain_edge_term(scene, feats, seed, lines=None, min_weight=None,
         kl = take(kd)
         lx, ly = L.lens_of(line[sel])
         lens = (None, None) if lx is None else (take(lx), take(ly))
-        o, d, p = _replay(scene, f, X, Y, hh, take(bits), nb, kl, lens)
+        o, d, p = _replay(scene, f, X, Y, hh, take(bits), kl, lens)
         lp = dr.gather(t.Array3f, scene.light_p, take(li))
         sh = take(is_shadow)
         return _edge_functions(scene, take(own), take(part),
