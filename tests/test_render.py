@@ -224,3 +224,44 @@ def test11_scene_of_another_variant_is_refused_with_the_fix():
             params.update()
     params.update()
     assert tracer.render(scene).numpy().shape == (6, 8, 3)
+
+
+def test12_fast_gather_target_changes_speed_not_images():
+    """tracer.llvm.enable_fast_gather adds LLVM's +fast-gather to Dr.Jit's
+    target on AVX2 CPUs without AVX-512 (whose cost model would lower each
+    masked gather to a branch per lane). It must change only how gathers are
+    lowered: the showcase and the dragon render bit for bit the same with it
+    and with TRACER_LLVM_GATHER=0, which must leave the target alone."""
+    import subprocess
+    import sys
+    from tracer import llvm
+    if os.environ.get(llvm.GATHER_ENV) == "0":
+        pytest.skip(f"{llvm.GATHER_ENV}=0 in this environment")
+    tracer.load_scene(os.path.join(SCENES, "showcase.json"))    # the first load sets it
+    target = llvm.llvm_target()
+    if target is None:
+        pytest.skip("libdrjit-core's target functions are not reachable here")
+    flags = set(target[1].split(","))
+    if "+avx2" not in flags or "+avx512f" in flags:
+        assert "+fast-gather" not in flags            # other CPUs: the target is Dr.Jit's own
+        pytest.skip("not an AVX2 CPU without AVX-512: nothing to compare")
+    assert "+fast-gather" in flags
+    code = ("import sys, numpy as np, tracer\n"
+            "from tracer import llvm\n"
+            "imgs = [tracer.render(tracer.load_scene(p, width=40, height=30), spp=2).numpy()\n"
+            "        for p in sys.argv[2:]]\n"
+            "np.save(sys.argv[1], np.stack(imgs))\n"
+            "print('+fast-gather' in llvm.llvm_target()[1].split(','))\n")
+    out = {}
+    for env in ("1", "0"):
+        path = os.path.join(os.environ.get("PYTEST_TMP", "/tmp"), f"tracer_gather_{env}_{os.getpid()}.npy")
+        r = subprocess.run([sys.executable, "-c", code, path,
+                            os.path.join(SCENES, "showcase.json"), os.path.join(SCENES, "dragon.json")],
+                           capture_output=True, text=True, timeout=600,
+                           env={**os.environ, llvm.GATHER_ENV: env})
+        assert r.returncode == 0, r.stderr
+        assert r.stdout.split()[-1] == ("True" if env == "1" else "False")
+        out[env] = np.load(path)
+        os.remove(path)
+    assert out["1"].std() > 0.01                        # real pictures, not blank ones
+    assert np.array_equal(out["1"], out["0"])

@@ -287,6 +287,8 @@ def study(scene_path, out_dir, budget=None, width=None, height=None, max_spp=102
     budget : seconds the study may take: the grid is thinned to fit 60% of it
     (estimated from the base's time per sample) and the reference gets the
     rest as its time budget (a cached reference is always reused then).
+    Compiling kernels counts, and a cold kernel cache can exceed a small
+    budget: every axis kept compiles its own kernel.
     width, height : default the scene's size scaled to DEFAULT_WIDTH wide.
     max_spp : the spp axis goes 1, 2, 4 .. max_spp; ref_max_spp caps the
     reference's samples.
