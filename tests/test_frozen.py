@@ -45,6 +45,24 @@ def test02_other_scenes(name):
     assert np.array_equal(tracer.render(s, frozen=True).numpy(), tracer.render(s).numpy())
 
 
+@pytest.mark.parametrize("name", ["dragon.json", "02_sphere.json"])
+def test02b_camera_rays_traced_at_top_level(name):
+    """Scenes without a ray tree (the dragon: no mirrors or glass; a binary
+    one) trace their camera rays at top level, and from PERSISTENT_MIN rays
+    on closest_hit picks a schedule by probing the rays, a read a recording
+    cannot make (it raised "reading from evaluated variables while recording
+    a frozen function")."""
+    from tracer.accel.traverse import PERSISTENT_MIN
+    s = small(os.path.join(SCENES, name), 320, 240)
+    assert 320 * 240 >= PERSISTENT_MIN
+    frozen = tracer.render(s, spp=1, frozen=True)
+    assert frozen.stats["frozen"] and frozen.stats["frozen_recorded"]
+    img = frozen.numpy()
+    assert img.std() > 0.05                                      # a real picture
+    assert np.array_equal(img, tracer.render(s, spp=1).numpy())
+    assert np.array_equal(tracer.render(s, spp=1, frozen=True).numpy(), img)   # the replay
+
+
 def test03_a_sweep_replays_without_compiling_and_follows_the_values(showcase):
     s = showcase
     p = tracer.traverse(s)

@@ -477,6 +477,11 @@ def _plan(schedule, d, n):
     if s == "auto":
         if n < PERSISTENT_MIN:
             return "packet", _step
+        if dr.flag(dr.JitFlag.FreezingScope):
+            # A dr.freeze recording cannot read values back (_coherent
+            # does): the rays a frozen render traces at top level are its
+            # camera rays, coherent. (Every schedule gives the same hits.)
+            return "packet", _step_while_while
         return ("packet", _step_while_while) if _coherent(d) else ("persistent", _step)
     return s, _step
 
