@@ -123,7 +123,7 @@ MAX_INT_DIGITS = 400            # integer literals longer than this are read as 
 # load time with that figure instead of running out of memory mid-render.
 MAX_RENDER_BYTES = 8 << 30
 RENDER_PIXEL_FLOATS = 4 * 3     # float-sized words per pixel, besides the 4 uint32 of tile order
-RENDER_PASS_LANES = 1 << 22     # = tracer.render.PASS_LANES
+RENDER_PASS_LANES = 1 << 23     # = tracer.render.PASS_LANES
 RENDER_LANE_WORDS = 32          # float-sized words per lane of one pass
 
 
