@@ -1,17 +1,24 @@
-"""LLVM's gather instructions on or off (tracer.llvm.enable_fast_gather), side by side.
+"""How tracer's kernels read memory, each choice on and off, side by side.
 
-    .venv/bin/python examples/bench_gather.py [--runs 7]
+    .venv/bin/python examples/bench_gather.py [--runs 5] [--only packet|fast-gather]
 
-On an AVX2 CPU without AVX-512 (AMD Zen 1-3), LLVM's cost model lowers a
-masked gather to a branch per lane unless the target has "+fast-gather";
-tracer adds it (TRACER_LLVM_GATHER=0 leaves the target alone). This
-script switches Dr.Jit's target between the two in one process,
-alternating, and times the same work with each: closest-hit traversal of
-the 100k dragon (camera and incoherent rays, bench_traversal's), and full
-renders (tracer.render, 320x240, 4 spp) of the showcase, the dragon and the
-glass scene. Each row gives Mray/s or seconds with and without, and the
-speed-up: the median of the per-run ratios (adjacent runs), with its range.
-It checks that both targets give bit-identical hits and images.
+Two switches, each timed on and off alternately in one process on the
+same work, with the results checked bit for bit:
+
+* packet: whole rows of the node and primitive tables read with one
+  packet gather each (tracer.geometry.gather_row; TRACER_PACKET_GATHER=0
+  turns it off: one hardware gather per word, from the same tables);
+* fast-gather: on an AVX2 CPU without AVX-512 (AMD Zen 1-3), LLVM's cost
+  model lowers a masked gather to a branch per lane unless the target has
+  "+fast-gather"; tracer adds it (tracer.llvm.enable_fast_gather,
+  TRACER_LLVM_GATHER=0 leaves the target alone). Skipped on other CPUs.
+
+The work: closest-hit traversal of the 100k dragon (camera and incoherent
+rays, bench_traversal's; needs ../shared/real-assets) and full renders
+(tracer.render, 640x480, 16 spp: bench_render's setting) of the showcase,
+the dragon and the glass scene. Each row gives Mray/s or seconds on and
+off, and the speed-up: the median of the per-run ratios (adjacent runs),
+with its range.
 """
 import argparse
 import os
@@ -29,27 +36,35 @@ sys.path.insert(0, os.path.join(ROOT, "examples"))
 
 def main():
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--runs", type=int, default=7)
+    ap.add_argument("--runs", type=int, default=5)
+    ap.add_argument("--only", choices=("packet", "fast-gather"))
     a = ap.parse_args()
     import drjit as dr
     import tracer
-    from tracer import llvm
+    from tracer import geometry, llvm
     from tracer.accel.traverse import closest_hit
     import bench_traversal as bt
 
-    os.environ[llvm.GATHER_ENV] = "0"        # tracer must not change the target by itself here
-    cpu, feats, width = llvm.llvm_target()
-    flags = set(feats.split(","))
-    if "+avx2" not in flags or "+avx512f" in flags:
-        print(f"target {cpu}: not an AVX2 CPU without AVX-512; tracer leaves its target alone")
-        return
-    lib = llvm._core_lib()
-    set_target = llvm._core_function(lib, "jit_llvm_set_target", None, llvm.SET_TARGET_ARGS)
-    plain = feats.replace(",+fast-gather", "")
-    targets = {"with": plain + ",+fast-gather", "without": plain}
+    switches = []
+    if a.only in (None, "packet"):
+        def packet(on):
+            os.environ[geometry.PACKET_ENV] = "1" if on else "0"
+        switches.append(("packet row gathers", packet))
+    if a.only in (None, "fast-gather"):
+        os.environ[llvm.GATHER_ENV] = "0"      # tracer must not change the target by itself here
+        cpu, feats, width = llvm.llvm_target()
+        flags = set(feats.split(","))
+        if "+avx2" not in flags or "+avx512f" in flags:
+            print(f"target {cpu}: not an AVX2 CPU without AVX-512; tracer leaves its target "
+                  f"alone (fast-gather rows skipped)")
+        else:
+            set_target = llvm._core_function(llvm._core_lib(), "jit_llvm_set_target", None,
+                                             llvm.SET_TARGET_ARGS)
+            plain = feats.replace(",+fast-gather", "")
 
-    def use(which):
-        set_target(cpu.encode(), targets[which].encode(), width)
+            def fast_gather(on, cpu=cpu, plain=plain, width=width):
+                set_target(cpu.encode(), (plain + (",+fast-gather" if on else "")).encode(), width)
+            switches.append(("LLVM +fast-gather target", fast_gather))
 
     work = []
     ms = [m for m in bt.meshes(True) if m[0] == "100k"]
@@ -70,34 +85,37 @@ def main():
     else:
         print("(../shared/real-assets absent: traversal rows skipped)")
     for name in ("showcase", "dragon", "07_refraction"):
-        sc = tracer.load_scene(os.path.join(ROOT, "scenes", f"{name}.json"), width=320, height=240)
+        sc = tracer.load_scene(os.path.join(ROOT, "scenes", f"{name}.json"), width=640, height=480)
 
         def render(sc=sc):
-            img = tracer.render(sc, spp=4, seed=1)
-            return np.asarray(img.numpy())
-        work.append((f"render {name}, 320x240, 4 spp", None, render))
+            return np.asarray(tracer.render(sc, spp=16, seed=1).numpy())
+        work.append((f"render {name}, 640x480, 16 spp", None, render))
 
-    print(f"target {cpu}, vector width {width}; medians of {a.runs} alternating runs")
-    print(f"{'work':<36} {'with':>10} {'without':>10} {'speed-up':>9} {'range':>11}  same")
-    for label, n, fn in work:
-        out, times = {}, {"with": [], "without": []}
-        for which in ("with", "without"):          # compile, warm up, keep the result
-            use(which)
-            fn()
-            out[which] = fn()
-        for _ in range(a.runs):
-            for which in ("with", "without"):
-                use(which)
-                t0 = time.perf_counter()
+    t = llvm.llvm_target()
+    print(f"target {t[0] if t else '?'}, vector width {t[2] if t else '?'}; "
+          f"medians of {a.runs} alternating runs")
+    for title, use in switches:
+        print(f"\n{title}")
+        print(f"{'work':<36} {'on':>10} {'off':>10} {'speed-up':>9} {'range':>11}  same")
+        for label, n, fn in work:
+            out, times = {}, {True: [], False: []}
+            for on in (True, False):          # compile, warm up, keep the result
+                use(on)
                 fn()
-                times[which].append(time.perf_counter() - t0)
-        r = [b / w for w, b in zip(times["with"], times["without"])]
-        same = np.array_equal(out["with"], out["without"], equal_nan=True)
-        tw, tb = statistics.median(times["with"]), statistics.median(times["without"])
-        fmt = (lambda s: f"{n / s / 1e6:7.2f} Mr/s") if n else (lambda s: f"{s:8.3f} s")
-        print(f"{label:<36} {fmt(tw):>10} {fmt(tb):>10} {statistics.median(r):>9.2f} "
-              f"{min(r):>5.2f}-{max(r):<5.2f}  {'yes' if same else 'NO'}")
-    use("with")
+                out[on] = fn()
+            for r in range(a.runs):
+                for on in ((True, False) if r % 2 == 0 else (False, True)):
+                    use(on)
+                    t0 = time.perf_counter()
+                    fn()
+                    times[on].append(time.perf_counter() - t0)
+            ratio = [b / w for w, b in zip(times[True], times[False])]
+            same = np.array_equal(out[True], out[False], equal_nan=True)
+            tw, tb = statistics.median(times[True]), statistics.median(times[False])
+            fmt = (lambda s: f"{n / s / 1e6:7.2f} Mr/s") if n else (lambda s: f"{s:8.3f} s")
+            print(f"{label:<36} {fmt(tw):>10} {fmt(tb):>10} {statistics.median(ratio):>9.2f} "
+                  f"{min(ratio):>5.2f}-{max(ratio):<5.2f}  {'yes' if same else 'NO'}", flush=True)
+        use(True)
 
 
 if __name__ == "__main__":

@@ -14,7 +14,10 @@ first timed run was 2-3x slower on both sides: memory and thread warm-up).
 The ratio is ours / Mitsuba, the median of the per-run ratios;
 the range is over the runs. Mitsuba traces a full path per sample (diffuse
 bounces included), the Whitted tree none: it is the work a user asking for
-"a picture of this scene" gets from each.
+"a picture of this scene" gets from each. Both sides compile with the
+LLVM target tracer sets for the process (tracer.llvm.enable_fast_gather:
++fast-gather on AVX2 CPUs without AVX-512, Mitsuba's kernels included);
+TRACER_LLVM_GATHER=0 measures both with Dr.Jit's own target.
 
 The profile renders our side with effects switched off cumulatively
 (render(features=...)): primary hits only (binary mode), + local shading

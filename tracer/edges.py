@@ -51,6 +51,7 @@ import drjit as dr
 import numpy as np
 
 from .camera import pinhole_rays
+from .geometry import triangle
 from .integrators.whitted import radiance
 from .scene.build import camera_frame
 from .scene.upload import _float, _uint
@@ -364,8 +365,8 @@ def edge_points(scene, rec, eye):
     if "rows" in rec:
         g = lambda base: t.Array3f(*[dr.gather(t.Float, scene.tri_f, _u(base + c))
                                      for c in range(3)])
-        A = g(rec["rows"].astype(np.int64) * 9 + 3 * rec["sa"])
-        B = g(rec["rows"].astype(np.int64) * 9 + 3 * rec["sb"])
+        A = g(rec["rows"].astype(np.int64) * triangle.STRIDE + 3 * rec["sa"])
+        B = g(rec["rows"].astype(np.int64) * triangle.STRIDE + 3 * rec["sb"])
         return A + _f(rec["s"]) * (B - A)
     k = rec["sphere"].astype(np.int64) * 4
     c = t.Array3f(*[dr.gather(t.Float, scene.sph_f, _u(k + i)) for i in range(3)])

@@ -127,11 +127,11 @@ def _slab_span(tn, tf, tmax, widen=tol.BOX_WIDEN):
 
 def _node_words(scene, node):
     """Words 0-13 of node record `node` (bvh.device_nodes: 12 box floats, 2
-    child references) as UInt32, read by 7 gathers of 64-bit words: half the
-    gather instructions of 14 32-bit ones, and the step is bound by its
-    gathers (SPEED_NOTES 1). Measured on the 100k dragon, same hits,
-    paired runs in one process: coherent camera rays 1.12x (1.07-1.21),
-    incoherent 1.01x (0.90-1.12)."""
+    child references; the wide records alike) as UInt32, read as 64-bit
+    words: the record's 8 in one packet gather (gather_row), or, with
+    TRACER_PACKET_GATHER=0, 7 hardware gathers (half the instructions of 14
+    32-bit ones; on the Intel machine that was 1.12x on coherent camera
+    rays, 1.01x incoherent, 100k dragon)."""
     t = T()
     w = gather_row(scene.node_w, node, NODE_WORDS // 2, 7, dtype=t.UInt64)
     return [t.UInt32(x & 0xFFFFFFFF) if half == 0 else t.UInt32(x >> 32)

@@ -9,6 +9,9 @@ into a surface record with a conservative bound on the hit point's absolute
 error (:mod:`.interaction` dispatches over the types, :mod:`.offset` spawns
 rays outside that bound).
 """
+import os
+import sys
+
 import drjit as dr
 
 from ..types import T
@@ -23,20 +26,47 @@ def pack_ref(kind, index):
     return (kind << TYPE_SHIFT) | index
 
 
+PACKET_ENV = "TRACER_PACKET_GATHER"    # "0": separate gathers (read when a kernel is traced)
+
+
+def packet_rows():
+    """Whether :func:`gather_row` reads whole rows with packet gathers."""
+    return os.environ.get(PACKET_ENV, "1") != "0"
+
+
+def _row_array(dtype):
+    """The dynamic-size array type (ArrayXf, ArrayXu64, ...) of `dtype`'s
+    backend whose gathers take `shape=(row, lanes)`."""
+    name = {dr.VarType.Float32: "ArrayXf", dr.VarType.Float64: "ArrayXf64",
+            dr.VarType.UInt32: "ArrayXu", dr.VarType.UInt64: "ArrayXu64"}[dr.type_v(dtype)]
+    return getattr(sys.modules[dtype.__module__], name)
+
+
 def gather_row(table, idx, stride, count, active=True, dtype=None):
     """Words 0..count-1 of row `idx` of a flat table with `stride` words per
-    row, as `count` separate gathers (of `dtype`, default Float).
+    row (of `dtype`, default Float).
 
-    Separate gathers, not ``dr.gather(Array4f, ...)``: Dr.Jit's packet gather
-    (16 vector loads and a transpose per 4 words) measured 5-11% slower in
-    the traversal on this AVX-512 CPU than the hardware gathers
-    (examples/bench_traversal.py, 100k dragon), and it is used or not
-    depending on the source buffer's alignment, which made the kernel (and
-    its hash) depend on where numpy happened to allocate the scene arrays.
+    Where `stride` is a power of two (the node records: 8 64-bit words; the
+    triangle rows, padded to 16 words; spheres 4, cylinders 8) the whole
+    row is one packet gather, ``dr.gather(ArrayXf, ..., shape=(stride, n))``:
+    one vector load per lane and a transpose, instead of one hardware
+    gather per word. Measured on a 2-core AMD EPYC (Zen 5, AVX-512), full
+    640x480 16 spp renders, paired runs, the same images bit for bit:
+    showcase 0.87x, glass 0.89x, dragon 0.80x the time
+    (examples/bench_gather.py). (On the Intel AVX-512 machine of earlier
+    sessions, 4-word packets, ``dr.gather(Array4f, ...)``, were 5-11%
+    slower than hardware gathers; whole 64-byte rows were not tried there.
+    TRACER_PACKET_GATHER=0 selects the separate gathers.) The tables live in
+    memory Dr.Jit allocated (upload._owned): a packet gather from an
+    unaligned numpy buffer silently becomes separate gathers.
     """
     t = T()
+    dtype = dtype or t.Float
+    if stride >= 2 and stride & (stride - 1) == 0 and packet_rows():
+        row = dr.gather(_row_array(dtype), table, idx, active, shape=(stride, dr.width(idx)))
+        return [row[k] for k in range(count)]
     base = idx * stride
-    return [dr.gather(dtype or t.Float, table, base + k, active) for k in range(count)]
+    return [dr.gather(dtype, table, base + k, active) for k in range(count)]
 
 
 def wide(x):

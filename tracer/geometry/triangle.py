@@ -18,7 +18,9 @@ Two additions make it hold at every scale (issue 9):
   of or behind it for real; rays spawned from hits are pushed out of the
   error box instead, tracer.geometry.offset.)
 
-Tables: ``scene.tri_f`` 9 words per triangle (v0, v1, v2), ``scene.tri_nf``
+Tables: ``scene.tri_f`` a row of STRIDE = 16 words per triangle, v0, v1,
+v2 in the first 9 and zeros after (a 64-byte row is one packet gather,
+:func:`tracer.geometry.gather_row`), ``scene.tri_nf``
 the vertex normals alike (0 where the mesh has none), ``scene.tri_uv`` 6
 words (uv0, uv1, uv2), ``scene.tri_shape`` the shape id.
 """
@@ -29,12 +31,14 @@ from .. import tolerances as tol
 from ..types import T
 from . import gather_row
 
-WORDS = 9
+WORDS = 9       # words of a triangle row in use (v0, v1, v2)
+STRIDE = 16     # words per row: 64 bytes, read with one packet gather
 
 
 def table_np(v):
-    """(n, 3, 3) vertices (or vertex normals) -> (n, 9) rows."""
-    return np.asarray(v).reshape(-1, WORDS)
+    """(n, 3, 3) vertices (or vertex normals) -> (n, STRIDE) rows, zero-padded."""
+    v = np.asarray(v).reshape(-1, WORDS)
+    return np.concatenate([v, np.zeros((len(v), STRIDE - WORDS), v.dtype)], axis=1)
 
 
 def bounds_np(v0, v1, v2):
@@ -46,7 +50,7 @@ def gather(scene, idx, active=True, table=None):
     """Three Array3f of triangles `idx` (default: vertices; scene.tri_nf:
     vertex normals)."""
     t = T()
-    g = gather_row(scene.tri_f if table is None else table, idx, WORDS, WORDS, active)
+    g = gather_row(scene.tri_f if table is None else table, idx, STRIDE, WORDS, active)
     return t.Array3f(g[0], g[1], g[2]), t.Array3f(g[3], g[4], g[5]), t.Array3f(g[6], g[7], g[8])
 
 

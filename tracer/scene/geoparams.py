@@ -219,14 +219,14 @@ def attach_gradients(scene, ad_values):
             table = "tri_f"
             sel = np.flatnonzero(h.tri_shape == i)
             if field == "transform.translate":         # every vertex moves with it
-                words = (sel[:, None] * triangle.WORDS + np.arange(triangle.WORDS)).reshape(-1)
-                comp = words % 3
+                words = (sel[:, None] * triangle.STRIDE + np.arange(triangle.WORDS)).reshape(-1)
+                comp = words % triangle.STRIDE % 3
             else:
                 slots = VERTEX_SLOTS[s.type]
-                words = np.concatenate([row * triangle.WORDS + 3 * j + np.arange(3)
+                words = np.concatenate([row * triangle.STRIDE + 3 * j + np.arange(3)
                                         for row, loc in zip(sel, h.tri_local[sel])
                                         for j, name in enumerate(slots[loc]) if name == field])
-                comp = words % 3
+                comp = words % triangle.STRIDE % 3
             sign = np.ones(len(words))
         # index arrays allocated by Dr.Jit itself (upload._uint: a numpy-backed
         # array's alignment varied, and with it the kernel's hash)

@@ -140,10 +140,10 @@ class Scene:
         the host copy (a geometry parameter changed them; same widths and
         layout, so the kernel is the same)."""
         host = self.host
-        self.tri_f = _float(_pad(triangle.table_np(host.tri_v), triangle.WORDS))
+        self.tri_f = _float(_pad(triangle.table_np(host.tri_v), triangle.STRIDE))
         self.tri_uv = _float(_pad(host.tri_uv.reshape(-1, 6), 6))
         self.tri_shape = _uint(host.tri_shape)
-        self.tri_nf = _float(_pad(triangle.table_np(host.tri_n), triangle.WORDS))
+        self.tri_nf = _float(_pad(triangle.table_np(host.tri_n), triangle.STRIDE))
         self.sph_f = _float(_pad(sphere.table_np(host.sph_c, host.sph_r), sphere.WORDS))
         self.sph_shape = _uint(host.sph_shape)
         self.cyl_f = _float(_pad(cylinder.table_np(host.cyl_c, host.cyl_a, host.cyl_r, host.cyl_h),
