@@ -265,3 +265,23 @@ def test12_fast_gather_target_changes_speed_not_images():
         os.remove(path)
     assert out["1"].std() > 0.01                        # real pictures, not blank ones
     assert np.array_equal(out["1"], out["0"])
+
+
+@pytest.mark.parametrize("name", ["showcase.json", "dragon.json"])
+def test13_packet_row_gathers_change_kernels_not_images(name, monkeypatch):
+    """tracer.geometry.gather_row reads whole table rows (BVH nodes,
+    triangles, spheres, cylinders) with packet gathers; TRACER_PACKET_GATHER=0
+    reads them word by word. Different kernels, the same image bit for bit
+    (showcase: every primitive type, textures, glass and mirrors)."""
+    from tracer import geometry
+    s = tracer.load_scene(os.path.join(SCENES, name), width=40, height=30)
+    out = {}
+    for env in ("1", "0"):
+        monkeypatch.setenv(geometry.PACKET_ENV, env)
+        assert geometry.packet_rows() == (env == "1")
+        img = tracer.render(s, spp=2)
+        radiance = max(img.kernel_history, key=lambda k: k["operation_count"])
+        out[env] = (img.numpy(), radiance["hash"])
+    assert out["1"][0].std() > 0.01                          # a real picture
+    assert np.array_equal(out["1"][0], out["0"][0])
+    assert out["1"][1] != out["0"][1]                        # the radiance kernel differs
