@@ -30,7 +30,13 @@ import numba
 import numpy as np
 
 N_BINS = 16          # SAH candidate planes per axis: 15
-MAX_LEAF = 4         # leaves of 2-4 primitives traverse fastest (DRJIT_NOTES section 9)
+# Leaves of at most 3 primitives (DRJIT_NOTES section 9: 2-4 traverse
+# fastest). 3 rather than 4 since the packet row gathers: full 640x480 16 spp
+# renders, paired, Zen 5 EPYC, same images: showcase 0.89x (two runs),
+# glass 0.99x, thin cylinders, dragon and skull 1.00x; traversal of the 100k
+# and 1M meshes within 2% either way. (2: showcase 0.89x, glass 0.94x, but
+# the dragon and skull 1.02-1.03x.)
+MAX_LEAF = 3
 MAX_DEPTH = 64       # the traversal's stack size; the builder asserts the tree fits
 SWEEP_MAX = 16       # nodes of at most this many primitives split by an exact SAH sweep
 PARALLEL_MIN = 200_000  # builds at least this large split the root and build both halves in threads
