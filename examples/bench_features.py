@@ -120,7 +120,7 @@ def main():
         ratio = statistics.median(n / o for n, o in zip(times["on"], times["off"]))
         ms = {k: 1000 * statistics.median(ts) for k, ts in times.items()}
         print(f"{label:18s} {how:25s} {ops['off']:8d} {ops['on']:8d} {ops['on'] / ops['off']:6.2f} "
-              f"{ms['off']:8.1f} {ms['on']:8.1f} {ratio:7.2f} {diff:10.1e}")
+              f"{ms['off']:8.3f} {ms['on']:8.3f} {ratio:7.2f} {diff:10.1e}")
 
 
 if __name__ == "__main__":
