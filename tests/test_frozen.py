@@ -45,9 +45,9 @@ def test02_other_scenes(name):
     assert np.array_equal(tracer.render(s, frozen=True).numpy(), tracer.render(s).numpy())
 
 
-@pytest.mark.parametrize("name", ["dragon.json", "02_sphere.json"])
+@pytest.mark.parametrize("name", ["11_chair.json", "02_sphere.json"])
 def test02b_camera_rays_traced_at_top_level(name):
-    """Scenes without a ray tree (the dragon: no mirrors or glass; a binary
+    """Scenes without a ray tree (a mesh without mirrors or glass; a binary
     one) trace their camera rays at top level, and from PERSISTENT_MIN rays
     on closest_hit picks a schedule by probing the rays, a read a recording
     cannot make (it raised "reading from evaluated variables while recording

@@ -230,7 +230,7 @@ def test12_fast_gather_target_changes_speed_not_images():
     """tracer.llvm.enable_fast_gather adds LLVM's +fast-gather to Dr.Jit's
     target on AVX2 CPUs without AVX-512 (whose cost model would lower each
     masked gather to a branch per lane). It must change only how gathers are
-    lowered: the showcase and the dragon render bit for bit the same with it
+    lowered: the showcase and the chair mesh render bit for bit the same with it
     and with TRACER_LLVM_GATHER=0, which must leave the target alone."""
     import subprocess
     import sys
@@ -256,7 +256,7 @@ def test12_fast_gather_target_changes_speed_not_images():
     for env in ("1", "0"):
         path = os.path.join(os.environ.get("PYTEST_TMP", "/tmp"), f"tracer_gather_{env}_{os.getpid()}.npy")
         r = subprocess.run([sys.executable, "-c", code, path,
-                            os.path.join(SCENES, "showcase.json"), os.path.join(SCENES, "dragon.json")],
+                            os.path.join(SCENES, "showcase.json"), os.path.join(SCENES, "11_chair.json")],
                            capture_output=True, text=True, timeout=600,
                            env={**os.environ, llvm.GATHER_ENV: env})
         assert r.returncode == 0, r.stderr
@@ -267,12 +267,13 @@ def test12_fast_gather_target_changes_speed_not_images():
     assert np.array_equal(out["1"], out["0"])
 
 
-@pytest.mark.parametrize("name", ["showcase.json", "dragon.json"])
+@pytest.mark.parametrize("name", ["showcase.json", "11_chair.json"])
 def test13_packet_row_gathers_change_kernels_not_images(name, monkeypatch):
     """tracer.geometry.gather_row reads whole table rows (BVH nodes,
     triangles, spheres, cylinders) with packet gathers; TRACER_PACKET_GATHER=0
     reads them word by word. Different kernels, the same image bit for bit
-    (showcase: every primitive type, textures, glass and mirrors)."""
+    (showcase: every primitive type, textures, glass and mirrors; the
+    chair: a mesh, no ray tree)."""
     from tracer import geometry
     s = tracer.load_scene(os.path.join(SCENES, name), width=40, height=30)
     out = {}
