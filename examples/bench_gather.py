@@ -1,6 +1,7 @@
 """How tracer's kernels read memory, each choice on and off, side by side.
 
     .venv/bin/python examples/bench_gather.py [--runs 5] [--only packet|fast-gather]
+                                              [--meshes 100k,1M] [--no-renders]
 
 Two switches, each timed on and off alternately in one process on the
 same work, with the results checked bit for bit:
@@ -13,8 +14,9 @@ same work, with the results checked bit for bit:
   "+fast-gather"; tracer adds it (tracer.llvm.enable_fast_gather,
   TRACER_LLVM_GATHER=0 leaves the target alone). Skipped on other CPUs.
 
-The work: closest-hit traversal of the 100k dragon (camera and incoherent
-rays, bench_traversal's; needs ../shared/real-assets) and full renders
+The work: closest-hit traversal of the 100k dragon, or the meshes given
+by --meshes (camera and incoherent rays, bench_traversal's; needs
+../shared/real-assets) and full renders
 (tracer.render, 640x480, 16 spp: bench_render's setting) of the showcase,
 the dragon and the glass scene. Each row gives Mray/s or seconds on and
 off, and the speed-up: the median of the per-run ratios (adjacent runs),
@@ -38,6 +40,8 @@ def main():
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--runs", type=int, default=5)
     ap.add_argument("--only", choices=("packet", "fast-gather"))
+    ap.add_argument("--meshes", default="100k", help="traversal meshes (comma list of 10k,100k,1M)")
+    ap.add_argument("--no-renders", action="store_true", help="traversal rows only")
     a = ap.parse_args()
     import drjit as dr
     import tracer
@@ -67,24 +71,25 @@ def main():
             switches.append(("LLVM +fast-gather target", fast_gather))
 
     work = []
-    ms = [m for m in bt.meshes(True) if m[0] == "100k"]
-    if ms:
-        _, V, F = ms[0]
+    sizes = a.meshes.split(",")
+    ms = [m for m in bt.meshes("1M" not in sizes) if m[0] in sizes]
+    for mesh, V, F in ms:
         scene = bt.mesh_scene(V, F, os.path.join(tempfile.mkdtemp(), "m.ply"))
         for coherent in (True, False):
             o, d = bt.rays(V, coherent, (1024, 768))
             O, D = scene.device_rays(o, d)
             dr.eval(O, D)
 
-            def trace(O=O, D=D):
+            def trace(O=O, D=D, scene=scene):
                 h = closest_hit(scene, scene.features, O, D)
                 dr.eval(h.t, h.prim_ref, h.b1, h.b2)
                 dr.sync_thread()
                 return np.concatenate([h.t.numpy(), h.prim_ref.numpy().view(np.float32)])
-            work.append((f"100k dragon, {'camera' if coherent else 'incoherent'} rays", len(o), trace))
-    else:
+            work.append((f"{mesh} mesh, {'camera' if coherent else 'incoherent'} rays", len(o),
+                         trace))
+    if not ms:
         print("(../shared/real-assets absent: traversal rows skipped)")
-    for name in ("showcase", "dragon", "07_refraction"):
+    for name in () if a.no_renders else ("showcase", "dragon", "07_refraction"):
         sc = tracer.load_scene(os.path.join(ROOT, "scenes", f"{name}.json"), width=640, height=480)
 
         def render(sc=sc):
