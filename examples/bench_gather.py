@@ -56,19 +56,12 @@ def main():
         switches.append(("packet row gathers", packet))
     if a.only in (None, "fast-gather"):
         os.environ[llvm.GATHER_ENV] = "0"      # tracer must not change the target by itself here
-        cpu, feats, width = llvm.llvm_target()
-        flags = set(feats.split(","))
-        if "+avx2" not in flags or "+avx512f" in flags:
+        cpu, feats, _ = llvm.llvm_target()
+        if not llvm.fast_gather_applies(feats):
             print(f"target {cpu}: not an AVX2 CPU without AVX-512; tracer leaves its target "
                   f"alone (fast-gather rows skipped)")
         else:
-            set_target = llvm._core_function(llvm._core_lib(), "jit_llvm_set_target", None,
-                                             llvm.SET_TARGET_ARGS)
-            plain = feats.replace(",+fast-gather", "")
-
-            def fast_gather(on, cpu=cpu, plain=plain, width=width):
-                set_target(cpu.encode(), (plain + (",+fast-gather" if on else "")).encode(), width)
-            switches.append(("LLVM +fast-gather target", fast_gather))
+            switches.append(("LLVM +fast-gather target", llvm.set_fast_gather))
 
     work = []
     sizes = a.meshes.split(",")
@@ -88,7 +81,8 @@ def main():
             work.append((f"{mesh} mesh, {'camera' if coherent else 'incoherent'} rays", len(o),
                          trace))
     if not ms:
-        print("(../shared/real-assets absent: traversal rows skipped)")
+        print("(no traversal rows: ../shared/real-assets absent, or --meshes named none of "
+              "10k, 100k, 1M)")
     for name in () if a.no_renders else ("showcase", "dragon", "07_refraction"):
         sc = tracer.load_scene(os.path.join(ROOT, "scenes", f"{name}.json"), width=640, height=480)
 

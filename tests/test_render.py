@@ -242,7 +242,7 @@ def test12_fast_gather_target_changes_speed_not_images():
     if target is None:
         pytest.skip("libdrjit-core's target functions are not reachable here")
     flags = set(target[1].split(","))
-    if "+avx2" not in flags or "+avx512f" in flags:
+    if not llvm.fast_gather_applies(target[1]):
         assert "+fast-gather" not in flags            # other CPUs: the target is Dr.Jit's own
         pytest.skip("not an AVX2 CPU without AVX-512: nothing to compare")
     assert "+fast-gather" in flags

@@ -51,7 +51,7 @@ import drjit as dr
 import numpy as np
 
 from .camera import pinhole_rays
-from .geometry import triangle
+from .geometry import sphere, triangle
 from .integrators.whitted import radiance
 from .scene.build import camera_frame
 from .scene.upload import _float, _uint
@@ -368,7 +368,7 @@ def edge_points(scene, rec, eye):
         A = g(rec["rows"].astype(np.int64) * triangle.STRIDE + 3 * rec["sa"])
         B = g(rec["rows"].astype(np.int64) * triangle.STRIDE + 3 * rec["sb"])
         return A + _f(rec["s"]) * (B - A)
-    k = rec["sphere"].astype(np.int64) * 4
+    k = rec["sphere"].astype(np.int64) * sphere.WORDS
     c = t.Array3f(*[dr.gather(t.Float, scene.sph_f, _u(k + i)) for i in range(3)])
     r = dr.abs(dr.gather(t.Float, scene.sph_f, _u(k + 3)))
     q = c - eye

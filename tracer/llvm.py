@@ -93,6 +93,28 @@ def llvm_target():
     return (cpu or b"").decode(), (feats or b"").decode(), int(width)
 
 
+def fast_gather_applies(features):
+    """Whether LLVM target `features` (a comma list) are an AVX2 CPU without
+    AVX-512: the CPUs whose masked gathers +fast-gather changes."""
+    flags = set(features.split(","))
+    return "+avx2" in flags and "+avx512f" not in flags
+
+
+def set_fast_gather(on):
+    """Set Dr.Jit's LLVM target to its CPU and features with (`on`) or
+    without +fast-gather, keeping the vector width. Returns False where the
+    target functions cannot be reached."""
+    target = llvm_target()
+    set_target = _core_function(_core_lib(), "jit_llvm_set_target", None, SET_TARGET_ARGS) \
+        if target is not None else None
+    if set_target is None:
+        return False
+    cpu, feats, width = target
+    plain = ",".join(f for f in feats.split(",") if f != "+fast-gather")
+    set_target(cpu.encode(), (plain + (",+fast-gather" if on else "")).encode(), width)
+    return True
+
+
 def enable_fast_gather():
     """On an AVX2 CPU without AVX-512, add LLVM's ``+fast-gather`` to Dr.Jit's
     target (jit_llvm_set_target, the documented way to change it). LLVM's
@@ -109,14 +131,7 @@ def enable_fast_gather():
     if os.environ.get(GATHER_ENV, "1") == "0":
         return False
     target = llvm_target()
-    if target is None:
+    if target is None or not fast_gather_applies(target[1]) or \
+            "+fast-gather" in target[1].split(","):
         return False
-    cpu, feats, width = target
-    flags = set(feats.split(","))
-    if "+avx2" not in flags or "+avx512f" in flags or "+fast-gather" in flags:
-        return False
-    set_target = _core_function(_core_lib(), "jit_llvm_set_target", None, SET_TARGET_ARGS)
-    if set_target is None:
-        return False
-    set_target(cpu.encode(), (feats + ",+fast-gather").encode(), width)
-    return True
+    return set_fast_gather(True)
