@@ -50,8 +50,12 @@ import warnings
 import drjit as dr
 import numpy as np
 
+from . import tolerances as tol
+from .accel.traverse import PrelimHit, any_hit
 from .camera import pinhole_rays
-from .geometry import sphere, triangle
+from .geometry import INVALID_REF, TRIANGLE, pack_ref, sphere, triangle
+from .geometry.interaction import surface_interaction
+from .integrators.shading import shade_hit
 from .integrators.whitted import radiance
 from .scene.build import camera_frame
 from .scene.upload import _float, _uint
@@ -63,6 +67,14 @@ EPS_PX = 1e-3                # L± are taken this far (pixels) on either side of
 SPHERE_CHORDS = 64           # chords of a sphere's silhouette circle (the sampling measure)
 CUT_REFINE = 16              # times as many where the camera's plane cuts the circle
 Z_NEAR = 1e-6                # edges are clipped to this depth in front of the camera
+MAX_MATES = 4                # triangles of one edge whose sides are told apart (non-manifold
+                             # edges shared by more keep the first 4)
+# The camera ray to a triangle edge point P is tested for occluders up to
+# (1 - PAST_EDGE) |P|, and the ray past a silhouette starts at (1 + PAST_EDGE)
+# |P| (camera-relative, so both scale with the scene): the edge's own
+# triangles contain P and cross these rays only at P, and float32 puts P and
+# those crossings within ~1e-6 |P| of where they are.
+PAST_EDGE = {False: 1e-4, True: 1e-9}
 
 _warned = set()
 
@@ -120,10 +132,13 @@ def _clip_box(a, b, W, H):
     return t0, t1
 
 
-def triangle_edges(scene, view, shapes):
-    """Silhouette and boundary edges of the triangles of `shapes` (None: all).
+def triangle_edges(scene, view, shapes, creases=True, mates=False):
+    """Silhouette and boundary edges of the triangles of `shapes` (None: all),
+    and with `creases` the edges across which the shading jumps.
     Returns (rows, slot_a, slot_b) int arrays: edge from vertex slot_a to
-    slot_b of table row `rows`."""
+    slot_b of table row `rows`; with `mates` also (mate_rows, mate_opp),
+    (k, MAX_MATES) int arrays: the table rows of every triangle that has
+    the edge and the slot of its vertex opposite the edge (-1 padded)."""
     h = scene.host
     rows = np.arange(len(h.tri_v)) if shapes is None else \
         np.flatnonzero(np.isin(h.tri_shape, list(shapes)))
@@ -173,11 +188,19 @@ def triangle_edges(scene, view, shapes):
     both_flat = flat3[i] & flat3[j]
     differ |= both_flat & (np.abs(np.einsum("ij,ij->i", face3[i], face3[j])) < 1 - 1e-9)
     differ |= ~both_flat & (np.any(na[i] != na[j], axis=1) | np.any(nb[i] != nb[j], axis=1))
-    keep_group[pair[differ]] = True
+    if creases:
+        keep_group[pair[differ]] = True
     # one representative per kept group: its first member
-    firsts = order[start[np.flatnonzero(keep_group)]]
+    grp = np.flatnonzero(keep_group)
+    firsts = order[start[grp]]
     tri, e = np.divmod(firsts, 3)
-    return rows[tri], sa[e], sb[e]
+    if not mates:
+        return rows[tri], sa[e], sb[e]
+    j = np.arange(MAX_MATES)
+    has = j[None, :] < counts[grp][:, None]
+    member = order[np.minimum(start[grp][:, None] + j[None, :], len(order) - 1)]
+    mt, me = np.divmod(member, 3)
+    return rows[tri], sa[e], sb[e], np.where(has, rows[mt], -1), np.where(has, sc[me], -1)
 
 
 def _segments_of_edges(view, A, B):
@@ -226,7 +249,7 @@ def sample_edges(scene, density=DEFAULT_EDGE_SAMPLES, seed=0, shapes=None):
     # --- triangle edges ---
     tri_on = dr.grad_enabled(scene.tri_f)
     if tri_on and len(h.tri_v):
-        rows, sa, sb = triangle_edges(scene, view, shapes)
+        rows, sa, sb, mrows, mopp = triangle_edges(scene, view, shapes, mates=True)
         if len(rows):
             V = np.asarray(h.tri_v[rows], np.float64)
             A, B = V[np.arange(len(rows)), sa], V[np.arange(len(rows)), sb]
@@ -237,7 +260,7 @@ def sample_edges(scene, density=DEFAULT_EDGE_SAMPLES, seed=0, shapes=None):
                 k = np.flatnonzero(keep)
                 pieces.append(("tri", dict(rows=rows[k], sa=sa[k], sb=sb[k], s0=s0[k], s1=s1[k],
                                            xa=xa[k], xb=xb[k], t0=t0[k], t1=t1[k], za=za[k],
-                                           zb=zb[k]), L[k]))
+                                           zb=zb[k], mrows=mrows[k], mopp=mopp[k]), L[k]))
     # --- sphere silhouette circles ---
     if dr.grad_enabled(scene.sph_f) and len(h.sph_r):
         ks = np.arange(len(h.sph_r)) if shapes is None else \
@@ -297,7 +320,7 @@ def sample_edges(scene, density=DEFAULT_EDGE_SAMPLES, seed=0, shapes=None):
             s = rec["s0"][e] + sp * (rec["s1"][e] - rec["s0"][e])
             tan = xb - xa
             out["tri"] = dict(rows=rec["rows"][e], sa=rec["sa"][e], sb=rec["sb"][e], s=s,
-                              x=x, tangent=tan, w=w)
+                              x=x, tangent=tan, w=w, mrows=rec["mrows"][e], mopp=rec["mopp"][e])
         else:
             circ = rec["circ"]
             phi = rec["phi0"][e] + t * rec["dphi"][e]
@@ -397,10 +420,148 @@ def jump_across(scene, feats, x, nrm, min_weight, clip=False):
         zero = dr.zeros(t.UInt32, 2 * m)
         o, d = pinhole_rays(scene.camera, zero, zero, _f(xs[:, 0]), _f(xs[:, 1]))
         Lr = radiance(scene, feats.replace(count_rays=False), o, d, min_weight=min_weight)
+        dr.eval(Lr)     # once: each gather below would otherwise trace it again per channel
         idx = dr.arange(t.UInt32, m)
         jump = dr.gather(t.Array3f, Lr, idx + dr.opaque(t.UInt32, m)) - dr.gather(t.Array3f, Lr, idx)
         jump = dr.select(dr.isfinite(jump.x) & dr.isfinite(jump.y) & dr.isfinite(jump.z),
                          jump, 0.0)
+        dr.eval(jump)
+    return jump
+
+
+def _ray_dirs(view, x):
+    """Unnormalised device-frame directions of the camera rays through the
+    pixel positions x (n, 2) (the inverse of _View.project)."""
+    a = (x[:, 0] - view.W / 2) / view.sx
+    b = (view.H / 2 - x[:, 1]) / view.sy
+    return view.f + a[:, None] * view.r + b[:, None] * view.u
+
+
+def face_sides(scene, view, s):
+    """What each side of each triangle-edge sample `s` shows right at its
+    edge point P (host, float64): for the +n and the -n side of the screen
+    normal n, (row, b1, b2) of the nearest triangle of the edge that covers
+    that side of P, and row -1 where none does (a silhouette's or a
+    boundary's far side: there the ray goes on past P). Returns (P (m, 3),
+    (rows, b1, b2) of the +n side, the same of the -n side)."""
+    h = scene.host
+    m = len(s["rows"])
+    k = np.arange(m)
+    V = np.asarray(h.tri_v[s["rows"]], np.float64)
+    A, B = V[k, s["sa"]], V[k, s["sb"]]
+    P = A + s["s"][:, None] * (B - A)
+    tan = s["tangent"] / np.linalg.norm(s["tangent"], axis=1)[:, None]
+    nrm = np.stack([-tan[:, 1], tan[:, 0]], axis=1)
+    plane = np.cross(A - view.o, B - view.o)     # normal of the plane through camera and edge
+    dot = lambda a, b: np.einsum("ij,ij->i", a, b)
+    screen_side = np.sign(dot(plane, _ray_dirs(view, s["x"] + nrm)))
+    out = []
+    for side in (1.0, -1.0):
+        d = _ray_dirs(view, s["x"] + side * 1e-3 * nrm)
+        best_t = np.full(m, np.inf)
+        best = (np.full(m, -1), np.zeros(m), np.zeros(m))
+        for j in range(s["mrows"].shape[1]):
+            row, opp = s["mrows"][:, j], s["mopp"][:, j]
+            ok = row >= 0
+            F = np.asarray(h.tri_v[np.maximum(row, 0)], np.float64)     # (m, 3, 3)
+            C = F[k, np.maximum(opp, 0)]
+            # the triangle covers this side where its third vertex lies on
+            # the side of the camera-edge plane that the side's rays cross
+            ok &= np.sign(dot(plane, C - view.o)) * screen_side == side
+            N = np.cross(F[:, 1] - F[:, 0], F[:, 2] - F[:, 0])
+            with np.errstate(divide="ignore", invalid="ignore"):
+                tt = dot(N, P - view.o) / dot(N, d)
+            ok &= np.isfinite(tt) & (tt > 0) & (tt < best_t)
+            e1, e2, ep = F[:, 1] - F[:, 0], F[:, 2] - F[:, 0], P - F[:, 0]
+            d00, d01, d11, d20, d21 = dot(e1, e1), dot(e1, e2), dot(e2, e2), dot(ep, e1), dot(ep, e2)
+            with np.errstate(divide="ignore", invalid="ignore"):
+                inv = 1.0 / (d00 * d11 - d01 * d01)
+            b1 = np.clip((d11 * d20 - d01 * d21) * inv, 0.0, 1.0)
+            b2 = np.clip((d00 * d21 - d01 * d20) * inv, 0.0, 1.0)
+            best_t = np.where(ok, tt, best_t)
+            best = tuple(np.where(ok, new, old) for new, old in zip((row, b1, b2), best))
+        out.append(best)
+    return P, out[0], out[1]
+
+
+def face_jump(scene, feats, s, min_weight):
+    """L(-n side) - L(+n side) at the edge points of triangle-edge samples
+    `s` (Mitsuba's projective integrators do the same): each side shows the
+    edge's own nearest triangle covering it, shaded right at the edge point
+    P with the Whitted radiance (its reflected and refracted children
+    traced on), or, where no triangle of the edge covers it, the radiance
+    of the camera ray going on past P; 0 where something hides P from the
+    camera. Taking the two sides at P itself, not on rays a small screen
+    distance away, keeps other edges out of the jump: faces next to a
+    silhouette seen nearly edge-on project thinner than any such distance,
+    and rays beside a hidden crease near a silhouette straddle the
+    silhouette (issue 21: a silhouette counted twice or three times)."""
+    t = T()
+    view = _View(scene.camera)
+    P, pos, neg = face_sides(scene, view, s)
+    m = len(P)
+    past = PAST_EDGE[t.double]
+    rows = np.concatenate([pos[0], neg[0]])
+    mw = dr.opaque(t.Float, tol.MIN_RAY_WEIGHT if min_weight is None else float(min_weight))
+    f = feats.replace(count_rays=False)
+    with dr.suspend_grad():
+        P2 = np.concatenate([P, P])
+        Pd = t.Array3f(*[_f(P2[:, c]) for c in range(3)])
+        o = scene.camera.origin + dr.zeros(t.Array3f, 2 * m)
+        q = Pd - o
+        tP = dr.norm(q)
+        d = q / tP
+        has = _u(rows >= 0) > 0
+        # --- is P in view? (one shadow-like ray per sample) ---
+        idx = dr.arange(t.UInt32, m)
+        o1, d1, t1 = dr.gather(t.Array3f, o, idx), dr.gather(t.Array3f, d, idx), \
+            dr.gather(t.Float, tP, idx)
+        hidden = any_hit(scene, f, o1, d1, t1 * (1.0 - past))
+        # --- each side's own triangle, shaded at P ---
+        ref = dr.select(has, _u(pack_ref(TRIANGLE, 0) + np.maximum(rows, 0)), INVALID_REF)
+        hit = PrelimHit(dr.select(has, tP, dr.inf), ref,
+                        _f(np.concatenate([pos[1], neg[1]])), _f(np.concatenate([pos[2], neg[2]])))
+        si = surface_interaction(scene, f, o, d, hit)
+        sh = shade_hit(scene, f, si, d, has)
+        kids = (f.reflection or f.refraction) and f.nbounces > 0
+        # --- one Whitted launch: the rays past P, and the faces' children ---
+        n2 = dr.opaque(t.UInt32, 2 * m)
+        groups = 3 if kids else 1
+        dr.eval(sh.contrib, sh.kr, sh.kt, sh.o_r, sh.d_r, sh.o_t, sh.d_t, d, tP)
+        i = dr.arange(t.UInt32, groups * 2 * m)
+        g = i // n2
+        j = i - g * n2
+        dj = dr.gather(t.Array3f, d, j)
+        ro = dr.gather(t.Array3f, Pd, j) + dj * (dr.gather(t.Float, tP, j) * past)
+        rd = dj
+        act = ~dr.gather(t.Bool, has, j)
+        depth = dr.zeros(t.UInt32, groups * 2 * m)
+        if kids:
+            hj = dr.gather(t.Bool, has, j)
+            kr, kt = dr.gather(t.Float, sh.kr, j), dr.gather(t.Float, sh.kt, j)
+            is_r, is_t = g == 1, g == 2
+            ro = dr.select(is_r, dr.gather(t.Array3f, sh.o_r, j),
+                           dr.select(is_t, dr.gather(t.Array3f, sh.o_t, j), ro))
+            rd = dr.select(is_r, dr.gather(t.Array3f, sh.d_r, j),
+                           dr.select(is_t, dr.gather(t.Array3f, sh.d_t, j), rd))
+            act = dr.select(g == 0, act, hj & (dr.select(is_r, kr, kt) > mw))
+            depth = dr.select(g == 0, depth, 1)
+        Lr = radiance(scene, f, ro, rd, active=act, min_weight=mw, depth=depth)
+        Lr = dr.select(act, Lr, 0.0)
+        dr.eval(Lr)
+        k2 = dr.arange(t.UInt32, 2 * m)
+        L = dr.gather(t.Array3f, Lr, k2)
+        if kids:
+            L_face = sh.contrib + sh.kr * dr.gather(t.Array3f, Lr, k2 + n2) + \
+                sh.kt * dr.gather(t.Array3f, Lr, k2 + 2 * n2)
+        else:
+            L_face = sh.contrib
+        L = dr.select(has, L_face, L)
+        dr.eval(L)
+        m_o = dr.opaque(t.UInt32, m)
+        jump = dr.gather(t.Array3f, L, idx + m_o) - dr.gather(t.Array3f, L, idx)
+        ok = ~hidden & dr.isfinite(jump.x) & dr.isfinite(jump.y) & dr.isfinite(jump.z)
+        jump = dr.select(ok, jump, 0.0)
         dr.eval(jump)
     return jump
 
@@ -445,11 +606,12 @@ def primary_edge_term(scene, feats, seed, density=DEFAULT_EDGE_SAMPLES, min_weig
         return None, None
     view = _View(scene.camera)
     W, H = view.W, view.H
-    parts = []
+    parts, kinds = [], []
     for kind in ("tri", "sph"):
         s = smp[kind]
         if s is None or len(s["w"]) == 0:
             continue
+        kinds.append(kind)
         m = len(s["w"])
         tan = s["tangent"] / np.linalg.norm(s["tangent"], axis=1)[:, None]
         nrm = np.stack([-tan[:, 1], tan[:, 0]], axis=1)
@@ -460,11 +622,14 @@ def primary_edge_term(scene, feats, seed, density=DEFAULT_EDGE_SAMPLES, min_weig
         parts.append((m, x, nrm, s["w"], vn))
     if not parts:
         return None, None
-    # --- the jump: two detached primary rays per sample ---
+    # --- the jump: the triangles' own faces at their edge points; two
+    # detached primary rays across a sphere's outline ---
     x = np.concatenate([p[1] for p in parts])
-    nrm = np.concatenate([p[2] for p in parts])
     m = len(x)
-    jump = jump_across(scene, feats, x, nrm, min_weight)
+    jumps = [face_jump(scene, feats, smp["tri"], min_weight) if kind == "tri" else
+             jump_across(scene, feats, p[1], p[2], min_weight) for kind, p in zip(kinds, parts)]
+    jump = jumps[0] if len(jumps) == 1 else t.Array3f(*[concat([j[c] for j in jumps])
+                                                        for c in range(3)])
     vn = concat([p[4] for p in parts])
     wts = np.concatenate([p[3] for p in parts])
     out = splat(jump * (vn * _f(wts)), x, W, H, tile_inverse)

@@ -60,9 +60,11 @@ import math
 import drjit as dr
 import numpy as np
 
-from .edges import (_View, _f, _u, _sphere_circle, _circle_points, concat, edge_points,
-                    jump_across, splat, triangle_edges)
-from .integrators.shading import trace
+from .accel.traverse import any_hit, closest_hit
+from .edges import (PAST_EDGE, _View, _f, _u, _ray_dirs, _sphere_circle, _circle_points, concat,
+                    edge_points, splat, triangle_edges)
+from .geometry.interaction import surface_interaction
+from .integrators.shading import shade_hit, trace
 from .geometry import INDEX_MASK, SPHERE, TRIANGLE, TYPE_SHIFT, cylinder, sphere, triangle
 from .types import T
 
@@ -71,7 +73,6 @@ MAX_SAMPLES = 1 << 20
 SPHERE_ARCS = 16            # pieces of a sphere's silhouette circle (for the importance)
 CYL_SEGMENTS = 8            # pieces of each of a cylinder body's two tangent lines
 UNIFORM_MIX = 0.2           # share of the final samples drawn uniform in 3-D edge length
-PAST_EDGE = 1e-4            # the receiver ray starts this far (relative) past the edge point
 SPHERE_CLEAR = 1e-3         # the ray past a sphere's edge starts this far (x radius) outside it
 TANGENT_H = 1e-4            # relative step of the neighbouring edge points
 
@@ -95,14 +96,18 @@ def _pieces(scene):
     for li, L in enumerate(Ls):
         lv = _LightView(L)
         if len(h.tri_v):
-            rows, sa, sb = triangle_edges(scene, lv, None)
+            # (creases cast no shadow: only silhouettes as seen from the light
+            # and boundary edges; issue 21: creases took 95% of the samples)
+            rows, sa, sb, mrows, mopp = triangle_edges(scene, lv, None, creases=False, mates=True)
             if len(rows):
+                k = np.arange(len(rows))
                 V = np.asarray(h.tri_v[rows], np.float64)
-                A, B = V[np.arange(len(rows)), sa], V[np.arange(len(rows)), sb]
+                A, B = V[k, sa], V[k, sb]
+                C = V[k, 3 - sa - sb]            # the vertex opposite: the occluder's side
                 ln = np.linalg.norm(B - A, axis=1)
                 k = ln > 0
                 out.append(dict(light=li, kind="tri", rows=rows[k], sa=sa[k], sb=sb[k],
-                                A=A[k], B=B[k], len=ln[k]))
+                                A=A[k], B=B[k], C=C[k], len=ln[k]))
         for k in range(len(h.sph_r)):
             c, r = np.asarray(h.sph_c[k], np.float64), abs(float(h.sph_r[k]))
             circ = _sphere_circle(lv, c, r)
@@ -185,13 +190,19 @@ def _cylinder_samples(pc, e, f):
         # outward, off the body: the grazing ray past it must not hit it again
         out = P - c - (np.einsum("ij,ij->i", P - c, a))[:, None] * a
         return dict(cyl=pc["cyl"][e], sign=pc["sign"][e], z=z, e=P, tau=a,
-                    out=SPHERE_CLEAR * out)
+                    out=SPHERE_CLEAR * out, inside=c, silhouette=np.ones(n, bool))
     phi = pc["phi0"][e] + f * pc["dphi"][e]
     radial = np.cos(phi)[:, None] * pc["u"] + np.sin(phi)[:, None] * pc["v"]
     P = c + (pc["cap"][e] * g["h"])[:, None] * a + g["r"] * radial
     tau = -np.sin(phi)[:, None] * pc["u"] + np.cos(phi)[:, None] * pc["v"]
     out = SPHERE_CLEAR * (g["r"] * radial + (pc["cap"][e] * g["r"])[:, None] * a)
-    return dict(cyl=pc["cyl"][e], e=P, tau=tau, out=out)
+    # a rim point is a silhouette where exactly one of its two faces (the cap,
+    # the body) faces the light
+    to_l = L - P
+    cap_lit = np.einsum("ij,ij->i", to_l, pc["cap"][e][:, None] * a) > 0
+    body_lit = np.einsum("ij,ij->i", to_l, radial) > 0
+    return dict(cyl=pc["cyl"][e], e=P, tau=tau, out=out, inside=c,
+                silhouette=cap_lit != body_lit)
 
 
 def _draw(pieces, p, n, rng):
@@ -224,7 +235,7 @@ def _draw(pieces, p, n, rng):
             A, B = pc["A"][e], pc["B"][e]
             r.update(rows=pc["rows"][e], sa=pc["sa"][e], sb=pc["sb"][e], s=f,
                      e=A + f[:, None] * (B - A),
-                     tau=(B - A) / pc["len"][e][:, None])
+                     tau=(B - A) / pc["len"][e][:, None], inside=pc["C"][e])
         else:
             circ = pc["circ"]
             phi = pc["phi0"][e] + f * pc["dphi"][e]
@@ -234,7 +245,8 @@ def _draw(pieces, p, n, rng):
             # float32 tangent ray past e still "hits" it)
             out = P - pc["center"]
             r.update(sphere=pc["sphere"][e], phi=phi, a=np.repeat(circ["a"][None], len(e), 0),
-                     e=P, tau=tau, out=SPHERE_CLEAR * out)
+                     e=P, tau=tau, out=SPHERE_CLEAR * out,
+                     inside=np.repeat(pc["center"][None], len(e), 0))
         recs.append(r)
         base += m
     return recs
@@ -251,7 +263,9 @@ def _receivers(scene, feats, view, Ls, recs):
     D = E - L
     dist = np.linalg.norm(D, axis=1)
     D /= dist[:, None]
-    O = E + (PAST_EDGE * np.maximum(dist, 1.0))[:, None] * D
+    # (relative to the distance alone: `max(dist, 1)` before put a scene of
+    # size 1e-4 a whole scene size past its edges)
+    O = E + (PAST_EDGE[T().double] * dist)[:, None] * D
     O += np.concatenate([r.get("out", np.zeros_like(r["e"])) for r in recs])
     with dr.suspend_grad():
         o = t.Array3f(_f(O[:, 0]), _f(O[:, 1]), _f(O[:, 2]))
@@ -320,6 +334,67 @@ def _receiver_plane(scene, ref, r0, nr):
     return R0, NR
 
 
+def shadow_jump(scene, feats, view, Ls, recs, ok, r0, nr, x, nimg):
+    """L(-n side) - L(+n side) across the shadow curve at the receiver
+    points r0 (host (m, 3), normals nr) of the samples `recs`, whose screen
+    points x have the screen normals nimg: the receiver shaded at r0 itself
+    with the sample's light and without it (the same point, the same hit;
+    nothing but that light differs across a shadow boundary), signed by the
+    side of the occluder. 0 where the camera does not see r0 or another
+    occluder hides the edge point from the light. Taking both sides at r0,
+    not from camera rays a small screen distance apart, keeps silhouettes
+    and creases near the shadow curve out of its jump (issue 21: with the
+    light at the camera the shadow term counted the silhouettes again).
+
+    Which side is dark, on the host: the occluder (its triangle's third
+    vertex, a sphere's or cylinder's centre: `inside`) lies on one side of
+    the plane through the light and the edge's tangent line; the screen
+    side whose receiver points lie there is in shadow."""
+    t = T()
+    dot = lambda a, b: np.einsum("ij,ij->i", a, b)
+    E = np.concatenate([r["e"] for r in recs])
+    TAU = np.concatenate([r["tau"] for r in recs])
+    inside = np.concatenate([r["inside"] for r in recs])
+    light = np.concatenate([r["light"] for r in recs])
+    out = np.concatenate([r.get("out", np.zeros_like(r["e"])) for r in recs])
+    ok = ok & np.concatenate([r.get("silhouette", np.ones(len(r["e"]), bool)) for r in recs])
+    L = Ls[light]
+    plane = np.cross(E - L, TAU)
+    occ = np.sign(dot(plane, inside - L))
+    d1 = _ray_dirs(view, x + 1e-3 * nimg)      # a camera ray just on the +n side
+    with np.errstate(divide="ignore", invalid="ignore"):
+        q = view.o + d1 * (dot(r0 - view.o, nr) / dot(d1, nr))[:, None]
+    dark_pos = np.sign(dot(plane, q - L)) == occ
+    ok &= np.all(np.isfinite(q), 1) & (occ != 0)
+    past = PAST_EDGE[t.double]
+    f = feats.replace(count_rays=False)
+    with dr.suspend_grad():
+        R = t.Array3f(*[_f(np.where(ok, r0[:, c], 1.0)) for c in range(3)])
+        o = scene.camera.origin + dr.zeros(t.Array3f, len(E))
+        dist = dr.norm(R - o)
+        d = (R - o) / dist
+        live = _u(ok) > 0
+        hit = closest_hit(scene, f, o, d, active=live)
+        # the camera sees r0: its ray's first hit is there (any primitive:
+        # r0 may lie on an edge between two of the receiver's triangles)
+        live &= hit.valid & (dr.abs(hit.t - dist) <= past * dist)
+        # nothing between the light and the edge point
+        Lp = t.Array3f(*[_f(L[:, c]) for c in range(3)])
+        Et = t.Array3f(*[_f(E[:, c] + out[:, c]) for c in range(3)])
+        de = dr.norm(Et - Lp)
+        live &= ~any_hit(scene, f, Lp, (Et - Lp) / de, de * (1.0 - past), live)
+        si = surface_interaction(scene, f, o, d, hit)
+        li = _u(light)
+        on = shade_hit(scene, f, si, d, live, light=li, occluded=dr.zeros(t.Bool, len(E)))
+        off = shade_hit(scene, f, si, d, live, light=li, occluded=dr.full(t.Bool, True, len(E)))
+        jump = (on.contrib - off.contrib) / scene.n_lights
+        jump = dr.select(_u(dark_pos) > 0, jump, -jump)
+        ok_j = live & dr.isfinite(jump.x) & dr.isfinite(jump.y) & dr.isfinite(jump.z)
+        jump = dr.select(ok_j, jump, 0.0)
+        dr.eval(jump)
+    return jump
+
+
 def shadow_edge_term(scene, feats, seed, density, min_weight=None, tile_inverse=None):
     """The shadow-boundary term of the image (Array3f per pixel, tile order
     when `tile_inverse` is given), 0 in value; (None, None) when nothing
@@ -368,10 +443,9 @@ def shadow_edge_term(scene, feats, seed, density, min_weight=None, tile_inverse=
         vn = dr.select(dr.isfinite(vn) & t.Bool(_u(ok[sl].astype(np.uint32)) > 0), vn, 0.0)
         vns.append(vn)
     vn = concat(vns)
-    # --- the jump: two detached camera rays across the shadow curve ---
+    # --- the jump: the receiver shaded at r0 with the light and without ---
     xs = np.where(ok[:, None], x, 0.5)
-    nn = np.where(ok[:, None], nimg, 0.0)
-    jump = jump_across(scene, feats, xs, nn, min_weight, clip=True)
+    jump = shadow_jump(scene, feats, view, Ls, recs, ok, r0, nr, xs, nimg)
     out = splat(jump * (vn * _f(np.where(ok, w, 0.0))), xs, W, H, tile_inverse)
     stats = {"shadow_samples": n, "shadow_length_px": total, "shadow_on_screen": int(ok.sum())}
     return out, stats

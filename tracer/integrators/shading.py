@@ -88,10 +88,12 @@ def refract(d, n, eta, cos_i, cos_t):
     return dr.normalize(d / eta + (cos_i / eta - cos_t) * n)
 
 
-def _one_light(scene, features, li, p, p_err, ng, nf, v, kd_cd, ks_cs, exponent, active):
+def _one_light(scene, features, li, p, p_err, ng, nf, v, kd_cd, ks_cs, exponent, active,
+               occluded=None):
     """Diffuse and specular terms of light `li` (UInt32 per lane), with its
     shadow ray (from p, error box p_err, geometric normal ng; nf is the
-    shading normal facing the viewer)."""
+    shading normal facing the viewer); `occluded` (a Bool per lane) instead
+    of the shadow ray says whether the light is hidden."""
     t = T()
     lp = dr.gather(t.Array3f, scene.light_p, li, active)
     I = dr.gather(t.Array3f, scene.light_i, li, active)
@@ -106,8 +108,11 @@ def _one_light(scene, features, li, p, p_err, ng, nf, v, kd_cd, ks_cs, exponent,
     # exactly on a surface").
     lit = active & (ndl * dist > dr.dot(dr.abs(nf), p_err))
     traced = t.UInt32(lit)                   # shadow rays traced (1 or 0)
-    o_s, d_s, t_s = spawn_to(p, p_err, ng, lp)
-    lit &= ~any_hit(scene, features, o_s, d_s, t_s, lit)
+    if occluded is None:
+        o_s, d_s, t_s = spawn_to(p, p_err, ng, lp)
+        lit &= ~any_hit(scene, features, o_s, d_s, t_s, lit)
+    else:
+        lit &= ~occluded
     if features.mode == "physical":
         D = I * kd_cd * (ndl / (dist * dist * math.pi))
     else:
@@ -174,13 +179,16 @@ class HitShading:
     UInt32, the shadow rays traced."""
 
 
-def shade_hit(scene, features, si, d, active, light=None):
+def shade_hit(scene, features, si, d, active, light=None, occluded=None):
     """Local shading and children of the hits `si` of rays with direction `d`.
 
     light : None sums every point light (the Whitted tree); a UInt32 light
     index per lane evaluates that one light only, weighted by the number of
     lights (the single-path estimator picks it uniformly at random, which
-    keeps its loop free of a nested differentiable loop)."""
+    keeps its loop free of a nested differentiable loop).
+    occluded : with `light`, a Bool per lane that says whether that light is
+    hidden, instead of its shadow ray (tracer.shadow_edges shades both sides
+    of a shadow boundary at one point)."""
     t = T()
     n = dr.width(d)
     mat = Material(scene, features, dr.maximum(si.shape, 0), active)
@@ -207,7 +215,7 @@ def shade_hit(scene, features, si, d, active, light=None):
     elif features.shadows:
         D, S, res.n_shadow = _one_light(scene, features, light, si.p, si.p_err, si.n, ns, v,
                                         mat.kd * cd, mat.ks * mat.specular, mat.exponent,
-                                        active & (scene.n_lights > 0))
+                                        active & (scene.n_lights > 0), occluded)
         D, S = D * scene.n_lights, S * scene.n_lights
     else:
         D = S = dr.zeros(t.Array3f, n)
