@@ -5,6 +5,7 @@ origin, in float32 and float64; the primal image is bit for bit the one
 without the term; and a refractive-index fit whose only signal is in the
 refracted edges converges (tests/test_examples.py runs
 examples/fit_glass.py)."""
+import drjit as dr
 import numpy as np
 import pytest
 
@@ -180,6 +181,7 @@ def lens_scene(occluder="sphere"):
 
 
 @pytest.mark.parametrize("occluder,key,comp", [("sphere", "scene.shapes[0].radius", 0),
+                                               ("sphere", "camera.position", 0),
                                                ("sphere", "scene.lightsources[0].position", 1),
                                                ("cylinder", "scene.lightsources[0].position", 0)])
 def test06_thin_lens_silhouettes_and_shadows(occluder, key, comp):
@@ -194,6 +196,26 @@ def test06_thin_lens_silhouettes_and_shadows(occluder, key, comp):
     g, img = reverse(scene, key, comp, 16, None, 1)
     interior, _ = reverse(scene, key, comp, 16, 0, 1)
     assert img.stats["edges"]["chain_edges"] > 500
-    assert abs(fd) > 100
+    assert abs(fd) > (50 if key.startswith("camera.") else 100)
     assert abs(g - fd) <= bound * abs(fd), (g, interior, fd)
     assert abs(interior - fd) > 0.1 * abs(fd), (g, interior, fd)
+
+
+def test07_lens_values_refuse_derivatives_saying_why():
+    """Aperture and focus distance blur edges; their derivative through the
+    line sampling was measured biased (lens_scene, a Gaussian-weighted loss
+    around the sphere, 4 seeds x 64 spp: aperture -10.7, -8.1, +2.2, -4.8
+    against -11.2 / -11.6 by central differences at 4096 spp, h 0.03 / 0.01;
+    focus distance 2.7, 2.5, 0.1, 1.7 against 3.20 / 3.19), so they are
+    refused with the reason, as a silent wrong number would not be."""
+    scene = lens_scene("sphere")
+    p = tracer.traverse(scene)
+    t = tracer.T()
+    for key in ("camera.aperture", "camera.focusdistance"):
+        x = t.Float(float(p[key]))
+        dr.enable_grad(x)
+        p[key] = x
+        with pytest.raises(tracer.SceneError, match="plain number.*defocus blur"):
+            p.update()
+        p[key] = float(dr.detach(x)[0])
+        p.update()

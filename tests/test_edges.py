@@ -59,18 +59,26 @@ CASES = [(sphere_scene, "scene.shapes[0].radius", 0),
          (plane_scene, "scene.shapes[0].v1", 0),
          (mesh_scene, "scene.shapes[0].transform.translate", 0),
          (mesh_scene, "scene.shapes[0].transform.translate", 1),
-         (mesh_scene, "scene.shapes[0].transform.translate", 2)]
+         (mesh_scene, "scene.shapes[0].transform.translate", 2),
+         (mesh_scene, "scene.shapes[0].transform.rotate", 0),
+         (mesh_scene, "scene.shapes[0].transform.scale", 0),
+         (sphere_scene, "camera.position", 2),
+         (mesh_scene, "camera.position", 2),
+         (sphere_at_border, "camera.lookAt", 0),
+         (sphere_scene, "camera.fov", 0)]
 
 
-@pytest.mark.parametrize("maker,key,comp", CASES, ids=[f"{m.__name__}-{k.split('.', 2)[2]}-{c}"
+@pytest.mark.parametrize("maker,key,comp", CASES, ids=[f"{m.__name__}-{k.split('.', 1)[1]}-{c}"
                                                        for m, k, c in CASES])
 def test01_silhouette_derivatives_match_central_differences(maker, key, comp):
     scene = maker()
     g, img = reverse(scene, key, comp, edge_samples=64)
     interior, _ = reverse(scene, key, comp, edge_samples=0)
-    fd = central(scene, key, comp)
+    # (rotations are in degrees: a step of 0.2 moves the outline ~0.1 px)
+    per = 180 / np.pi if key.endswith("rotate") else 1.0
+    fd = central(scene, key, comp, h=0.2 if per != 1 else 1e-2)
     assert img.stats["edges"]["edge_samples"] > 100
-    assert abs(fd) > 50
+    assert abs(fd) * per > 50
     assert abs(g - fd) <= 0.1 * abs(fd), (g, interior, fd)
     # the interior derivative alone is far off: the silhouette term matters here
     assert abs(interior - fd) > 0.2 * abs(fd), (g, interior, fd)

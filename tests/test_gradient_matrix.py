@@ -1,6 +1,8 @@
 """Every parameter kind x integrator x AD mode (tracer.gradients.SUPPORT):
 "yes", "interior" and "silhouettes" derivatives (the latter over the
-shape's interior here; tests/test_edges.py checks the silhouette part)
+shape's interior here; tests/test_edges.py checks the silhouette part, and
+tests/test_chain_edges.py test06 the thin lens's aperture and focus distance,
+whose derivatives on smooth shading are second order: they blur edges)
 agree with central differences, forward
 and reverse; every "no" is an error that says what to use; the README's
 table is the table in the code."""
@@ -66,6 +68,36 @@ def glass_over_ramp():
     return tracer.scene_from_dict(d)
 
 
+def textured_triangle():
+    """A textured triangle with its own uvs, lit: moving a uv slides the
+    texture over it."""
+    tri = {"type": "triangle", "v0": [-1.2, -1.0, 0.3], "v1": [1.3, -0.9, 0.0], "v2": [0.1, 1.2, 0.2],
+           "uv0": [0.1, 0.05], "uv1": [0.8, 0.1], "uv2": [0.4, 0.9],
+           "material": mat((1, 1, 1), ks=0.2, texture=RAMP)}
+    d = scene_dict([tri], lights=LIGHTS[:1], width=20, height=20)
+    d["sampling"] = {"pixeljitter": False}
+    return tracer.scene_from_dict(d)
+
+
+def smooth_mesh():
+    """An icosphere with vertex normals (written to a temporary PLY),
+    scaled unevenly and rotated: an ellipsoid whose shading normals turn
+    with the rotation and the scale."""
+    import tempfile
+    import trimesh
+    path = os.path.join(tempfile.mkdtemp(), "ico_smooth.ply")
+    m = trimesh.creation.icosphere(subdivisions=2)
+    n = m.vertices / np.linalg.norm(m.vertices, axis=1)[:, None]
+    trimesh.Trimesh(m.vertices, m.faces, vertex_normals=n, process=False).export(path)
+    d = scene_dict([{"type": "trianglemesh", "file": path,
+                     "transform": {"scale": [0.9, 0.6, 0.75], "rotate": [15, 25, -10],
+                                   "translate": [0.0, 0.0, 0.0]},
+                     "material": mat((0.8, 0.5, 0.3), ks=0.4)}],
+                   lights=LIGHTS[:1], width=24, height=24)
+    d["sampling"] = {"pixeljitter": False}
+    return tracer.scene_from_dict(d)
+
+
 # kind (a SUPPORT key) -> (scene maker, key, shape whose interior the loss covers or None: all)
 CASES = {
     "backgroundcolor": (full_scene, "scene.backgroundcolor", None),
@@ -77,9 +109,19 @@ CASES = {
     "refractiveindex": (glass_over_ramp, "scene.shapes[0].material.refractiveindex", None),
     "sphere center, radius": (lone_sphere, "scene.shapes[0].center", 0),
     "triangle and plane vertices": (full_scene, "scene.shapes[3].v2", 3),
-    "mesh transform.translate": (full_scene, "scene.shapes[4].transform.translate", 4),
+    "mesh transform (translate, rotate, scale)": (full_scene, "scene.shapes[4].transform.translate", 4),
+    "triangle uvs": (textured_triangle, "scene.shapes[0].uv1", 0),
+    "camera position, lookAt, upVector, fov": (lone_sphere, "camera.position", 0),
+    "camera exposure": (lone_sphere, "camera.exposure", 0),
 }
+MESH = "mesh transform (translate, rotate, scale)"
 EXTRA = [("ka, kd, ks, specularexponent", full_scene, "scene.shapes[3].material.specularexponent", None),
+         (MESH, smooth_mesh, "scene.shapes[0].transform.rotate", 0),
+         (MESH, smooth_mesh, "scene.shapes[0].transform.scale", 0),
+         ("triangle uvs", textured_triangle, "scene.shapes[0].uv0", 0),
+         ("camera position, lookAt, upVector, fov", lone_sphere, "camera.lookAt", 0),
+         ("camera position, lookAt, upVector, fov", lone_sphere, "camera.upVector", 0),
+         ("camera position, lookAt, upVector, fov", lone_sphere, "camera.fov", 0),
          ("ka, kd, ks, specularexponent", full_scene, "scene.shapes[3].material.ks", None),
          ("diffusecolor, specularcolor", full_scene, "scene.shapes[5].material.diffusecolor", None),
          ("sphere center, radius", lone_sphere, "scene.shapes[0].radius", 0)]
@@ -96,7 +138,7 @@ def mask_of(scene, sid, margin=1):
 
 
 def value(t, v):
-    return t.Array3f(*v.tolist()) if len(v) == 3 else t.Float(float(v[0]))
+    return {3: t.Array3f, 2: t.Array2f}[len(v)](*v.tolist()) if len(v) > 1 else t.Float(float(v[0]))
 
 
 def derivative(scene, key, integrator, ad, direction, mask):
@@ -121,9 +163,9 @@ def derivative(scene, key, integrator, ad, direction, mask):
         else:
             dr.backward(loss)
             g = dr.grad(x)
-            total += float(np.dot([g[c][0] for c in range(3)] if len(base) == 3 else [g[0]],
+            total += float(np.dot([g[c][0] for c in range(len(base))] if len(base) > 1 else [g[0]],
                                   direction))
-    p[key] = base.tolist() if len(base) == 3 else float(base[0])
+    p[key] = base.tolist() if len(base) > 1 else float(base[0])
     p.update()
     return total / len(seeds)
 
@@ -135,11 +177,11 @@ def central_difference(scene, key, direction, mask, h=1e-3):
     f = []
     for s in (1, -1):
         b = base + s * h * direction
-        p[key] = b.tolist() if len(b) == 3 else float(b[0])
+        p[key] = b.tolist() if len(b) > 1 else float(b[0])
         p.update()
         img = tracer.render(scene).numpy()
         f.append(float(img.sum() if mask is None else img[mask].sum()))
-    p[key] = base.tolist() if len(base) == 3 else float(base[0])
+    p[key] = base.tolist() if len(base) > 1 else float(base[0])
     p.update()
     return (f[0] - f[1]) / (2 * h)
 
@@ -165,17 +207,21 @@ def test01_each_derivative_is_right_or_refused(kind, maker, key, sid, integrator
     scene = scene_for(maker)
     p = tracer.traverse(scene)
     n = len(np.atleast_1d(p[key]))
-    direction = np.array([0.6, -0.48, 0.64])[:n] if n == 3 else np.array([1.0])
+    direction = {3: np.array([0.6, -0.48, 0.64]), 2: np.array([0.6, -0.8])}.get(n, np.array([1.0]))
     if key.endswith("].v2") or key.endswith("].v0"):
         direction = np.array([0.8, 0.0, 0.6])
     if status.startswith("no"):
-        with pytest.raises((ValueError, tracer.SceneError), match="singlepath"):
+        # the error says what to use, or (nothing to use) why there is no derivative
+        expect = "singlepath" if "singlepath" in status else re.escape(status[4:40])
+        with pytest.raises((ValueError, tracer.SceneError), match=expect):
             derivative(scene, key, integrator, ad, direction, None)
         tracer.traverse(scene).update()
         return
     mask = mask_of(scene, sid)
     g = derivative(scene, key, integrator, ad, direction, mask)
-    fd = central_difference(scene, key, direction, mask)
+    # (a uv moves the bilinear texture, whose slope steps at every texel
+    # centre: h small enough that few pixels straddle one)
+    fd = central_difference(scene, key, direction, mask, h=2e-5 if ".uv" in key else 1e-3)
     assert abs(fd) > 0.05, "the loss must depend on the value"
     tol = 0.01 if integrator == "whitted" else 0.03
     assert abs(g - fd) <= tol * abs(fd), (g, fd)
@@ -197,8 +243,8 @@ def test02_physical_mode(key):
 
 @pytest.mark.parametrize("key,value", [("scene.shapes[0].material.isreflective", True),
                                        ("scene.shapes[5].radius", 0.12),
-                                       ("scene.shapes[4].transform.scale", [0.8, 0.8, 0.8]),
-                                       ("camera.fov", 40.0)])
+                                       ("scene.shapes[5].axis", [0.0, 1.0, 0.0]),
+                                       ("camera.exposure", 1.0)])
 def test03_values_without_derivatives_are_refused(key, value):
     t = tracer.T()
     scene = scene_for(full_scene)

@@ -28,7 +28,8 @@ def test01_print_shows_key_type_value_and_integrators():
     text = str(p)
     lines = {ln.split()[0]: ln for ln in text.splitlines()[4:]}
     assert len(p) == len(p.keys()) == len(lines) and len(p) > 30
-    assert lines["camera.fov"].split()[1:] == ["float", "40", "-"]
+    assert lines["camera.fov"].split()[1:] == ["float", "40", "singlepath", "(silhouettes)"]
+    assert lines["camera.exposure"].split()[1:] == ["float", "1", "-"]
     assert lines["scene.shapes[0].material.kd"].split()[1:] == \
         ["float", "1", "whitted,", "singlepath"]
     assert lines["scene.shapes[0].material.reflectivity"].split()[1:] == ["float", "0.5", "singlepath"]

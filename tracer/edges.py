@@ -106,14 +106,15 @@ class _View:
         return np.stack([(q @ self.r) / z * self.sx + self.W / 2,
                          self.H / 2 - (q @ self.u) / z * self.sy], axis=-1)
 
-    def project_ad(self, P):
-        """The same for an Array3f that may carry gradients."""
-        t = T()
-        c = lambda v: t.Array3f(*[float(x) for x in v])
-        q = P - c(self.o)
-        z = dr.dot(q, c(self.f))
-        return (dr.dot(q, c(self.r)) / z * self.sx + self.W / 2,
-                self.H / 2 - dr.dot(q, c(self.u)) / z * self.sy)
+    def project_ad(self, P, cam):
+        """The same for an Array3f that may carry gradients, through the
+        device camera `cam` (whose values may carry gradients too: a moving
+        camera moves every point on the screen)."""
+        q = P - cam.origin
+        z = dr.dot(q, cam.forward)
+        s = self.H / (2.0 * cam.tan_half)          # = self.sx = self.sy
+        return (dr.dot(q, cam.right) / z * s + self.W / 2,
+                self.H / 2 - dr.dot(q, cam.up) / z * s)
 
 
 def _clip_box(a, b, W, H):
@@ -132,9 +133,18 @@ def _clip_box(a, b, W, H):
     return t0, t1
 
 
-def triangle_edges(scene, view, shapes, creases=True, mates=False):
+def light_positions(scene):
+    """(n_lights, 3) float64 device-frame positions of the point lights (host)."""
+    lp = dr.detach(scene.light_p)
+    return np.stack([np.asarray(lp[k].numpy(), np.float64) for k in range(3)], axis=1)
+
+
+def triangle_edges(scene, view, shapes, creases=True, mates=False, lights=()):
     """Silhouette and boundary edges of the triangles of `shapes` (None: all),
-    and with `creases` the edges across which the shading jumps.
+    and with `creases` the edges across which the shading jumps: normal
+    jumps, and where triangles with vertex normals meet at a silhouette as
+    seen from one of `lights` ((k, 3) positions), the shadow terminator (the
+    shading normal lights both sides, the shadow ray only one).
     Returns (rows, slot_a, slot_b) int arrays: edge from vertex slot_a to
     slot_b of table row `rows`; with `mates` also (mate_rows, mate_opp),
     (k, MAX_MATES) int arrays: the table rows of every triangle that has
@@ -188,6 +198,14 @@ def triangle_edges(scene, view, shapes, creases=True, mates=False):
     both_flat = flat3[i] & flat3[j]
     differ |= both_flat & (np.abs(np.einsum("ij,ij->i", face3[i], face3[j])) < 1 - 1e-9)
     differ |= ~both_flat & (np.any(na[i] != na[j], axis=1) | np.any(nb[i] != nb[j], axis=1))
+    for Lp in (lights if creases else ()):
+        # both triangles on one side of the plane through the light and the
+        # edge: a silhouette from the light. With vertex normals (flat pairs
+        # at an angle are creases already) the side the light's shadow ray
+        # cannot reach is still shaded by its normal, so the image jumps
+        # there (issue 21: 44% of a smooth mesh's shadow derivative was this)
+        fl = np.sign(np.einsum("ij,ij->i", np.cross(a - Lp, b - Lp), c - Lp))
+        differ |= ~both_flat & (fl[i] == fl[j]) & (fl[i] != 0)
     if creases:
         keep_group[pair[differ]] = True
     # one representative per kept group: its first member
@@ -239,7 +257,7 @@ def _stratified(lengths, n, rng):
     return k, frac
 
 
-def sample_edges(scene, density=DEFAULT_EDGE_SAMPLES, seed=0, shapes=None):
+def sample_edges(scene, feats, density=DEFAULT_EDGE_SAMPLES, seed=0, shapes=None):
     """The host part: candidate edges -> samples. Returns a dict of numpy
     arrays, or None when no edge is on the screen."""
     h = scene.host
@@ -247,9 +265,13 @@ def sample_edges(scene, density=DEFAULT_EDGE_SAMPLES, seed=0, shapes=None):
     W, H = view.W, view.H
     pieces = []     # (kind, records..., length)
     # --- triangle edges ---
-    tri_on = dr.grad_enabled(scene.tri_f)
+    camera = scene.camera.grad_enabled()      # every edge moves with the camera
+    if camera:
+        shapes = None
+    tri_on = dr.grad_enabled(scene.tri_f) or camera
     if tri_on and len(h.tri_v):
-        rows, sa, sb, mrows, mopp = triangle_edges(scene, view, shapes, mates=True)
+        lights = light_positions(scene) if feats.shading_normals and feats.shadows else ()
+        rows, sa, sb, mrows, mopp = triangle_edges(scene, view, shapes, mates=True, lights=lights)
         if len(rows):
             V = np.asarray(h.tri_v[rows], np.float64)
             A, B = V[np.arange(len(rows)), sa], V[np.arange(len(rows)), sb]
@@ -262,7 +284,7 @@ def sample_edges(scene, density=DEFAULT_EDGE_SAMPLES, seed=0, shapes=None):
                                            xa=xa[k], xb=xb[k], t0=t0[k], t1=t1[k], za=za[k],
                                            zb=zb[k], mrows=mrows[k], mopp=mopp[k]), L[k]))
     # --- sphere silhouette circles ---
-    if dr.grad_enabled(scene.sph_f) and len(h.sph_r):
+    if (dr.grad_enabled(scene.sph_f) or camera) and len(h.sph_r):
         ks = np.arange(len(h.sph_r)) if shapes is None else \
             np.flatnonzero(np.isin(h.sph_shape, list(shapes)))
         for k in ks:
@@ -478,6 +500,12 @@ def face_sides(scene, view, s):
                 inv = 1.0 / (d00 * d11 - d01 * d01)
             b1 = np.clip((d11 * d20 - d01 * d21) * inv, 0.0, 1.0)
             b2 = np.clip((d00 * d21 - d01 * d20) * inv, 0.0, 1.0)
+            # shaded a hair inside the triangle, towards its third vertex: its
+            # one-sided limit (at P itself the shadow ray of a face the light
+            # sees from behind grazed the edge and found either answer)
+            inward = PAST_EDGE[T().double]
+            b1 = (1 - inward) * b1 + inward * (opp == 1)
+            b2 = (1 - inward) * b2 + inward * (opp == 2)
             best_t = np.where(ok, tt, best_t)
             best = tuple(np.where(ok, new, old) for new, old in zip((row, b1, b2), best))
         out.append(best)
@@ -501,6 +529,11 @@ def face_jump(scene, feats, s, min_weight):
     P, pos, neg = face_sides(scene, view, s)
     m = len(P)
     past = PAST_EDGE[t.double]
+    tan = s["tangent"] / np.linalg.norm(s["tangent"], axis=1)[:, None]
+    nrm = np.stack([-tan[:, 1], tan[:, 0]], axis=1)
+    step = past * view.sy                        # PAST_EDGE radians, in pixels
+    far = _ray_dirs(view, np.concatenate([s["x"] + step * nrm, s["x"] - step * nrm]))
+    far /= np.linalg.norm(far, axis=1)[:, None]
     rows = np.concatenate([pos[0], neg[0]])
     mw = dr.opaque(t.Float, tol.MIN_RAY_WEIGHT if min_weight is None else float(min_weight))
     f = feats.replace(count_rays=False)
@@ -531,9 +564,12 @@ def face_jump(scene, feats, s, min_weight):
         i = dr.arange(t.UInt32, groups * 2 * m)
         g = i // n2
         j = i - g * n2
-        dj = dr.gather(t.Array3f, d, j)
-        ro = dr.gather(t.Array3f, Pd, j) + dj * (dr.gather(t.Float, tP, j) * past)
-        rd = dj
+        # the ray past P leaves it PAST_EDGE (radians) toward the far side:
+        # exactly through P, its shadow ray from a light at the camera grazed
+        # P too, and came back dark where the far side's limit is lit
+        dfar = t.Array3f(*[_f(c) for c in far.T])
+        rd = dr.gather(t.Array3f, dfar, j)
+        ro = o + rd * (dr.gather(t.Float, tP, j) * (1.0 + past))
         act = ~dr.gather(t.Bool, has, j)
         depth = dr.zeros(t.UInt32, groups * 2 * m)
         if kids:
@@ -601,7 +637,7 @@ def primary_edge_term(scene, feats, seed, density=DEFAULT_EDGE_SAMPLES, min_weig
     if feats.lens:
         return None, None      # a pinhole projection: tracer.chain_edges takes the thin lens
     shapes = getattr(scene, "_ad_shapes", None)
-    smp = sample_edges(scene, density, seed, shapes)
+    smp = sample_edges(scene, feats, density, seed, shapes)
     if smp is None:
         return None, None
     view = _View(scene.camera)
@@ -616,8 +652,8 @@ def primary_edge_term(scene, feats, seed, density=DEFAULT_EDGE_SAMPLES, min_weig
         tan = s["tangent"] / np.linalg.norm(s["tangent"], axis=1)[:, None]
         nrm = np.stack([-tan[:, 1], tan[:, 0]], axis=1)
         x = s["x"]
-        P = edge_points(scene, s, t.Array3f(*[float(v) for v in view.o]))
-        px, py = view.project_ad(P)
+        P = edge_points(scene, s, scene.camera.origin)
+        px, py = view.project_ad(P, scene.camera)
         vn = (px - dr.detach(px)) * _f(nrm[:, 0]) + (py - dr.detach(py)) * _f(nrm[:, 1])
         parts.append((m, x, nrm, s["w"], vn))
     if not parts:

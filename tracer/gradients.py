@@ -38,11 +38,20 @@ WHITTED_WEIGHTS = ("the Whitted tree keeps its pending rays in local memory, whi
                    "does not differentiate, so values that change ray weights or directions "
                    "get no or a wrong derivative there: use integrator='singlepath'")
 
+EXPOSURE = ("no: exposure scales only the displayed image (PNG/PPM); img.tensor holds the "
+            "radiance before it, which does not depend on it")
+
+LENS = ("no: their derivative is that of the defocus blur, edges moving with each lens point, "
+        "which the line sampling gets biased (about half of central differences and noisy, "
+        "tests/test_chain_edges.py test07): plain numbers only; fit the camera's position, "
+        "lookAt and fov instead")
+
 # parameter kind -> {integrator: status}
 SUPPORT = {
-    "camera (position, lookAt, upVector, fov, exposure)": {
-        "whitted": "no: camera parameters take plain numbers", "singlepath":
-        "no: camera parameters take plain numbers"},
+    "camera position, lookAt, upVector, fov": {"whitted": "no: " + WHITTED_WEIGHTS,
+                                                "singlepath": "silhouettes"},
+    "thin lens aperture, focusdistance": {"whitted": LENS, "singlepath": LENS},
+    "camera exposure": {"whitted": EXPOSURE, "singlepath": EXPOSURE},
     "backgroundcolor": {"whitted": "yes", "singlepath": "yes"},
     "light intensity": {"whitted": "yes", "singlepath": "yes"},
     "light position": {"whitted": "interior", "singlepath": "shadows"},
@@ -56,8 +65,10 @@ SUPPORT = {
     "sphere center, radius": {"whitted": "no: " + WHITTED_WEIGHTS, "singlepath": "silhouettes"},
     "triangle and plane vertices": {"whitted": "no: " + WHITTED_WEIGHTS,
                                     "singlepath": "silhouettes"},
-    "mesh transform.translate": {"whitted": "no: " + WHITTED_WEIGHTS, "singlepath": "silhouettes"},
-    "cylinder values, mesh scale and rotate, triangle uvs": {
+    "mesh transform (translate, rotate, scale)": {"whitted": "no: " + WHITTED_WEIGHTS,
+                                                  "singlepath": "silhouettes"},
+    "triangle uvs": {"whitted": "yes", "singlepath": "yes"},
+    "cylinder center, axis, radius, height": {
         "whitted": "no: plain numbers only (not differentiated)",
         "singlepath": "no: plain numbers only (not differentiated)"},
 }
@@ -71,16 +82,25 @@ _MATERIAL_KIND = {"ka": "ka, kd, ks, specularexponent", "kd": "ka, kd, ks, specu
                   "refractiveindex": "refractiveindex",
                   "isreflective": "isreflective, isrefractive",
                   "isrefractive": "isreflective, isrefractive"}
+_MESH = "mesh transform (translate, rotate, scale)"
 _GEOMETRY_KIND = {("sphere", "center"): "sphere center, radius",
                   ("sphere", "radius"): "sphere center, radius",
-                  ("trianglemesh", "transform.translate"): "mesh transform.translate"}
+                  ("trianglemesh", "transform.translate"): _MESH,
+                  ("trianglemesh", "transform.rotate"): _MESH,
+                  ("trianglemesh", "transform.scale"): _MESH,
+                  ("triangle", "uv0"): "triangle uvs", ("triangle", "uv1"): "triangle uvs",
+                  ("triangle", "uv2"): "triangle uvs"}
 
 
 def kind_of(key, shape_type=None):
     """The SUPPORT entry of a canonical traverse() key (shape_type: the type
     of the shape a scene.shapes[i] key belongs to)."""
+    if key == "camera.exposure":
+        return "camera exposure"
+    if key in ("camera.aperture", "camera.focusdistance"):
+        return "thin lens aperture, focusdistance"
     if key.startswith("camera."):
-        return "camera (position, lookAt, upVector, fov, exposure)"
+        return "camera position, lookAt, upVector, fov"
     if key == "scene.backgroundcolor":
         return "backgroundcolor"
     if key.startswith("scene.lightsources["):
@@ -90,8 +110,7 @@ def kind_of(key, shape_type=None):
         return _MATERIAL_KIND[field.split(".", 1)[1]]
     if shape_type in ("triangle", "plane") and field in ("v0", "v1", "v2", "v3"):
         return "triangle and plane vertices"
-    return _GEOMETRY_KIND.get((shape_type, field),
-                              "cylinder values, mesh scale and rotate, triangle uvs")
+    return _GEOMETRY_KIND.get((shape_type, field), "cylinder center, axis, radius, height")
 
 
 _warned = set()
@@ -108,13 +127,16 @@ def check(scene, integrator):
             raise ValueError(f"a material's {flag} carries gradients: flags have no derivative "
                              f"(set True/False)")
     geometry = any(g(a) for a in (scene.tri_f, scene.sph_f, scene.cyl_f))
+    camera = scene.camera.grad_enabled()
     if integrator != "singlepath":
         for what, on in (("reflectivity", g(m["reflectivity"])),
                          ("refractiveindex", g(m["refractiveindex"])),
-                         ("geometry (a sphere, vertices or a mesh's translation)", geometry)):
+                         ("geometry (a sphere, vertices or a mesh's transform)", geometry),
+                         ("camera", camera)):
             if on:
                 raise ValueError(f"the scene's {what} carries gradients, and {WHITTED_WEIGHTS}")
-    interior = [w for w, on in (("geometry", geometry), ("refractiveindex", g(m["refractiveindex"])),
+    interior = [w for w, on in (("geometry", geometry or camera),
+                                ("refractiveindex", g(m["refractiveindex"])),
                                 ("light positions", g(scene.light_p))) if on]
     single = integrator == "singlepath"     # (pinhole or thin lens: the edge terms apply)
     for w in interior:

@@ -8,7 +8,8 @@
 Keys are the JSON paths of the scene file. Plain numbers and lists are
 validated like the scene file; Dr.Jit arrays (e.g. with gradients enabled)
 are scattered into the device tables so derivatives flow into the render.
-Camera values are plain numbers only (no derivatives through the camera).
+Camera values take Dr.Jit values too (position, lookAt, upVector, fov); exposure,
+a thin lens's aperture and focusdistance are plain numbers (tracer.gradients says why).
 Geometry (sphere centre and radius, cylinder, triangle and plane vertices,
 a mesh's transform) and textures are parameters too
 (:mod:`tracer.scene.geoparams`): the BVH is refit on the host and the tables
@@ -56,7 +57,9 @@ class SceneParameters:
         self._pending = {}
         d = scene.desc
         keys = ["camera.position", "camera.lookAt", "camera.upVector", "camera.fov",
-                "camera.exposure", "scene.backgroundcolor"]
+                "camera.exposure"] + \
+            (["camera.aperture", "camera.focusdistance"] if d.camera.type == "thinlens" else []) + \
+            ["scene.backgroundcolor"]
         for i in range(len(d.lights)):
             keys += [f"scene.lightsources[{i}].position", f"scene.lightsources[{i}].intensity"]
         for i in range(len(d.shapes)):
@@ -136,7 +139,8 @@ class SceneParameters:
         d = self.scene.desc
         c = self.scene.camera
         cam = {"camera.position": c.position_h, "camera.lookAt": c.look_at_h,
-               "camera.upVector": c.up_h, "camera.fov": c.fov_h, "camera.exposure": c.exposure_h}
+               "camera.upVector": c.up_h, "camera.fov": c.fov_h, "camera.exposure": c.exposure_h,
+               "camera.aperture": c.aperture_h, "camera.focusdistance": c.focus_distance_h}
         if key in cam:
             return cam[key]
         if key == "scene.backgroundcolor":
@@ -213,9 +217,11 @@ class SceneParameters:
         (width 1) that converts to the key's device type."""
         if not dr.is_array_v(value):
             return schema.check(_reader(), key, value)
-        if "camera." in key:
-            raise SceneError(_reader().file, key, "camera parameters take plain numbers, "
-                                                 "not Dr.Jit arrays")
+        if key in ("camera.exposure", "camera.aperture", "camera.focusdistance"):
+            from .gradients import EXPOSURE, LENS
+            why = EXPOSURE if key == "camera.exposure" else LENS
+            raise SceneError(_reader().file, key, "takes a plain number, not a Dr.Jit array: " +
+                             why[4:])
         field = key.rsplit(".", 1)[1]
         if field in MATERIAL_FLAGS:
             raise SceneError(_reader().file, key, f"{field} takes true or false, not a Dr.Jit "
@@ -223,7 +229,8 @@ class SceneParameters:
         if dr.width(value) != 1:
             raise SceneError(_reader().file, key, f"expected one value (a width-1 Dr.Jit array), "
                                                  f"got width {dr.width(value)}")
-        vec = key == "scene.backgroundcolor" or "lightsources" in key or field in MATERIAL_COLORS
+        vec = key == "scene.backgroundcolor" or "lightsources" in key or \
+            field in MATERIAL_COLORS + ("position", "lookAt", "upVector")
         typ = T().Array3f if vec else T().Float
         try:
             typ(value)
@@ -272,10 +279,17 @@ class SceneParameters:
         camera = None
         if any(k.startswith("camera.") for k in vals):
             c = sc.camera
-            get = vals.get
+            # a Dr.Jit value's own (detached) value is checked like a plain one
+            cam = {k: (geoparams.plain_value(k, v) if dr.is_array_v(v) else v)
+                   for k, v in vals.items() if k.startswith("camera.")}
+            for k, v in cam.items():
+                if dr.is_array_v(vals[k]):
+                    schema.check(_reader(), k, v)
+            get = cam.get
             camera = (get("camera.position", c.position_h), get("camera.lookAt", c.look_at_h),
                       get("camera.upVector", c.up_h), get("camera.fov", c.fov_h),
-                      get("camera.exposure", c.exposure_h))
+                      get("camera.exposure", c.exposure_h), get("camera.aperture", c.aperture_h),
+                      get("camera.focusdistance", c.focus_distance_h))
             schema.check_view(_reader(), *camera[:3])
         return {"geo": geo, "shapes": shapes, "rows": rows, "tex": tex, "vals": vals,
                 "camera": camera}
@@ -303,7 +317,12 @@ class SceneParameters:
             self._upload("texture")
         h, d = sc.host, sc.desc
         if plan["camera"] is not None:
+            for k, v in vals.items():
+                if k.startswith("camera."):
+                    self._store_dr(k, v)
             sc.camera.set(*plan["camera"])
+            sc.camera.attach({k.split(".", 1)[1]: v for k, v in self._dr.items()
+                              if k.startswith("camera.")})
         shapes = list(d.shapes)
         dirty = set()
         for k, v in vals.items():
@@ -338,11 +357,16 @@ class SceneParameters:
         sc.features = sc.derive_features()
 
     def _store(self, key, v, host_arr, i):
+        if not self._store_dr(key, v):
+            host_arr[i] = v
+
+    def _store_dr(self, key, v):
+        """Keep a Dr.Jit value of `key` (True), or drop the one kept (False)."""
         if dr.is_array_v(v):
             self._dr[key] = v
-        else:
-            self._dr.pop(key, None)
-            host_arr[i] = v
+            return True
+        self._dr.pop(key, None)
+        return False
 
     def _upload(self, field):
         """Re-create one device table from the host copy, then scatter the

@@ -60,8 +60,8 @@ import math
 import drjit as dr
 import numpy as np
 
-from .accel.traverse import any_hit, closest_hit
-from .edges import (PAST_EDGE, _View, _f, _u, _ray_dirs, _sphere_circle, _circle_points, concat,
+from .accel.traverse import PrelimHit, any_hit, closest_hit
+from .edges import (PAST_EDGE, _View, light_positions, _f, _u, _ray_dirs, _sphere_circle, _circle_points, concat,
                     edge_points, splat, triangle_edges)
 from .geometry.interaction import surface_interaction
 from .integrators.shading import shade_hit, trace
@@ -82,16 +82,11 @@ class _LightView:
         self.o = np.asarray(o, np.float64)
 
 
-def _light_positions(scene):
-    lp = dr.detach(scene.light_p)
-    return np.stack([np.asarray(lp[k].numpy(), np.float64) for k in range(3)], axis=1)
-
-
 def _pieces(scene):
     """Every candidate edge piece of every light: a list of dicts with
     light, kind ("tri"/"sph") and per-piece arrays, and the 3-D lengths."""
     h = scene.host
-    Ls = _light_positions(scene)
+    Ls = light_positions(scene)
     out = []
     for li, L in enumerate(Ls):
         lv = _LightView(L)
@@ -368,16 +363,38 @@ def shadow_jump(scene, feats, view, Ls, recs, ok, r0, nr, x, nimg):
     ok &= np.all(np.isfinite(q), 1) & (occ != 0)
     past = PAST_EDGE[t.double]
     f = feats.replace(count_rays=False)
+    # The camera must see the receiver on both sides of the shadow curve, on
+    # rays PAST_EDGE (radians) to either side of r0's: a light at the camera
+    # puts each shadow boundary exactly behind the occluder's silhouette,
+    # where the ray to r0 grazes the occluder and one side is hidden (the
+    # silhouette's own jump, which tracer.edges counts).
+    m = len(E)
+    step = past * view.sy
+    D3 = np.concatenate([_ray_dirs(view, x), _ray_dirs(view, x + step * nimg),
+                         _ray_dirs(view, x - step * nimg)])
+    D3 /= np.linalg.norm(D3, axis=1)[:, None]
+    r3, n3 = np.concatenate([r0] * 3), np.concatenate([nr] * 3)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        t3 = np.einsum("ij,ij->i", r3 - view.o, n3) / np.einsum("ij,ij->i", D3, n3)
+    ok &= np.all(np.isfinite(t3.reshape(3, m)), 0) & np.all(t3.reshape(3, m) > 0, 0)
     with dr.suspend_grad():
-        R = t.Array3f(*[_f(np.where(ok, r0[:, c], 1.0)) for c in range(3)])
-        o = scene.camera.origin + dr.zeros(t.Array3f, len(E))
-        dist = dr.norm(R - o)
-        d = (R - o) / dist
-        live = _u(ok) > 0
-        hit = closest_hit(scene, f, o, d, active=live)
-        # the camera sees r0: its ray's first hit is there (any primitive:
-        # r0 may lie on an edge between two of the receiver's triangles)
-        live &= hit.valid & (dr.abs(hit.t - dist) <= past * dist)
+        ok3 = _u(np.concatenate([ok] * 3)) > 0
+        d3 = t.Array3f(*[_f(D3[:, c]) for c in range(3)])
+        o3 = scene.camera.origin + dr.zeros(t.Array3f, 3 * m)
+        tt3 = _f(np.where(np.isfinite(t3), t3, 0.0))
+        hit3 = closest_hit(scene, f, o3, d3, active=ok3)
+        # each ray's first hit is on the receiver's plane (any primitive: r0
+        # may lie on an edge between two of the receiver's triangles)
+        seen3 = ok3 & hit3.valid & (dr.abs(hit3.t - tt3) <= past * tt3)
+        dr.eval(seen3, hit3.t, hit3.prim_ref, hit3.b1, hit3.b2)
+        idx = dr.arange(t.UInt32, m)
+        mo = dr.opaque(t.UInt32, m)
+        live = dr.gather(t.Bool, seen3, idx) & dr.gather(t.Bool, seen3, idx + mo) & \
+            dr.gather(t.Bool, seen3, idx + 2 * mo)
+        o = dr.gather(t.Array3f, o3, idx)
+        d = dr.gather(t.Array3f, d3, idx)
+        hit = PrelimHit(dr.gather(t.Float, hit3.t, idx), dr.gather(t.UInt32, hit3.prim_ref, idx),
+                        dr.gather(t.Float, hit3.b1, idx), dr.gather(t.Float, hit3.b2, idx))
         # nothing between the light and the edge point
         Lp = t.Array3f(*[_f(L[:, c]) for c in range(3)])
         Et = t.Array3f(*[_f(E[:, c] + out[:, c]) for c in range(3)])
@@ -438,7 +455,7 @@ def shadow_edge_term(scene, feats, seed, density, min_weight=None, tile_inverse=
         R0, NR = _receiver_plane(scene, ref[sl], r0[sl], nr[sl])
         tt = dr.dot(R0 - Lp, NR) / dr.dot(e - Lp, NR)
         rp = Lp + tt * (e - Lp)
-        px, py = view.project_ad(rp)
+        px, py = view.project_ad(rp, scene.camera)
         vn = (px - dr.detach(px)) * _f(nimg[sl, 0]) + (py - dr.detach(py)) * _f(nimg[sl, 1])
         vn = dr.select(dr.isfinite(vn) & t.Bool(_u(ok[sl].astype(np.uint32)) > 0), vn, 0.0)
         vns.append(vn)

@@ -23,7 +23,7 @@ from .whitted import radiance
 def _scene_has_gradients(scene):
     arrays = list(scene.mat.values()) + [scene.light_p, scene.light_i, scene.background,
                                          scene.tri_f, scene.sph_f, scene.cyl_f]
-    return any(dr.grad_enabled(a) for a in arrays)
+    return any(dr.grad_enabled(a) for a in arrays) or scene.camera.grad_enabled()
 
 
 def radiance_singlepath(scene, features, o, d, rng, active=True):

@@ -44,8 +44,10 @@ FIELDS = {"sphere": ("center", "radius"),
           "plane": ("v0", "v1", "v2", "v3"),
           "trianglemesh": ("transform.scale", "transform.rotate", "transform.translate")}
 # fields that take Dr.Jit values with gradients
-DIFFERENTIABLE = {"sphere": ("center", "radius"), "triangle": ("v0", "v1", "v2"),
-                  "plane": ("v0", "v1", "v2", "v3"), "trianglemesh": ("transform.translate",)}
+DIFFERENTIABLE = {"sphere": ("center", "radius"),
+                  "triangle": ("v0", "v1", "v2", "uv0", "uv1", "uv2"),
+                  "plane": ("v0", "v1", "v2", "v3"),
+                  "trianglemesh": ("transform.translate", "transform.rotate", "transform.scale")}
 TEXTURE = "material.texture"
 
 
@@ -86,7 +88,7 @@ def texture_source(scene, i):
     return h.texture_sources.get(k, h.textures[k])     # not set: the scene file's path
 
 
-def _plain(key, value):
+def plain_value(key, value):
     """A detached Python value of a plain or Dr.Jit value (for validation and the host)."""
     if dr.is_array_v(value):
         if dr.width(value) != 1:
@@ -104,9 +106,7 @@ def _plain(key, value):
 def check_differentiable(key, shape, field, value):
     if dr.is_array_v(value) and field not in DIFFERENTIABLE.get(shape.type, ()):
         what = {"cylinder": "a cylinder's hit point does not follow a moving ray, so its "
-                            "derivatives would be wrong",
-                "trianglemesh": "only a mesh's translation is differentiated"}.get(
-                    shape.type, "texture coordinates are not differentiated")
+                            "derivatives would be wrong"}.get(shape.type, "not differentiated")
         raise SceneError(FILE, key, f"{field} takes plain numbers, not a Dr.Jit array: {what}")
 
 
@@ -130,9 +130,9 @@ def new_shapes(scene, changes):
             key = f"scene.shapes[{i}].{field}"
             check_differentiable(key, s, field, v)
             if field.startswith("transform."):
-                js["transform"][field.split(".")[1]] = _plain(key, v)
+                js["transform"][field.split(".")[1]] = plain_value(key, v)
             else:
-                js[field] = _plain(key, v)
+                js[field] = plain_value(key, v)
         new = _shape(r, js, f"scene.shapes[{i}]", os.getcwd())
         out[i] = dataclasses.replace(s, params=new.params)
     return out
@@ -200,6 +200,12 @@ def attach_gradients(scene, ad_values):
     scene._ad_shapes = frozenset(i for i, _ in ad_values)
     for (i, field), v in ad_values.items():
         s = scene.desc.shapes[i]
+        if field in ("transform.rotate", "transform.scale"):
+            _attach_linear(scene, i, field, v)
+            continue
+        if field in ("uv0", "uv1", "uv2"):
+            _attach_uv(scene, i, field, v)
+            continue
         n = 1 if field == "radius" else 3
         v = t.Float(v) if n == 1 else t.Array3f(v)
         comps = [v] if n == 1 else [v.x, v.y, v.z]
@@ -235,6 +241,83 @@ def attach_gradients(scene, ad_values):
         dr.scatter_add(arr, delta, _uint(words))
         dr.eval(arr)          # its own small kernel, not fused into the next render's
         setattr(scene, table, arr)
+
+
+def _rotation_ad(deg):
+    """The rotation of tracer.scene.mesh._rotation (about x, then y, then z)
+    as a 3x3 nested list of Dr.Jit values, from Float angles in degrees."""
+    rad = [a * (dr.pi / 180.0) for a in deg]
+    (cx, cy, cz), (sx, sy, sz) = [dr.cos(a) for a in rad], [dr.sin(a) for a in rad]
+    Rx = [[1.0, 0.0, 0.0], [0.0, cx, -sx], [0.0, sx, cx]]
+    Ry = [[cy, 0.0, sy], [0.0, 1.0, 0.0], [-sy, 0.0, cy]]
+    Rz = [[cz, -sz, 0.0], [sz, cz, 0.0], [0.0, 0.0, 1.0]]
+    mul = lambda A, B: [[A[r][0] * B[0][c] + A[r][1] * B[1][c] + A[r][2] * B[2][c]
+                         for c in range(3)] for r in range(3)]
+    return mul(Rz, mul(Ry, Rx))
+
+
+def _attach_linear(scene, i, field, v):
+    """A mesh's rotation or scale with gradients: its vertices are
+    M(theta) x_object + translate with M = R(rotate) diag(scale), so the
+    device table gets (M - detach M) x_object (0 in value) on every vertex
+    word, and the vertex normals normalize(R diag(1/scale) n_object) minus
+    their detached value."""
+    t = T()
+    h = scene.host
+    tr = scene.desc.shapes[i].params["transform"]
+    rot0 = [float(a) for a in tr["rotate"]]
+    sc0 = [float(a) for a in np.broadcast_to(np.asarray(tr["scale"], np.float64), 3)]
+    if field == "transform.rotate":
+        v = t.Array3f(v)
+        rot, sc = [v.x, v.y, v.z], [dr.opaque(t.Float, a) for a in sc0]
+    else:
+        if dr.depth_v(v) == 1:                   # one number: a uniform scale
+            v = t.Float(v)
+            sc = [v, v, v]
+        else:
+            v = t.Array3f(v)
+            sc = [v.x, v.y, v.z]
+        rot = [dr.opaque(t.Float, a) for a in rot0]
+    R = _rotation_ad(rot)
+    mesh, kept = h.meshes[i]
+    V, F, _, N = mesh
+    sel = np.flatnonzero(h.tri_shape == i)
+    faces = F[kept[h.tri_local[sel]]]                     # (k, 3) object-space vertex ids
+    words = (sel[:, None] * triangle.STRIDE + np.arange(triangle.WORDS)).reshape(-1)
+    for table, rows, lin in (("tri_f", V, lambda r, c: R[r][c] * sc[c]),
+                             ("tri_nf", N, lambda r, c: R[r][c] / sc[c])):
+        if rows is None:                                  # a mesh without vertex normals
+            continue
+        x = [_float(rows[faces].reshape(-1, 3)[:, c]) for c in range(3)]   # per vertex
+        M = [[lin(r, c) for c in range(3)] for r in range(3)]
+        y = t.Array3f(*[M[r][0] * x[0] + M[r][1] * x[1] + M[r][2] * x[2] for r in range(3)])
+        if table == "tri_nf":
+            y = dr.normalize(y)
+        delta = y - dr.detach(y)
+        flat = dr.zeros(t.Float, 3 * dr.width(delta))
+        base = dr.arange(t.UInt32, dr.width(delta)) * 3
+        for c in range(3):
+            dr.scatter(flat, delta[c], base + c)
+        arr = getattr(scene, table)
+        dr.scatter_add(arr, flat, _uint(words))
+        dr.eval(arr)
+        setattr(scene, table, arr)
+
+
+def _attach_uv(scene, i, field, v):
+    """A single triangle's uv0/uv1/uv2 with gradients into ``scene.tri_uv``."""
+    t = T()
+    h = scene.host
+    v = t.Array2f(v)
+    row = int(np.flatnonzero(h.tri_shape == i)[0])
+    slot = int(field[-1])
+    flat = dr.zeros(t.Float, 2)
+    for c in range(2):
+        dr.scatter(flat, v[c] - dr.detach(v[c]), t.UInt32(c))
+    arr = scene.tri_uv
+    dr.scatter_add(arr, flat, _uint(row * 6 + 2 * slot + np.arange(2)))
+    dr.eval(arr)
+    scene.tri_uv = arr
 
 
 def load_texture_value(key, value):

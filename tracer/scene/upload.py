@@ -85,7 +85,7 @@ class Camera:
         self.width, self.height = desc.width, desc.height
         self.set(desc.position, desc.look_at, desc.up, desc.fov, desc.exposure)
 
-    def set(self, position, look_at, up, fov, exposure):
+    def set(self, position, look_at, up, fov, exposure, aperture=None, focus_distance=None):
         self.position_h, self.look_at_h, self.up_h, self.fov_h, self.exposure_h = \
             tuple(position), tuple(look_at), tuple(up), float(fov), float(exposure)
         f, r, u, tan_half = camera_frame(position, look_at, up, fov)
@@ -93,10 +93,44 @@ class Camera:
         self.forward, self.right, self.up = _vec3([f]), _vec3([r]), _vec3([u])
         self.tan_half = _float([tan_half])
         self.exposure = _float([exposure])
-        self.aperture_h = float(self.desc.aperture)
-        self.focus_distance_h = float(self.desc.focus_distance)
+        self.aperture_h = float(self.desc.aperture if aperture is None else aperture)
+        self.focus_distance_h = float(self.desc.focus_distance if focus_distance is None
+                                      else focus_distance)
         self.aperture = _float([self.aperture_h])
         self.focus_distance = _float([self.focus_distance_h])
+
+    def attach(self, ad):
+        """Carry the gradients of Dr.Jit camera values into the device
+        camera: ad = {"position", "lookAt", "upVector": Array3f (world),
+        "fov", "aperture", "focusdistance": Float}. Each device value keeps
+        its host value (dr.replace_grad: the image is bit for bit the plain
+        one) and takes the derivative of camera_frame's formulas evaluated
+        on the device."""
+        if not ad:
+            return
+        t = T()
+        host = {"position": self.position_h, "lookAt": self.look_at_h, "upVector": self.up_h}
+        pos, look, up = [t.Array3f(ad[k]) if k in ad else t.Array3f(*host[k])
+                         for k in ("position", "lookAt", "upVector")]
+        fov = t.Float(ad["fov"]) if "fov" in ad else t.Float(self.fov_h)
+        f = dr.normalize(look - pos)
+        r = dr.normalize(dr.cross(f, up))
+        u = dr.cross(r, f)
+        o = pos - _vec3([self.origin_w])
+        self.origin = dr.replace_grad(self.origin, o)
+        self.forward = dr.replace_grad(self.forward, f)
+        self.right = dr.replace_grad(self.right, r)
+        self.up = dr.replace_grad(self.up, u)
+        self.tan_half = dr.replace_grad(self.tan_half, dr.tan(fov * (dr.pi / 360.0)))
+        if "aperture" in ad:
+            self.aperture = dr.replace_grad(self.aperture, t.Float(ad["aperture"]))
+        if "focusdistance" in ad:
+            self.focus_distance = dr.replace_grad(self.focus_distance, t.Float(ad["focusdistance"]))
+
+    def grad_enabled(self):
+        """Whether any device camera value carries gradients."""
+        return any(dr.grad_enabled(a) for a in (self.origin, self.forward, self.right, self.up,
+                                                self.tan_half, self.aperture, self.focus_distance))
 
 
 NODE_WIDTH = 4    # the BVH layout scenes trace with (Scene.use_node_width): 4-wide, see README "Performance"
