@@ -75,6 +75,14 @@ MAX_MATES = 4                # triangles of one edge whose sides are told apart 
 # triangles contain P and cross these rays only at P, and float32 puts P and
 # those crossings within ~1e-6 |P| of where they are.
 PAST_EDGE = {False: 1e-4, True: 1e-9}
+# The ray past a silhouette (and the two rays that check a shadow boundary is
+# seen on both sides) leave the edge point by this angle (radians) towards
+# the far side: exactly through it, the shadow ray from where it lands to a
+# light at the camera grazed the edge too and came back dark where the far
+# side's limit is lit; any wider, and it stepped over slivers of other faces
+# just beyond the edge (which their own edges count: a jump counted twice).
+# 4e-6 is ~60 float32 ulps of the distance, far above the error of the points.
+FAR_SIDE = {False: 4e-6, True: 1e-12}
 
 _warned = set()
 
@@ -139,7 +147,43 @@ def light_positions(scene):
     return np.stack([np.asarray(lp[k].numpy(), np.float64) for k in range(3)], axis=1)
 
 
-def triangle_edges(scene, view, shapes, creases=True, mates=False, lights=()):
+def _hidden_closed(h, rows, V, inv, counts, order, start, swap, shape3, view):
+    """Edge groups that no ray from `view` can see: both triangles face away
+    from it on a closed, consistently wound mesh that the view point lies
+    outside of (issue 21: 56% of a closed mesh's primary edge samples were
+    such creases, each traced for nothing). Returns a bool per group."""
+    hidden = np.zeros(len(counts), bool)
+    first = order[start]
+    g_shape = shape3[first]
+    paired = counts == 2
+    second = order[np.minimum(start + 1, len(order) - 1)]
+    good = paired & (shape3[second] == g_shape) & (swap[first] != swap[second])
+    tri_shape = np.asarray(h.tri_shape)[rows]
+    fn = np.cross(V[:, 1] - V[:, 0], V[:, 2] - V[:, 0])
+    front = np.einsum("ij,ij->i", fn, view.o - V[:, 0]) > 0        # by the winding
+    for sid in np.unique(g_shape):
+        mine = g_shape == sid
+        if not good[mine].all():
+            continue                                              # open or not manifold
+        T_ = V[tri_shape == sid] - view.o
+        a, b, c = T_[:, 0], T_[:, 1], T_[:, 2]
+        la, lb, lc = (np.linalg.norm(x, axis=1) for x in (a, b, c))
+        dot = lambda x, y: np.einsum("ij,ij->i", x, y)
+        num = dot(a, np.cross(b, c))
+        den = la * lb * lc + dot(a, b) * lc + dot(a, c) * lb + dot(b, c) * la
+        winding = np.sum(2 * np.arctan2(num, den)) / (4 * math.pi)
+        if abs(winding) > 0.5:
+            continue                                              # the view point is inside
+        # outward normals have a positive signed volume; flip for inward ones
+        outward = np.sum(dot(V[tri_shape == sid][:, 0], np.cross(V[tri_shape == sid][:, 1],
+                                                                  V[tri_shape == sid][:, 2]))) > 0
+        faces = front if outward else ~front
+        vis = faces[first // 3] | faces[second // 3]
+        hidden |= mine & ~vis
+    return hidden
+
+
+def triangle_edges(scene, view, shapes, creases=True, mates=False, lights=(), cull=False):
     """Silhouette and boundary edges of the triangles of `shapes` (None: all),
     and with `creases` the edges across which the shading jumps: normal
     jumps, and where triangles with vertex normals meet at a silhouette as
@@ -148,7 +192,8 @@ def triangle_edges(scene, view, shapes, creases=True, mates=False, lights=()):
     Returns (rows, slot_a, slot_b) int arrays: edge from vertex slot_a to
     slot_b of table row `rows`; with `mates` also (mate_rows, mate_opp),
     (k, MAX_MATES) int arrays: the table rows of every triangle that has
-    the edge and the slot of its vertex opposite the edge (-1 padded)."""
+    the edge and the slot of its vertex opposite the edge (-1 padded).
+    cull: leave out the edges that `view` cannot see on closed meshes."""
     h = scene.host
     rows = np.arange(len(h.tri_v)) if shapes is None else \
         np.flatnonzero(np.isin(h.tri_shape, list(shapes)))
@@ -208,6 +253,8 @@ def triangle_edges(scene, view, shapes, creases=True, mates=False, lights=()):
         differ |= ~both_flat & (fl[i] == fl[j]) & (fl[i] != 0)
     if creases:
         keep_group[pair[differ]] = True
+    if cull:
+        keep_group &= ~_hidden_closed(h, rows, V, inv, counts, order, start, swap, shape3, view)
     # one representative per kept group: its first member
     grp = np.flatnonzero(keep_group)
     firsts = order[start[grp]]
@@ -271,7 +318,8 @@ def sample_edges(scene, feats, density=DEFAULT_EDGE_SAMPLES, seed=0, shapes=None
     tri_on = dr.grad_enabled(scene.tri_f) or camera
     if tri_on and len(h.tri_v):
         lights = light_positions(scene) if feats.shading_normals and feats.shadows else ()
-        rows, sa, sb, mrows, mopp = triangle_edges(scene, view, shapes, mates=True, lights=lights)
+        rows, sa, sb, mrows, mopp = triangle_edges(scene, view, shapes, mates=True, lights=lights,
+                                                   cull=True)
         if len(rows):
             V = np.asarray(h.tri_v[rows], np.float64)
             A, B = V[np.arange(len(rows)), sa], V[np.arange(len(rows)), sb]
@@ -280,9 +328,11 @@ def sample_edges(scene, feats, density=DEFAULT_EDGE_SAMPLES, seed=0, shapes=None
             keep &= L > 0
             if keep.any():
                 k = np.flatnonzero(keep)
-                pieces.append(("tri", dict(rows=rows[k], sa=sa[k], sb=sb[k], s0=s0[k], s1=s1[k],
-                                           xa=xa[k], xb=xb[k], t0=t0[k], t1=t1[k], za=za[k],
-                                           zb=zb[k], mrows=mrows[k], mopp=mopp[k]), L[k]))
+                rec = dict(rows=rows[k], sa=sa[k], sb=sb[k], s0=s0[k], s1=s1[k], xa=xa[k],
+                           xb=xb[k], t0=t0[k], t1=t1[k], za=za[k], zb=zb[k], mrows=mrows[k],
+                           mopp=mopp[k])
+                rec["pos"], rec["neg"] = face_sides(scene, view, rec)
+                pieces.append(("tri", rec, L[k]))
     # --- sphere silhouette circles ---
     if (dr.grad_enabled(scene.sph_f) or camera) and len(h.sph_r):
         ks = np.arange(len(h.sph_r)) if shapes is None else \
@@ -342,7 +392,8 @@ def sample_edges(scene, feats, density=DEFAULT_EDGE_SAMPLES, seed=0, shapes=None
             s = rec["s0"][e] + sp * (rec["s1"][e] - rec["s0"][e])
             tan = xb - xa
             out["tri"] = dict(rows=rec["rows"][e], sa=rec["sa"][e], sb=rec["sb"][e], s=s,
-                              x=x, tangent=tan, w=w, mrows=rec["mrows"][e], mopp=rec["mopp"][e])
+                              x=x, tangent=tan, w=w, pos=[a[e] for a in rec["pos"]],
+                              neg=[a[e] for a in rec["neg"]])
         else:
             circ = rec["circ"]
             phi = rec["phi0"][e] + t * rec["dphi"][e]
@@ -459,57 +510,70 @@ def _ray_dirs(view, x):
     return view.f + a[:, None] * view.r + b[:, None] * view.u
 
 
-def face_sides(scene, view, s):
-    """What each side of each triangle-edge sample `s` shows right at its
-    edge point P (host, float64): for the +n and the -n side of the screen
-    normal n, (row, b1, b2) of the nearest triangle of the edge that covers
-    that side of P, and row -1 where none does (a silhouette's or a
-    boundary's far side: there the ray goes on past P). Returns (P (m, 3),
-    (rows, b1, b2) of the +n side, the same of the -n side)."""
+def face_sides(scene, view, rec):
+    """What each side of each triangle edge of `rec` (the records of
+    sample_edges' "tri" pieces: rows, sa, sb, s0, s1, xa, xb, mrows, mopp)
+    shows right at its points (host, float64): for the +n and the -n side of
+    the edge's screen normal n, the table row of the nearest triangle of the
+    edge that covers that side, the slots of the edge's end points A, B and
+    of the opposite vertex in that triangle, and row -1 where none does (a
+    silhouette's or a boundary's far side: there the ray goes on past the
+    edge). All of it is the same along an edge: the plane through the camera
+    and the edge, and the order in which the rays beside the edge cross the
+    planes of its triangles (they all contain the edge), do not change
+    along it. Returns ((row, slot_a, slot_b, slot_opp) of +n, the same of -n)."""
     h = scene.host
-    m = len(s["rows"])
-    k = np.arange(m)
-    V = np.asarray(h.tri_v[s["rows"]], np.float64)
-    A, B = V[k, s["sa"]], V[k, s["sb"]]
-    P = A + s["s"][:, None] * (B - A)
-    tan = s["tangent"] / np.linalg.norm(s["tangent"], axis=1)[:, None]
+    k = len(rec["rows"])
+    ar = np.arange(k)
+    V = np.asarray(h.tri_v[rec["rows"]], np.float64)
+    A, B = V[ar, rec["sa"]], V[ar, rec["sb"]]
+    P = A + (0.5 * (rec["s0"] + rec["s1"]))[:, None] * (B - A)      # a point of the edge
+    x = view.project(P)
+    tan = rec["xb"] - rec["xa"]
+    tan = tan / np.maximum(np.linalg.norm(tan, axis=1), 1e-300)[:, None]
     nrm = np.stack([-tan[:, 1], tan[:, 0]], axis=1)
     plane = np.cross(A - view.o, B - view.o)     # normal of the plane through camera and edge
     dot = lambda a, b: np.einsum("ij,ij->i", a, b)
-    screen_side = np.sign(dot(plane, _ray_dirs(view, s["x"] + nrm)))
+    screen_side = np.sign(dot(plane, _ray_dirs(view, x + nrm)))
+    mates = []
+    for j in range(rec["mrows"].shape[1]):
+        row, opp = rec["mrows"][:, j], rec["mopp"][:, j]
+        F = np.asarray(h.tri_v[np.maximum(row, 0)], np.float64)       # (k, 3, 3)
+        C = F[ar, np.maximum(opp, 0)]
+        slot_a = np.argmax(np.all(F == A[:, None, :], axis=2), axis=1)
+        slot_b = np.argmax(np.all(F == B[:, None, :], axis=2), axis=1)
+        N = np.cross(F[:, 1] - F[:, 0], F[:, 2] - F[:, 0])
+        # the side of the camera-edge plane its third vertex lies on, on the screen
+        mates.append((row, opp, slot_a, slot_b, N, np.sign(dot(plane, C - view.o)) * screen_side))
     out = []
     for side in (1.0, -1.0):
-        d = _ray_dirs(view, s["x"] + side * 1e-3 * nrm)
-        best_t = np.full(m, np.inf)
-        best = (np.full(m, -1), np.zeros(m), np.zeros(m))
-        for j in range(s["mrows"].shape[1]):
-            row, opp = s["mrows"][:, j], s["mopp"][:, j]
-            ok = row >= 0
-            F = np.asarray(h.tri_v[np.maximum(row, 0)], np.float64)     # (m, 3, 3)
-            C = F[k, np.maximum(opp, 0)]
-            # the triangle covers this side where its third vertex lies on
-            # the side of the camera-edge plane that the side's rays cross
-            ok &= np.sign(dot(plane, C - view.o)) * screen_side == side
-            N = np.cross(F[:, 1] - F[:, 0], F[:, 2] - F[:, 0])
+        d = _ray_dirs(view, x + side * 1e-3 * nrm)
+        best_t = np.full(k, np.inf)
+        best = [np.full(k, -1)] + [np.zeros(k, np.int64)] * 3
+        for row, opp, slot_a, slot_b, N, where in mates:
             with np.errstate(divide="ignore", invalid="ignore"):
                 tt = dot(N, P - view.o) / dot(N, d)
-            ok &= np.isfinite(tt) & (tt > 0) & (tt < best_t)
-            e1, e2, ep = F[:, 1] - F[:, 0], F[:, 2] - F[:, 0], P - F[:, 0]
-            d00, d01, d11, d20, d21 = dot(e1, e1), dot(e1, e2), dot(e2, e2), dot(ep, e1), dot(ep, e2)
-            with np.errstate(divide="ignore", invalid="ignore"):
-                inv = 1.0 / (d00 * d11 - d01 * d01)
-            b1 = np.clip((d11 * d20 - d01 * d21) * inv, 0.0, 1.0)
-            b2 = np.clip((d00 * d21 - d01 * d20) * inv, 0.0, 1.0)
-            # shaded a hair inside the triangle, towards its third vertex: its
-            # one-sided limit (at P itself the shadow ray of a face the light
-            # sees from behind grazed the edge and found either answer)
-            inward = PAST_EDGE[T().double]
-            b1 = (1 - inward) * b1 + inward * (opp == 1)
-            b2 = (1 - inward) * b2 + inward * (opp == 2)
+            ok = (row >= 0) & (where == side) & np.isfinite(tt) & (tt > 0) & (tt < best_t)
             best_t = np.where(ok, tt, best_t)
-            best = tuple(np.where(ok, new, old) for new, old in zip((row, b1, b2), best))
+            best = [np.where(ok, new, old) for new, old in zip((row, slot_a, slot_b, opp), best)]
         out.append(best)
-    return P, out[0], out[1]
+    return out[0], out[1]
+
+
+def _barycentrics(side, s):
+    """(b1, b2) of the points A + s (B - A) of each sample's triangle `side`
+    (row, slot_a, slot_b, slot_opp), moved a hair towards the third vertex:
+    the face's one-sided limit (at the edge itself the shadow ray of a face
+    the light sees from behind grazed the edge and found either answer)."""
+    m = len(s)
+    w = np.zeros((m, 3))
+    ar = np.arange(m)
+    w[ar, side[1]] += 1.0 - s
+    w[ar, side[2]] += s
+    inward = PAST_EDGE[T().double]
+    w = (1 - inward) * w
+    w[ar, side[3]] += inward
+    return w[:, 1], w[:, 2]
 
 
 def face_jump(scene, feats, s, min_weight):
@@ -526,12 +590,17 @@ def face_jump(scene, feats, s, min_weight):
     silhouette (issue 21: a silhouette counted twice or three times)."""
     t = T()
     view = _View(scene.camera)
-    P, pos, neg = face_sides(scene, view, s)
-    m = len(P)
+    h = scene.host
+    m = len(s["rows"])
+    V = np.asarray(h.tri_v[s["rows"]], np.float64)
+    ar = np.arange(m)
+    A, B = V[ar, s["sa"]], V[ar, s["sb"]]
+    P = A + s["s"][:, None] * (B - A)
+    pos, neg = s["pos"], s["neg"]
     past = PAST_EDGE[t.double]
     tan = s["tangent"] / np.linalg.norm(s["tangent"], axis=1)[:, None]
     nrm = np.stack([-tan[:, 1], tan[:, 0]], axis=1)
-    step = past * view.sy                        # PAST_EDGE radians, in pixels
+    step = FAR_SIDE[t.double] * view.sy          # FAR_SIDE radians, in pixels
     far = _ray_dirs(view, np.concatenate([s["x"] + step * nrm, s["x"] - step * nrm]))
     far /= np.linalg.norm(far, axis=1)[:, None]
     rows = np.concatenate([pos[0], neg[0]])
@@ -552,8 +621,9 @@ def face_jump(scene, feats, s, min_weight):
         hidden = any_hit(scene, f, o1, d1, t1 * (1.0 - past))
         # --- each side's own triangle, shaded at P ---
         ref = dr.select(has, _u(pack_ref(TRIANGLE, 0) + np.maximum(rows, 0)), INVALID_REF)
+        (b1p, b2p), (b1n, b2n) = _barycentrics(pos, s["s"]), _barycentrics(neg, s["s"])
         hit = PrelimHit(dr.select(has, tP, dr.inf), ref,
-                        _f(np.concatenate([pos[1], neg[1]])), _f(np.concatenate([pos[2], neg[2]])))
+                        _f(np.concatenate([b1p, b1n])), _f(np.concatenate([b2p, b2n])))
         si = surface_interaction(scene, f, o, d, hit)
         sh = shade_hit(scene, f, si, d, has)
         kids = (f.reflection or f.refraction) and f.nbounces > 0
@@ -564,9 +634,7 @@ def face_jump(scene, feats, s, min_weight):
         i = dr.arange(t.UInt32, groups * 2 * m)
         g = i // n2
         j = i - g * n2
-        # the ray past P leaves it PAST_EDGE (radians) toward the far side:
-        # exactly through P, its shadow ray from a light at the camera grazed
-        # P too, and came back dark where the far side's limit is lit
+        # the ray past P leaves it FAR_SIDE (radians) toward the far side
         dfar = t.Array3f(*[_f(c) for c in far.T])
         rd = dr.gather(t.Array3f, dfar, j)
         ro = o + rd * (dr.gather(t.Float, tP, j) * (1.0 + past))

@@ -61,7 +61,7 @@ import drjit as dr
 import numpy as np
 
 from .accel.traverse import PrelimHit, any_hit, closest_hit
-from .edges import (PAST_EDGE, _View, light_positions, _f, _u, _ray_dirs, _sphere_circle, _circle_points, concat,
+from .edges import (FAR_SIDE, PAST_EDGE, _View, light_positions, _f, _u, _ray_dirs, _sphere_circle, _circle_points, concat,
                     edge_points, splat, triangle_edges)
 from .geometry.interaction import surface_interaction
 from .integrators.shading import shade_hit, trace
@@ -364,12 +364,12 @@ def shadow_jump(scene, feats, view, Ls, recs, ok, r0, nr, x, nimg):
     past = PAST_EDGE[t.double]
     f = feats.replace(count_rays=False)
     # The camera must see the receiver on both sides of the shadow curve, on
-    # rays PAST_EDGE (radians) to either side of r0's: a light at the camera
+    # rays FAR_SIDE (radians) to either side of r0's: a light at the camera
     # puts each shadow boundary exactly behind the occluder's silhouette,
     # where the ray to r0 grazes the occluder and one side is hidden (the
     # silhouette's own jump, which tracer.edges counts).
     m = len(E)
-    step = past * view.sy
+    step = FAR_SIDE[t.double] * view.sy
     D3 = np.concatenate([_ray_dirs(view, x), _ray_dirs(view, x + step * nimg),
                          _ray_dirs(view, x - step * nimg)])
     D3 /= np.linalg.norm(D3, axis=1)[:, None]
