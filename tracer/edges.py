@@ -53,7 +53,7 @@ import numpy as np
 from . import tolerances as tol
 from .accel.traverse import PrelimHit, any_hit
 from .camera import pinhole_rays
-from .geometry import INVALID_REF, TRIANGLE, pack_ref, sphere, triangle
+from .geometry import INVALID_REF, TRIANGLE, cylinder, pack_ref, sphere, triangle
 from .geometry.interaction import surface_interaction
 from .integrators.shading import shade_hit
 from .integrators.whitted import radiance
@@ -66,6 +66,8 @@ MAX_EDGE_SAMPLES = 1 << 21   # at most this many per render (2 rays each)
 EPS_PX = 1e-3                # L± are taken this far (pixels) on either side of the edge
 SPHERE_CHORDS = 64           # chords of a sphere's silhouette circle (the sampling measure)
 CUT_REFINE = 16              # times as many where the camera's plane cuts the circle
+CYL_SEGMENTS = 8             # chords of each of a cylinder body's two tangent lines
+CYL_ARCS = 64                # chords of each of its cap rims
 Z_NEAR = 1e-6                # edges are clipped to this depth in front of the camera
 MAX_MATES = 4                # triangles of one edge whose sides are told apart (non-manifold
                              # edges shared by more keep the first 4)
@@ -83,6 +85,7 @@ PAST_EDGE = {False: 1e-4, True: 1e-9}
 # just beyond the edge (which their own edges count: a jump counted twice).
 # 4e-6 is ~60 float32 ulps of the distance, far above the error of the points.
 FAR_SIDE = {False: 4e-6, True: 1e-12}
+INSIDE_ERRORS = 64          # an edge's faces are shaded this many error bounds inside them
 
 _warned = set()
 
@@ -359,9 +362,20 @@ def sample_edges(scene, feats, density=DEFAULT_EDGE_SAMPLES, seed=0, shapes=None
             keep = (L > 0) & front[:-1] & front[1:]
             if keep.any():
                 j = np.flatnonzero(keep)
-                pieces.append(("sph", dict(sphere=np.full(len(j), k), phi0=phi[j],
-                                           dphi=phi[j + 1] - phi[j], t0=t0[j], t1=t1[j],
-                                           chord=chord[j], circ=circ), L[j]))
+                pieces.append(("sph", dict(
+                    p0=phi[j], dp=phi[j + 1] - phi[j], t0=t0[j], t1=t1[j], chord=chord[j],
+                    point=lambda e, q, circ=circ: _circle_points(circ, q),
+                    fields=lambda e, q, k=k, circ=circ: dict(
+                        sphere=np.full(len(e), k), phi=q, a=np.repeat(circ["a"][None], len(e), 0))),
+                    L[j]))
+    # --- cylinder outlines (the body's tangent lines and the cap rims): only
+    # a camera with gradients moves them (cylinder values take plain numbers) ---
+    if camera and len(h.cyl_r):
+        for k in range(len(h.cyl_r)):
+            for pc in cylinder.silhouette_pieces(h, k, 0, view.o, CYL_SEGMENTS, CYL_ARCS):
+                rec = _cylinder_piece(view, pc)
+                if rec is not None:
+                    pieces.append((pc["kind"], rec, rec.pop("L")))
     if not pieces:
         return None
     lengths = np.concatenate([p[2] for p in pieces])
@@ -369,7 +383,7 @@ def sample_edges(scene, feats, density=DEFAULT_EDGE_SAMPLES, seed=0, shapes=None
     n = int(min(MAX_EDGE_SAMPLES, max(1, math.ceil(density * total))))
     rng = np.random.default_rng([int(seed) & 0xFFFFFFFF, 0x5EED])
     which, frac = _stratified(lengths, n, rng)
-    out = {"tri": None, "sph": None, "total_length": total, "n": n}
+    out = {"tri": None, "sph": None, "cyl": None, "rim": None, "total_length": total, "n": n}
     base = 0
     for kind, rec, L in pieces:
         sel = (which >= base) & (which < base + len(L))
@@ -395,26 +409,66 @@ def sample_edges(scene, feats, density=DEFAULT_EDGE_SAMPLES, seed=0, shapes=None
                               x=x, tangent=tan, w=w, pos=[a[e] for a in rec["pos"]],
                               neg=[a[e] for a in rec["neg"]])
         else:
-            circ = rec["circ"]
-            phi = rec["phi0"][e] + t * rec["dphi"][e]
-            x = view.project(_circle_points(circ, phi))
-            dl = 1e-6
-            dx = (view.project(_circle_points(circ, phi + dl)) -
-                  view.project(_circle_points(circ, phi - dl))) / (2 * dl)
+            # a curve (a sphere's outline, a cylinder's tangent line or rim):
+            # the chord's screen parameter maps to the curve's parameter, the
+            # sample sits on the exact curve, weighted by arc / chord
+            param = rec["p0"][e] + t * rec["dp"][e]
+            point = lambda q: rec["point"](e, q)
+            x = view.project(point(param))
+            dl = 1e-6 * np.maximum(np.abs(rec["dp"][e]), 1e-300)
+            dx = (view.project(point(param + dl)) - view.project(point(param - dl))) / \
+                (2 * dl)[:, None]
             speed = np.linalg.norm(dx, axis=1)
-            w = w * speed * np.abs(rec["dphi"][e]) / rec["chord"][e]  # arc / chord Jacobian
+            w = w * speed * np.abs(rec["dp"][e]) / rec["chord"][e]  # arc / chord Jacobian
             inside = (x[:, 0] >= 0) & (x[:, 0] < W) & (x[:, 1] >= 0) & (x[:, 1] < H)
-            d = dict(sphere=rec["sphere"][e], phi=phi, a=np.repeat(circ["a"][None], len(e), 0),
-                     x=x, tangent=dx, w=w)
+            d = dict(rec["fields"](e, param), x=x, tangent=dx, w=w)
             if not inside.any():                 # keep one sample, weight 0 (see above)
                 inside = np.arange(len(e)) == 0
                 d["w"] = np.zeros(len(e))
                 d["x"] = np.clip(x, 0.0, [W - 1e-3, H - 1e-3])
-            d = {kk: v[inside] for kk, v in d.items()}
-            prev = out["sph"]
-            out["sph"] = d if prev is None else {kk: np.concatenate([prev[kk], d[kk]])
-                                                   for kk in d}
+            d = {kk: (v[inside] if isinstance(v, np.ndarray) else v) for kk, v in d.items()}
+            prev = out[kind]
+            out[kind] = d if prev is None else {
+                kk: (np.concatenate([prev[kk], d[kk]]) if isinstance(d[kk], np.ndarray) else d[kk])
+                for kk in d}
     return out
+
+
+def _cylinder_piece(view, pc):
+    """Screen chords of one cylinder silhouette piece list `pc` (from
+    tracer.geometry.cylinder.silhouette_pieces, as seen from the camera):
+    the record sample_edges draws from, or None when none is on the screen."""
+    g = pc["geo"]
+    body = pc["kind"] == "cyl"
+    if body:
+        p0, dp = pc["z0"], pc["dz"]
+        def point(e, q):
+            n = len(q)
+            return cylinder.body_line(np.repeat(g["c"][None], n, 0), np.repeat(g["a"][None], n, 0),
+                                      g["r"], np.repeat(g["L"][None], n, 0), pc["sign"][e], q)
+        fields = lambda e, q: dict(cyl=pc["cyl"][e], kind="cyl", sign=pc["sign"][e], z=q)
+    else:
+        p0, dp = pc["phi0"], pc["dphi"]
+        def point(e, q):
+            radial = np.cos(q)[:, None] * pc["u"] + np.sin(q)[:, None] * pc["v"]
+            return g["c"] + (pc["cap"][e] * g["h"])[:, None] * g["a"] + g["r"] * radial
+        fields = lambda e, q: dict(cyl=pc["cyl"][e], kind="rim", e=point(e, q))
+    all_e = np.arange(len(p0))
+    A, B = point(all_e, p0), point(all_e, p0 + dp)
+    front = (view.depth(A) > Z_NEAR) & (view.depth(B) > Z_NEAR)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        xa = np.where(front[:, None], view.project(A), 0.0)
+        xb = np.where(front[:, None], view.project(B), 0.0)
+    t0, t1 = _clip_box(xa, xb, view.W, view.H)
+    chord = np.linalg.norm(xb - xa, axis=1)
+    L = chord * np.maximum(t1 - t0, 0.0)
+    keep = front & (L > 0)
+    if not keep.any():
+        return None
+    j = np.flatnonzero(keep)
+    sub = lambda e: j[e]                  # sample indices are into the kept pieces
+    return dict(p0=p0[j], dp=dp[j], t0=t0[j], t1=t1[j], chord=chord[j], L=L[j],
+                point=lambda e, q: point(sub(e), q), fields=lambda e, q: fields(sub(e), q))
 
 
 def _sphere_circle(view, c, r):
@@ -455,9 +509,15 @@ def edge_points(scene, rec, eye):
     """The device-frame points of edge samples `rec` (a "tri" record: table
     rows, vertex slots sa/sb and the parameter s along the edge; a sphere
     record: sphere index, reference axis a and angle phi on its silhouette
-    circle as seen from `eye`, an Array3f), gathered from scene.tri_f /
-    scene.sph_f so that they carry the tables' gradients."""
+    circle as seen from `eye`, an Array3f; a cylinder record of
+    tracer.geometry.cylinder.silhouette_samples), gathered from scene.tri_f /
+    scene.sph_f / scene.cyl_f so that they carry the tables' gradients."""
     t = T()
+    if "cyl" in rec:          # a cylinder body's tangent line follows the eye; a rim is fixed
+        if rec["kind"] == "rim":
+            return t.Array3f(*[_f(rec["e"][:, k]) for k in range(3)])
+        c, a, r, _, _ = cylinder.gather(scene, _u(rec["cyl"]))
+        return cylinder.body_line(c, a, r, eye, _f(rec["sign"]), _f(rec["z"]), xp=dr)
     if "rows" in rec:
         g = lambda base: t.Array3f(*[dr.gather(t.Float, scene.tri_f, _u(base + c))
                                      for c in range(3)])
@@ -560,18 +620,31 @@ def face_sides(scene, view, rec):
     return out[0], out[1]
 
 
-def _barycentrics(side, s):
+def _barycentrics(h, side, s):
     """(b1, b2) of the points A + s (B - A) of each sample's triangle `side`
-    (row, slot_a, slot_b, slot_opp), moved a hair towards the third vertex:
-    the face's one-sided limit (at the edge itself the shadow ray of a face
-    the light sees from behind grazed the edge and found either answer)."""
+    (row, slot_a, slot_b, slot_opp), moved towards the third vertex by
+    INSIDE_ERRORS times the hit point's error bound (gamma(7) times the
+    vertices' magnitude, tracer.geometry.triangle.interaction), at most
+    half way: the face's one-sided limit. At the edge itself, or a fixed
+    fraction of the triangle inside it (1e-4 before), the shadow ray's
+    spawn offset reached across the edge on small triangles, and a face's
+    shadow ray found the neighbour (issue 21: a bunny's self-shadow
+    derivative 7% short)."""
     m = len(s)
     w = np.zeros((m, 3))
     ar = np.arange(m)
     w[ar, side[1]] += 1.0 - s
     w[ar, side[2]] += s
-    inward = PAST_EDGE[T().double]
-    w = (1 - inward) * w
+    V = np.asarray(h.tri_v[np.maximum(side[0], 0)], np.float64)          # (m, 3, 3)
+    A, B, C = V[ar, side[1]], V[ar, side[2]], V[ar, side[3]]
+    e = B - A
+    height = np.linalg.norm(np.cross(e, C - A), axis=1) / np.maximum(np.linalg.norm(e, axis=1),
+                                                                      1e-300)
+    bound = tol.gamma(7, T().double) * np.abs(V).sum(axis=2).max(axis=1)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        inward = np.clip(INSIDE_ERRORS * bound / height, 0.0, 0.5)
+    inward = np.where(np.isfinite(inward), inward, 0.5)
+    w = (1 - inward)[:, None] * w
     w[ar, side[3]] += inward
     return w[:, 1], w[:, 2]
 
@@ -621,7 +694,7 @@ def face_jump(scene, feats, s, min_weight):
         hidden = any_hit(scene, f, o1, d1, t1 * (1.0 - past))
         # --- each side's own triangle, shaded at P ---
         ref = dr.select(has, _u(pack_ref(TRIANGLE, 0) + np.maximum(rows, 0)), INVALID_REF)
-        (b1p, b2p), (b1n, b2n) = _barycentrics(pos, s["s"]), _barycentrics(neg, s["s"])
+        (b1p, b2p), (b1n, b2n) = _barycentrics(h, pos, s["s"]), _barycentrics(h, neg, s["s"])
         hit = PrelimHit(dr.select(has, tP, dr.inf), ref,
                         _f(np.concatenate([b1p, b1n])), _f(np.concatenate([b2p, b2n])))
         si = surface_interaction(scene, f, o, d, hit)
@@ -634,10 +707,13 @@ def face_jump(scene, feats, s, min_weight):
         i = dr.arange(t.UInt32, groups * 2 * m)
         g = i // n2
         j = i - g * n2
-        # the ray past P leaves it FAR_SIDE (radians) toward the far side
+        # the ray past P: from the camera, FAR_SIDE (radians) beside P on the
+        # far side, where the edge's own triangles do not reach (it started
+        # at (1 + PAST_EDGE) |P| before, and skipped a bumpy mesh's surface
+        # right behind its silhouettes: a bunny's derivative 60% off at 1e-3)
         dfar = t.Array3f(*[_f(c) for c in far.T])
         rd = dr.gather(t.Array3f, dfar, j)
-        ro = o + rd * (dr.gather(t.Float, tP, j) * (1.0 + past))
+        ro = scene.camera.origin + dr.zeros(t.Array3f, groups * 2 * m)
         act = ~dr.gather(t.Bool, has, j)
         depth = dr.zeros(t.UInt32, groups * 2 * m)
         if kids:
@@ -711,7 +787,7 @@ def primary_edge_term(scene, feats, seed, density=DEFAULT_EDGE_SAMPLES, min_weig
     view = _View(scene.camera)
     W, H = view.W, view.H
     parts, kinds = [], []
-    for kind in ("tri", "sph"):
+    for kind in ("tri", "sph", "cyl", "rim"):
         s = smp[kind]
         if s is None or len(s["w"]) == 0:
             continue

@@ -75,6 +75,9 @@ CYL_SEGMENTS = 8            # pieces of each of a cylinder body's two tangent li
 UNIFORM_MIX = 0.2           # share of the final samples drawn uniform in 3-D edge length
 SPHERE_CLEAR = 1e-3         # the ray past a sphere's edge starts this far (x radius) outside it
 TANGENT_H = 1e-4            # relative step of the neighbouring edge points
+SEEN_TOL = 16               # a camera ray beside r0 sees the receiver where its hit lies
+                            # within this many FAR_SIDE of the receiver's plane (PAST_EDGE
+                            # before took bumps of the surface in front for it)
 
 
 class _LightView:
@@ -113,91 +116,8 @@ def _pieces(scene):
                             phi0=phi[:-1], dphi=np.diff(phi), circ=circ,
                             len=np.full(SPHERE_ARCS, circ["rho"] * 2 * math.pi / SPHERE_ARCS)))
         for k in range(len(h.cyl_r)):
-            out.extend(_cylinder_pieces(h, k, li, L))
+            out.extend(cylinder.silhouette_pieces(h, k, li, L, CYL_SEGMENTS, SPHERE_ARCS))
     return out, Ls
-
-
-def _cyl_frame(a):
-    """Unit u, v completing the unit axis a (host)."""
-    x = np.zeros(3)
-    x[int(np.argmin(np.abs(a)))] = 1.0
-    u = x - (x @ a) * a
-    u /= np.linalg.norm(u)
-    return u, np.cross(a, u)
-
-
-def _cylinder_pieces(h, k, li, L):
-    """A capped cylinder's candidate silhouette as seen from the light L:
-    the body's two tangent lines (CYL_SEGMENTS pieces each; none when the
-    light is within the radius of the axis) and both cap rims (SPHERE_ARCS
-    arcs each: a rim is a crease, a silhouette where only one of its two
-    faces sees the light; elsewhere a sample's jump is 0 by itself)."""
-    c, a = np.asarray(h.cyl_c[k], np.float64), np.asarray(h.cyl_a[k], np.float64)
-    r, hh = abs(float(h.cyl_r[k])), float(h.cyl_h[k])
-    geo = dict(c=c, a=a, r=r, h=hh, L=np.asarray(L, np.float64))
-    pieces = []
-    q = L - c
-    qp = q - (q @ a) * a
-    if np.linalg.norm(qp) > r * (1 + 1e-9):
-        z = np.linspace(-hh, hh, CYL_SEGMENTS + 1)
-        for sign in (-1.0, 1.0):
-            pieces.append(dict(light=li, kind="cyl", cyl=np.full(CYL_SEGMENTS, k), geo=geo,
-                               sign=np.full(CYL_SEGMENTS, sign), z0=z[:-1], dz=np.diff(z),
-                               len=np.diff(z)))
-    u, v = _cyl_frame(a)
-    phi = np.linspace(0.0, 2 * math.pi, SPHERE_ARCS + 1)
-    for cap in (-1.0, 1.0):
-        pieces.append(dict(light=li, kind="rim", cyl=np.full(SPHERE_ARCS, k), geo=geo,
-                           cap=np.full(SPHERE_ARCS, cap), phi0=phi[:-1], dphi=np.diff(phi),
-                           u=u, v=v, len=np.full(SPHERE_ARCS, r * 2 * math.pi / SPHERE_ARCS)))
-    return pieces
-
-
-def _body_line(c, a, r, L, sign, z, xp=np):
-    """Points of a cylinder body's tangent line as seen from L (numpy rows,
-    or Dr.Jit arrays: the device version carries the light's gradients)."""
-    if xp is np:
-        dot, cross, col = (lambda x, y: np.einsum("ij,ij->i", x, y)), np.cross, \
-            (lambda s: np.asarray(s)[:, None])
-    else:
-        dot, cross, col = dr.dot, dr.cross, (lambda s: s)
-    q = L - c
-    qp = q - col(dot(q, a)) * a
-    rho = xp.sqrt(dot(qp, qp))
-    w = qp / col(rho)
-    w2 = cross(a, w)
-    ca = r / rho
-    sa = xp.sqrt(xp.maximum(1.0 - ca * ca, 0.0))
-    return c + col(z) * a + col(r * ca) * w + col(sign * r * sa) * w2
-
-
-def _cylinder_samples(pc, e, f):
-    """Host records of samples (piece indices e, fractions f) on a cylinder
-    piece list `pc`: the point, its unit tangent, and what the device needs
-    to rebuild it."""
-    g = pc["geo"]
-    L = g["L"]
-    n = len(e)
-    c, a = np.repeat(g["c"][None], n, 0), np.repeat(g["a"][None], n, 0)
-    if pc["kind"] == "cyl":
-        z = pc["z0"][e] + f * pc["dz"][e]
-        P = _body_line(c, a, g["r"], np.repeat(L[None], n, 0), pc["sign"][e], z)
-        # outward, off the body: the grazing ray past it must not hit it again
-        out = P - c - (np.einsum("ij,ij->i", P - c, a))[:, None] * a
-        return dict(cyl=pc["cyl"][e], sign=pc["sign"][e], z=z, e=P, tau=a,
-                    out=SPHERE_CLEAR * out, inside=c, silhouette=np.ones(n, bool))
-    phi = pc["phi0"][e] + f * pc["dphi"][e]
-    radial = np.cos(phi)[:, None] * pc["u"] + np.sin(phi)[:, None] * pc["v"]
-    P = c + (pc["cap"][e] * g["h"])[:, None] * a + g["r"] * radial
-    tau = -np.sin(phi)[:, None] * pc["u"] + np.cos(phi)[:, None] * pc["v"]
-    out = SPHERE_CLEAR * (g["r"] * radial + (pc["cap"][e] * g["r"])[:, None] * a)
-    # a rim point is a silhouette where exactly one of its two faces (the cap,
-    # the body) faces the light
-    to_l = L - P
-    cap_lit = np.einsum("ij,ij->i", to_l, pc["cap"][e][:, None] * a) > 0
-    body_lit = np.einsum("ij,ij->i", to_l, radial) > 0
-    return dict(cyl=pc["cyl"][e], e=P, tau=tau, out=out, inside=c,
-                silhouette=cap_lit != body_lit)
 
 
 def _draw(pieces, p, n, rng):
@@ -225,7 +145,7 @@ def _draw(pieces, p, n, rng):
         r = dict(kind=pc["kind"], light=np.full(len(e), pc["light"]), w3=w,
                  piece=piece)
         if pc["kind"] in ("cyl", "rim"):
-            r.update(_cylinder_samples(pc, e, f))
+            r.update(cylinder.silhouette_samples(pc, e, f, SPHERE_CLEAR))
         elif pc["kind"] == "tri":
             A, B = pc["A"][e], pc["B"][e]
             r.update(rows=pc["rows"][e], sa=pc["sa"][e], sb=pc["sb"][e], s=f,
@@ -259,7 +179,11 @@ def _receivers(scene, feats, view, Ls, recs):
     dist = np.linalg.norm(D, axis=1)
     D /= dist[:, None]
     # (relative to the distance alone: `max(dist, 1)` before put a scene of
-    # size 1e-4 a whole scene size past its edges)
+    # size 1e-4 a whole scene size past its edges). Tried: a ray from the
+    # light itself, FAR_SIDE beside the edge point away from the occluder;
+    # it found faces of the occluder's vertex fans within 1e-6 of the edge,
+    # whose boundaries there the camera cannot resolve, and a bunny's
+    # self-shadow derivative came out 3x short (0.009 against 0.028).
     O = E + (PAST_EDGE[T().double] * dist)[:, None] * D
     O += np.concatenate([r.get("out", np.zeros_like(r["e"])) for r in recs])
     with dr.suspend_grad():
@@ -294,16 +218,6 @@ def _receivers(scene, feats, view, Ls, recs):
     ok &= (x[:, 0] >= 0) & (x[:, 0] < view.W) & (x[:, 1] >= 0) & (x[:, 1] < view.H)
     nimg = np.stack([-tan[:, 1], tan[:, 0]], 1)
     return ok, r0, nr, x, nimg, jac, ref
-
-
-def _cylinder_points(scene, rec, Lp):
-    """Device points of cylinder edge samples: a body tangent line's point
-    follows the light Lp (its tangent angle does); a rim point is fixed."""
-    t = T()
-    if rec["kind"] == "rim":
-        return t.Array3f(*[_f(rec["e"][:, k]) for k in range(3)])
-    c, a, r, _, _ = cylinder.gather(scene, _u(rec["cyl"]))
-    return _body_line(c, a, r, Lp, _f(rec["sign"]), _f(rec["z"]), xp=dr)
 
 
 def _receiver_plane(scene, ref, r0, nr):
@@ -385,7 +299,7 @@ def shadow_jump(scene, feats, view, Ls, recs, ok, r0, nr, x, nimg):
         hit3 = closest_hit(scene, f, o3, d3, active=ok3)
         # each ray's first hit is on the receiver's plane (any primitive: r0
         # may lie on an edge between two of the receiver's triangles)
-        seen3 = ok3 & hit3.valid & (dr.abs(hit3.t - tt3) <= past * tt3)
+        seen3 = ok3 & hit3.valid & (dr.abs(hit3.t - tt3) <= SEEN_TOL * FAR_SIDE[t.double] * tt3)
         dr.eval(seen3, hit3.t, hit3.prim_ref, hit3.b1, hit3.b2)
         idx = dr.arange(t.UInt32, m)
         mo = dr.opaque(t.UInt32, m)
@@ -450,8 +364,7 @@ def shadow_edge_term(scene, feats, seed, density, min_weight=None, tile_inverse=
         base += m
         li = _u(r["light"])
         Lp = dr.gather(t.Array3f, scene.light_p, li)
-        e = _cylinder_points(scene, r, Lp) if r["kind"] in ("cyl", "rim") else \
-            edge_points(scene, r, Lp)
+        e = edge_points(scene, r, Lp)
         R0, NR = _receiver_plane(scene, ref[sl], r0[sl], nr[sl])
         tt = dr.dot(R0 - Lp, NR) / dr.dot(e - Lp, NR)
         rp = Lp + tt * (e - Lp)

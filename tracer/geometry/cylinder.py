@@ -40,6 +40,89 @@ def bounds_np(center, axis, radius, height):
     return center - e, center + e
 
 
+def frame_np(a):
+    """Unit u, v completing the unit axis a (host)."""
+    x = np.zeros(3)
+    x[int(np.argmin(np.abs(a)))] = 1.0
+    u = x - (x @ a) * a
+    u /= np.linalg.norm(u)
+    return u, np.cross(a, u)
+
+
+def silhouette_pieces(h, k, li, L, segments, arcs):
+    """A capped cylinder's candidate silhouette as seen from the light L:
+    the body's two tangent lines (segments pieces each; none when the
+    light is within the radius of the axis) and both cap rims (arcs
+    arcs each: a rim is a crease, a silhouette where only one of its two
+    faces sees the light; elsewhere a sample's jump is 0 by itself)."""
+    c, a = np.asarray(h.cyl_c[k], np.float64), np.asarray(h.cyl_a[k], np.float64)
+    r, hh = abs(float(h.cyl_r[k])), float(h.cyl_h[k])
+    geo = dict(c=c, a=a, r=r, h=hh, L=np.asarray(L, np.float64))
+    pieces = []
+    q = L - c
+    qp = q - (q @ a) * a
+    if np.linalg.norm(qp) > r * (1 + 1e-9):
+        z = np.linspace(-hh, hh, segments + 1)
+        for sign in (-1.0, 1.0):
+            pieces.append(dict(light=li, kind="cyl", cyl=np.full(segments, k), geo=geo,
+                               sign=np.full(segments, sign), z0=z[:-1], dz=np.diff(z),
+                               len=np.diff(z)))
+    u, v = frame_np(a)
+    phi = np.linspace(0.0, 2 * math.pi, arcs + 1)
+    for cap in (-1.0, 1.0):
+        pieces.append(dict(light=li, kind="rim", cyl=np.full(arcs, k), geo=geo,
+                           cap=np.full(arcs, cap), phi0=phi[:-1], dphi=np.diff(phi),
+                           u=u, v=v, len=np.full(arcs, r * 2 * math.pi / arcs)))
+    return pieces
+
+
+def body_line(c, a, r, L, sign, z, xp=np):
+    """Points of a cylinder body's tangent line as seen from L (numpy rows,
+    or Dr.Jit arrays: the device version carries the light's gradients)."""
+    if xp is np:
+        dot, cross, col = (lambda x, y: np.einsum("ij,ij->i", x, y)), np.cross, \
+            (lambda s: np.asarray(s)[:, None])
+    else:
+        dot, cross, col = dr.dot, dr.cross, (lambda s: s)
+    q = L - c
+    qp = q - col(dot(q, a)) * a
+    rho = xp.sqrt(dot(qp, qp))
+    w = qp / col(rho)
+    w2 = cross(a, w)
+    ca = r / rho
+    sa = xp.sqrt(xp.maximum(1.0 - ca * ca, 0.0))
+    return c + col(z) * a + col(r * ca) * w + col(sign * r * sa) * w2
+
+
+def silhouette_samples(pc, e, f, clear):
+    """Host records of samples (piece indices e, fractions f) on a cylinder
+    piece list `pc`: the point, its unit tangent, and what the device needs
+    to rebuild it."""
+    g = pc["geo"]
+    L = g["L"]
+    n = len(e)
+    c, a = np.repeat(g["c"][None], n, 0), np.repeat(g["a"][None], n, 0)
+    if pc["kind"] == "cyl":
+        z = pc["z0"][e] + f * pc["dz"][e]
+        P = body_line(c, a, g["r"], np.repeat(L[None], n, 0), pc["sign"][e], z)
+        # outward, off the body: the grazing ray past it must not hit it again
+        out = P - c - (np.einsum("ij,ij->i", P - c, a))[:, None] * a
+        return dict(cyl=pc["cyl"][e], sign=pc["sign"][e], z=z, e=P, tau=a,
+                    out=clear * out, inside=c, silhouette=np.ones(n, bool))
+    phi = pc["phi0"][e] + f * pc["dphi"][e]
+    radial = np.cos(phi)[:, None] * pc["u"] + np.sin(phi)[:, None] * pc["v"]
+    P = c + (pc["cap"][e] * g["h"])[:, None] * a + g["r"] * radial
+    tau = -np.sin(phi)[:, None] * pc["u"] + np.cos(phi)[:, None] * pc["v"]
+    out = clear * (g["r"] * radial + (pc["cap"][e] * g["r"])[:, None] * a)
+    # a rim point is a silhouette where exactly one of its two faces (the cap,
+    # the body) faces the light
+    to_l = L - P
+    cap_lit = np.einsum("ij,ij->i", to_l, pc["cap"][e][:, None] * a) > 0
+    body_lit = np.einsum("ij,ij->i", to_l, radial) > 0
+    return dict(cyl=pc["cyl"][e], e=P, tau=tau, out=out, inside=c,
+                silhouette=cap_lit != body_lit)
+
+
 def gather(scene, idx, active=True):
     """(centre, axis, radius, half height, flagged) of cylinders `idx`
     (flagged: needs the float64 test)."""
@@ -100,7 +183,7 @@ def _frame_u(axis):
     return type(axis)(1.0 + sign * axis.x * axis.x * a, sign * b, -sign * axis.x)
 
 
-def interaction(o, d, t_hit, part, c, a, r, h, flagged=None, precise=True):
+def interaction(o, d, t_hit, part, c, a, r, h, flagged=None, precise=True, moving=False):
     """Surface record of hits (t_hit, part) of rays (o, d) on cylinders.
 
     The hit is projected exactly onto its part: the body point is
@@ -111,7 +194,13 @@ def interaction(o, d, t_hit, part, c, a, r, h, flagged=None, precise=True):
     cylinders with `precise`; once per hit, so a select of both).
     uv: u = angle around the axis / (2 pi) in [0, 1) in a frame built from
     the axis, v = (z + h) / (2h) on the body; caps map the disk to the unit
-    square, (x, y)/r * 1/2 + 1/2. Returns (p, n, uv, p_err).
+    square, (x, y)/r * 1/2 + 1/2.
+    moving : o, d or the cylinder's values carry gradients: t is re-solved
+    differentiably on the part hit (one Newton step of the body's quadratic
+    from the traversal's t, which at a root gives the implicit derivative
+    -f_theta / f_t exactly; a cap's plane in closed form), and p, n, uv keep
+    their precise values with the derivatives of the re-solved hit.
+    Returns (p, n, uv, t, p_err).
     """
     t = T()
     args = (o, d, t_hit, part, c, a, r, h)
@@ -120,7 +209,30 @@ def interaction(o, d, t_hit, part, c, a, r, h, flagged=None, precise=True):
         # a symbolic branch: every hit of any type runs this function's code
         p, n, uv, p_err = dr.if_stmt(args=args + (p, n, uv, p_err), cond=flagged,
                                      true_fn=_record_wide, false_fn=lambda *a: a[8:])
-    return p, n, t.Array2f(uv.x, uv.y), p_err
+    th = t_hit
+    if moving:
+        th = _t_on_part(o, d, dr.detach(t_hit), part, c, a, r, h)
+        p2, n2, uv2, _ = _record(o, d, th, part, c, a, r, h, t.double)
+        p = dr.detach(p) + (p2 - dr.detach(p2))
+        n = dr.detach(n) + (n2 - dr.detach(n2))
+        uv = dr.detach(uv) + (uv2 - dr.detach(uv2))
+    return p, n, t.Array2f(uv.x, uv.y), th, p_err
+
+
+def _t_on_part(o, d, t0, part, c, a, r, h):
+    """The hit distance on the part hit, differentiable in the ray and the
+    cylinder (value t0 up to rounding)."""
+    rel = o - c
+    ro = rel - dr.dot(rel, a) * a                 # in the plane normal to the axis
+    dd = d - dr.dot(d, a) * a
+    q = ro + t0 * dd
+    f = dr.dot(q, q) - r * r
+    fp = 2.0 * dr.dot(dd, q)
+    t_body = t0 - f / dr.select(fp != 0, fp, 1.0)
+    cap = c + dr.select(part == PART_TOP, h, -h) * a
+    den = dr.dot(d, a)
+    t_cap = dr.dot(cap - o, a) / dr.select(den != 0, den, 1.0)
+    return dr.select(part == PART_BODY, t_body, t_cap)
 
 
 def _record_wide(*args):

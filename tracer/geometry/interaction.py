@@ -37,10 +37,9 @@ def surface_interaction(scene, features, o, d, hit, moving=False):
     """Full record of the hit `hit` (PrelimHit) of rays (o, d).
 
     moving : o and d may carry gradients (the single-path loop follows
-    refracted and reflected directions differentiably): triangle and sphere hits are
-    re-intersected differentiably so the hit point moves with the ray; the
-    traversal's values are used otherwise. Cylinders always use the
-    traversal's distance (their hit point does not follow the ray)."""
+    refracted and reflected directions differentiably): triangle, sphere and
+    cylinder hits are re-intersected differentiably so the hit point moves
+    with the ray and the surface; the traversal's values are used otherwise."""
     t = T()
     n_l = dr.width(hit.t)
     valid = hit.valid
@@ -79,10 +78,10 @@ def surface_interaction(scene, features, o, d, hit, moving=False):
     if features.cylinders:
         m = valid & (kind == CYLINDER)
         c, a, r, h, flagged = cylinder.gather(scene, idx, m)
-        pc, nc, uvc, ec = cylinder.interaction(o, d, tt, hit.b1, c, a, r, h, flagged,
-                                               features.precise_quadrics)
-        p, nrm, uv, err = dr.select(m, pc, p), dr.select(m, nc, nrm), dr.select(m, uvc, uv), \
-            dr.select(m, ec, err)
+        pc, nc, uvc, th, ec = cylinder.interaction(o, d, tt, hit.b1, c, a, r, h, flagged,
+                                                   features.precise_quadrics, moving)
+        p, nrm, uv, err, tt = dr.select(m, pc, p), dr.select(m, nc, nrm), dr.select(m, uvc, uv), \
+            dr.select(m, ec, err), dr.select(m, th, tt)
         shape = dr.select(m, t.Int32(dr.gather(t.UInt32, scene.cyl_shape, idx, m)), shape)
     ns = nrm if shading is None else dr.select(shading[0], shading[1], nrm)
     return SurfaceInteraction(p, nrm, ns, uv, tt, shape, valid, err)
