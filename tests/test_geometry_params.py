@@ -328,6 +328,69 @@ def test09_texture_tensors_carry_gradients():
         assert abs(g[y, x, c] - fd) <= 0.02 * abs(fd), (y, x, c, g[y, x, c], fd)
 
 
+def test09b_texture_derivatives_through_the_whitted_tree_in_reverse_mode():
+    """The same, through the Whitted tree (the default integrator) in
+    reverse mode: its loops run as sum loops there, and the floor's texels
+    reach the image directly and in a mirror sphere and a glass sphere."""
+    t = tracer.T()
+    data = base_dict(32, 24)
+    data["scene"]["shapes"][0]["material"].update(isreflective=True, reflectivity=0.7)
+    data["scene"]["shapes"].append({"type": "sphere", "center": [0.9, -0.5, 0.0], "radius": 0.35,
+                                    "material": mat(ks=0.2, isrefractive=True,
+                                                    refractiveindex=1.5)})
+    sc = load(data)
+    p = tracer.traverse(sc)
+    key = "scene.shapes[4].material.texture"            # the floor plane
+    rng = np.random.default_rng(6)
+    texels = rng.uniform(0.2, 0.8, (8, 8, 3)).astype(np.float32)
+    tex = t.TensorXf(texels)
+    dr.enable_grad(tex)
+    p[key] = tex
+    p.update()
+    img = tracer.render(sc, spp=1, pattern="center")
+    assert {"reflection", "refraction"} <= set(img.stats["features"])
+    dr.backward(dr.sum(img.tensor.array))
+    g = dr.grad(tex).numpy()
+    assert np.abs(g).max() > 0
+    for (y, x, c) in [tuple(i) for i in np.argwhere(np.abs(g) > 0.1 * np.abs(g).max())[:4]]:
+        f = []
+        for s in (1, -1):
+            v = texels.copy()
+            v[y, x, c] += s * 0.05
+            p[key] = v
+            p.update()
+            f.append(float(tracer.render(sc, spp=1, pattern="center").numpy().sum()))
+        fd = (f[0] - f[1]) / 0.1
+        assert abs(g[y, x, c] - fd) <= 0.02 * abs(fd), (y, x, c, g[y, x, c], fd)
+
+
+def test09c_after_a_fit_detach_renders_the_values_as_they_are():
+    """A scene left holding Dr.Jit values with gradients (a fit's) refuses the
+    Whitted render naming detach(); traverse(scene).detach() (any traverse
+    of the scene) drops them, and the image is the plain one of the same
+    values."""
+    t = tracer.T()
+    sc = load(base_dict(24, 18))
+    p = tracer.traverse(sc)
+    c = t.Array3f(-0.4, 0.05, 0.45)
+    dr.enable_grad(c)
+    p["scene.shapes[0].center"] = c
+    p.update()
+    with pytest.raises(ValueError, match=r"tracer.traverse\(scene\).detach\(\)"):
+        tracer.render(sc)
+    q = tracer.traverse(sc)                        # a second traverse sees the value too
+    assert dr.is_array_v(q["scene.shapes[0].center"])
+    q.detach()
+    assert not dr.grad_enabled(sc.sph_f)
+    assert q["scene.shapes[0].center"] == pytest.approx((-0.4, 0.05, 0.45))
+    after = tracer.render(sc).numpy()
+    plain = load(base_dict(24, 18))
+    pp = tracer.traverse(plain)
+    pp["scene.shapes[0].center"] = [-0.4, 0.05, 0.45]
+    pp.update()
+    assert np.array_equal(after, tracer.render(plain).numpy())
+
+
 def test10_translating_after_a_rotation_uses_the_new_rotation(swept):
     """The placement cache (mesh.MeshData.placed) is keyed by the linear part."""
     sc, p = swept

@@ -134,17 +134,20 @@ def check(scene, integrator):
                          ("geometry (a sphere, vertices or a mesh's transform)", geometry),
                          ("camera", camera)):
             if on:
-                raise ValueError(f"the scene's {what} carries gradients, and {WHITTED_WEIGHTS}")
+                raise ValueError(f"the scene's {what} carries gradients, and {WHITTED_WEIGHTS} "
+                                 f"(or, to render the values as they are, drop the gradients "
+                                 f"first: tracer.traverse(scene).detach())")
     interior = [w for w, on in (("geometry", geometry or camera),
                                 ("refractiveindex", g(m["refractiveindex"])),
                                 ("light positions", g(scene.light_p))) if on]
     single = integrator == "singlepath"     # (pinhole or thin lens: the edge terms apply)
     for w in interior:
         if w == "geometry" and single:
-            msg = ("derivatives w.r.t. geometry are those of the shading inside surfaces, of "
-                   "the edges seen directly (silhouettes, edge sampling), in mirrors and through "
-                   "glass (line sampling) and of the shadow boundaries they cast or receive; "
-                   "cylinders are not differentiated (README, 'What is differentiable')")
+            msg = ("derivatives w.r.t. geometry and the camera are those of the shading inside "
+                   "surfaces, of the edges seen directly (silhouettes, edge sampling), in mirrors "
+                   "and through glass (line sampling) and of the shadow boundaries they cast or "
+                   "receive (README, 'What is differentiable'; with edge_samples=0 the shading "
+                   "only)")
         elif w == "refractiveindex" and single:
             msg = ("derivatives w.r.t. refractiveindex are those of the shading inside surfaces "
                    "and of the edges and shadow boundaries seen through glass (line sampling; "

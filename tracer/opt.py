@@ -61,7 +61,8 @@ def bounds(key, double=False):
     (inside open bounds, rounded inwards to float32 unless `double`), and
     ``1``, ``2``, ``3`` (components) or ``"texture"``.
     KeyError for a name no scene file has; TypeError for values that are not
-    continuous numbers (camera, flags, directions, mesh scale)."""
+    continuous numbers (exposure, a lens's aperture and focus, flags, directions,
+    a mesh's scale)."""
     lim = tol.validation_limits(double)
     if key.endswith("." + geoparams.TEXTURE):
         return _inward(0.0, lim.max_radiometric, double) + ("texture",)
@@ -69,9 +70,10 @@ def bounds(key, double=False):
     rule = schema.RULES.get(name)
     if rule is None or not key.startswith(("scene.", "camera.")):
         raise KeyError(f"{key!r}: not a scene parameter (no scene file value is called {name!r})")
-    if key.startswith("camera."):
-        raise TypeError(f"{key}: camera parameters take plain numbers (no derivatives through "
-                        f"the camera), so an optimizer cannot fit them")
+    if key in ("camera.exposure", "camera.aperture", "camera.focusdistance"):
+        from .gradients import EXPOSURE, LENS
+        why = EXPOSURE if key == "camera.exposure" else LENS
+        raise TypeError(f"{key}: takes plain numbers, so an optimizer cannot fit it: {why[4:]}")
     if rule.type not in ("number", "vector"):
         raise TypeError(f"{key}: a {rule.type} value, not a number or vector an optimizer can step")
     lo = -np.inf if rule.lo is None else float(rule.lo)

@@ -29,6 +29,7 @@ import dataclasses
 import numbers
 import os
 import re
+import types
 
 import drjit as dr
 import numpy as np
@@ -72,7 +73,10 @@ class SceneParameters:
         self._names = {"shapes": {s.name: i for i, s in enumerate(d.shapes) if s.name},
                        "lights": {l.name: i for i, l in enumerate(d.lights) if l.name}}
         self.last_update = {}    # what the last update did to the BVH: {"bvh": "refit", "seconds": s}
-        self._dr = {}            # key -> Dr.Jit value last set (kept for AD)
+        # key -> Dr.Jit value last set (kept for AD), held by the scene, so
+        # that every traverse() of it sees them (detach() drops them)
+        held = scene.__dict__.setdefault("_ad_params", types.SimpleNamespace(values={}))
+        self._dr = held.values
 
     # --- the mapping ---
 
@@ -239,6 +243,19 @@ class SceneParameters:
                                                  f"{typ.__name__}, got {type(value).__name__} "
                                                  f"({e})") from None
         return value
+
+    def detach(self):
+        """Replace every Dr.Jit value set on the scene (a fit's, an
+        optimizer's) by its plain value: the scene then carries no
+        gradients, renders with any integrator, compiles its plain kernels,
+        and shows the same image. Returns self."""
+        for k, v in list(self._dr.items()):
+            if k.endswith("." + geoparams.TEXTURE):
+                self[k] = np.asarray(dr.detach(v).numpy(), dtype=np.float32)
+            else:
+                self[k] = geoparams.plain_value(k, v)
+        self.update()
+        return self
 
     def update(self, values=None, rebuild_bvh=False):
         """Apply the values set since the last update, all or nothing: every

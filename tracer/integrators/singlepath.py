@@ -23,6 +23,9 @@ from .whitted import radiance
 def _scene_has_gradients(scene):
     arrays = list(scene.mat.values()) + [scene.light_p, scene.light_i, scene.background,
                                          scene.tri_f, scene.sph_f, scene.cyl_f]
+    # (textures too: a texture with gradients left the Whitted tree's loop
+    # without its max_iterations hint, and reverse mode raised there)
+    arrays += [tex.tensor() for tex in scene.textures]
     return any(dr.grad_enabled(a) for a in arrays) or scene.camera.grad_enabled()
 
 
