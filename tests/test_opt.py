@@ -175,8 +175,9 @@ def test07_bad_keys_and_values():
     opt = tracer.opt.Adam(lr=0.1)
     with pytest.raises(KeyError, match="kdd"):
         opt["scene.shapes[0].material.kdd"] = 0.5           # no scene file has this value
-    with pytest.raises(TypeError, match="camera.fov"):
-        opt["camera.fov"] = 40.0
+    with pytest.raises(TypeError, match="camera.exposure.*displayed image"):
+        opt["camera.exposure"] = 1.0                         # display only: no derivative
+    opt["camera.fov"] = 40.0                                  # the camera's values fit (issue 21)
     with pytest.raises(TypeError, match="isreflective"):
         opt["scene.shapes[0].material.isreflective"] = True
     with pytest.raises(tracer.SceneError, match="reflectivity"):
