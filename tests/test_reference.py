@@ -148,3 +148,62 @@ def test07_slow_full_resolution_live_mitsuba(path):
     s = tracer.load_scene(path, width=320, height=240)
     res = reference.compare(s, spp=512, batches=32, quiet=True)
     assert res["pass_rate"] >= PASS_RATE
+
+
+def _soup_dict(scene):
+    """to_mitsuba(scene) with every triangle shape as the unshared soup the
+    converter wrote before it welded vertices (3 vertices per triangle,
+    texcoords always written)."""
+    import drjit as dr
+    d = reference.to_mitsuba(scene)
+    h = scene.host
+    for sid in np.unique(h.tri_shape):
+        m = h.tri_shape == sid
+        n = int(m.sum())
+        P = (h.tri_v[m] + h.origin).reshape(-1, 3).astype(np.float32)
+        T = h.tri_uv[m].reshape(-1, 2).astype(np.float32)
+        N = h.tri_n[m].reshape(-1, 3).astype(np.float32) if np.any(h.tri_n[m]) else None
+        props = mi.Properties()
+        props["bsdf"] = d[f"s{sid}_mesh"].bsdf()
+        mesh = mi.Mesh(f"s{sid}_mesh", vertex_count=3 * n, face_count=n, props=props,
+                       has_vertex_normals=N is not None, has_vertex_texcoords=True)
+        p = mi.traverse(mesh)
+        p["vertex_positions"] = dr.ravel(mi.Point3f(*(P[:, k] for k in range(3))))
+        p["faces"] = dr.ravel(mi.Vector3u(*(np.arange(3 * n, dtype=np.uint32).reshape(-1, 3)[:, k]
+                                            for k in range(3))))
+        p["vertex_texcoords"] = dr.ravel(mi.Point2f(T[:, 0], T[:, 1]))
+        if N is not None:
+            p["vertex_normals"] = dr.ravel(mi.Normal3f(*(N[:, k] for k in range(3))))
+        p.update()
+        d[f"s{sid}_mesh"] = mesh
+    return d
+
+
+@pytest.mark.parametrize("name", ["03_plane.json", "11_chair.json", "12_textured_chair.json"])
+def test08_meshes_are_welded_and_render_as_the_soup(name):
+    """to_mitsuba welds each triangle shape's vertices (Mitsuba's projective
+    integrators take every edge with one triangle for a boundary): fewer
+    vertices than 3 per face, and the same image and the same ray hits
+    (depth, uv, shading normal) as the unshared soup."""
+    import drjit as dr
+    s = tracer.load_scene(os.path.join(SCENES, name), width=48, height=36, rendermode="physical")
+    welded = mi.load_dict(reference.to_mitsuba(s, spp=4), optimize=False)
+    soup = mi.load_dict(_soup_dict(s), optimize=False)
+    meshes = [sh for sh in welded.shapes() if isinstance(sh, mi.Mesh) and sh.face_count() > 1]
+    assert meshes                                  # (a lone triangle has nothing to share)
+    for sh in meshes:
+        assert sh.vertex_count() < 3 * sh.face_count(), (sh.id(), sh.vertex_count(), sh.face_count())
+    a = np.asarray(mi.render(welded, spp=4, seed=3))
+    b = np.asarray(mi.render(soup, spp=4, seed=3))
+    assert a.max() > 0
+    assert np.abs(a - b).max() <= 1e-5 * a.max(), np.abs(a - b).max()
+    o, d = tracer.primary_rays(s)
+    ray = mi.Ray3f(o=mi.Point3f(*(o[:, k] for k in range(3))), d=mi.Vector3f(*(d[:, k] for k in range(3))))
+    hits = [ms.ray_intersect(ray) for ms in (welded, soup)]
+    ta, tb = (np.where(si.is_valid().numpy(), si.t.numpy(), -1.0) for si in hits)
+    assert np.array_equal(ta >= 0, tb >= 0) and (ta >= 0).any()
+    hit = ta >= 0
+    assert np.abs(ta[hit] - tb[hit]).max() <= 1e-6 * ta[hit].max()
+    for f in (lambda si: si.uv, lambda si: si.sh_frame.n):
+        va, vb = (np.stack([c.numpy() for c in f(si)], axis=1)[hit] for si in hits)
+        assert np.abs(va - vb).max() <= 1e-5, np.abs(va - vb).max()

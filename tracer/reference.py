@@ -7,7 +7,8 @@
   ``reflectivity``; a ``dielectric`` with ``refractiveindex``; textures as
   bitmaps. Capped cylinders become Mitsuba's open cylinder plus two disks.
   Shape identities are kept (``optimize=False``): every Mitsuba shape's id
-  starts with ``s<index>_`` of the JSON shape it came from.
+  starts with ``s<index>_`` of the JSON shape it came from. Triangle shapes
+  are welded meshes (:func:`weld`), as Mitsuba's projective integrators need.
 * :func:`intersect` casts our own primary rays in Mitsuba (``ray_intersect``,
   Embree) and returns the same AOVs as ``tracer.render_aov``.
 * :func:`compare` renders both and reports mean/max error and a per-pixel
@@ -83,23 +84,56 @@ def _sphere_to_world(center, radius):
     return M
 
 
-def _mesh(mi, name, V, UV, N, bsdf):
-    """mi.Mesh of unshared triangles V (n, 3, 3), UV (n, 3, 2), N (n, 3, 3) or None."""
-    import drjit as dr
+DEFAULT_UV = np.array([[0.0, 0.0], [1.0, 0.0], [0.0, 1.0]])
+
+
+def weld(V, UV=None, N=None):
+    """Shared vertices of unshared triangles V (n, 3, 3) with per-corner UV
+    (n, 3, 2) and normals N (n, 3, 3) (either may be None), in float32 as
+    Mitsuba stores them: corners with identical position, uv and normal
+    become one vertex (a UV seam or a normal crease keeps its vertices
+    apart). Returns (P (m, 3), F (n, 3) uint32, UV (m, 2) or None, N (m, 3)
+    or None); each face keeps its corners' order."""
     n = len(V)
-    P = V.reshape(-1, 3).astype(np.float32)
-    F = np.arange(3 * n, dtype=np.uint32).reshape(-1, 3)
+    cols = [np.asarray(V, np.float32).reshape(-1, 3)]
+    if UV is not None:
+        cols.append(np.asarray(UV, np.float32).reshape(-1, 2))
+    if N is not None:
+        cols.append(np.asarray(N, np.float32).reshape(-1, 3))
+    key = np.concatenate(cols, axis=1)
+    # (np.unique compares values: -0.0 and 0.0 are one vertex)
+    uniq, inv = np.unique(key, axis=0, return_inverse=True)
+    F = inv.reshape(n, 3).astype(np.uint32)
+    P = np.ascontiguousarray(uniq[:, :3])
+    U = np.ascontiguousarray(uniq[:, 3:5]) if UV is not None else None
+    Nn = np.ascontiguousarray(uniq[:, -3:]) if N is not None else None
+    return P, F, U, Nn
+
+
+def _mesh(mi, name, V, UV, N, bsdf):
+    """mi.Mesh of triangles V (n, 3, 3), UV (n, 3, 2), N (n, 3, 3) or None,
+    welded (:func:`weld`): Mitsuba's projective integrators (direct_projective,
+    prb_projective) take every edge with one adjacent triangle for a
+    boundary, so a triangle soup would make every triangle edge a silhouette.
+    Where every triangle has the default uvs (0,0), (1,0), (0,1) (a mesh
+    file without texture coordinates), no texcoords are written: Mitsuba's
+    uv is then the barycentric (b1, b2), the same values, and the uvs do
+    not keep shared vertices apart."""
+    import drjit as dr
+    if UV is not None and np.array_equal(np.asarray(UV).reshape(-1, 3, 2),
+                                          np.broadcast_to(DEFAULT_UV, (len(V), 3, 2))):
+        UV = None
+    P, F, T, Nn = weld(V, UV, N)
     props = mi.Properties()
     props["bsdf"] = bsdf
-    mesh = mi.Mesh(name, vertex_count=3 * n, face_count=n, props=props,
-                   has_vertex_normals=N is not None, has_vertex_texcoords=True)
+    mesh = mi.Mesh(name, vertex_count=len(P), face_count=len(F), props=props,
+                   has_vertex_normals=Nn is not None, has_vertex_texcoords=T is not None)
     p = mi.traverse(mesh)
     p["vertex_positions"] = dr.ravel(mi.Point3f(*(P[:, k] for k in range(3))))
     p["faces"] = dr.ravel(mi.Vector3u(*(F[:, k] for k in range(3))))
-    T = UV.reshape(-1, 2).astype(np.float32)
-    p["vertex_texcoords"] = dr.ravel(mi.Point2f(T[:, 0], T[:, 1]))
-    if N is not None:
-        Nn = N.reshape(-1, 3).astype(np.float32)
+    if T is not None:
+        p["vertex_texcoords"] = dr.ravel(mi.Point2f(T[:, 0], T[:, 1]))
+    if Nn is not None:
         p["vertex_normals"] = dr.ravel(mi.Normal3f(*(Nn[:, k] for k in range(3))))
     p.update()
     return mesh
