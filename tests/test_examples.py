@@ -1,4 +1,5 @@
 """Every example runs at a tiny size (so none rots) and prints its table."""
+import math
 import os
 import subprocess
 import sys
@@ -168,3 +169,32 @@ def test13_bench_render():
     stages = [l.split() for l in out.splitlines() if l.startswith(("primary", "+ "))]
     assert len(stages) == 4 and "lane occupancy" in out
     assert int(stages[0][-3].replace(",", "")) == 32 * 24 * 2      # camera rays
+
+
+def test14_bench_gradients():
+    """Every task's rows at a tiny size: ours and Mitsuba's integrators, each
+    with a time, a gradient and central differences, or the reason it is n/a."""
+    pytest.importorskip("mitsuba")
+    out = run("bench_gradients.py", "--width", "32", "--height", "32", "--spp", "2",
+              "--runs", "1", "--quick")
+    rows = {(f[0], f[2]): f for f in (l.split() for l in out.splitlines())
+            if len(f) > 3 and f[1] == "32x32"}
+    expect = {"texture": ["ours:singlepath", "mitsuba:prb"],
+              "shadow": ["ours:singlepath", "mitsuba:direct_projective", "mitsuba:prb"],
+              "glass": ["ours:singlepath", "mitsuba:prb"]}
+    if "mesh:" in out:              # the spot cow, or the chair without ../shared/real-assets
+        for t in ("translate", "rotate"):
+            expect[t] = ["ours:singlepath", "mitsuba:direct_projective", "mitsuba:prb_projective"]
+    assert sorted(rows) == sorted((t, r) for t, rs in expect.items() for r in rs), out
+    for key, f in rows.items():
+        cd = [float(c) for c in f[-2:]] if f[3] == "n/a" else [float(c) for c in f[-3:-1]]
+        assert all(math.isfinite(c) for c in cd), f             # every row: central differences
+        if f[3] == "n/a":
+            continue
+        # task size renderer s/step range x-ours first RSS gradient s.e. cd1 cd2 err
+        assert len(f) == 13 and float(f[3]) > 0 and float(f[6]) > 0, f
+        assert math.isfinite(float(f[8])) and f[7] == "-", f   # (--quick: no RSS processes)
+    for task in ("texture", "shadow", "glass"):                # ours differentiates these
+        assert rows[(task, "ours:singlepath")][3] != "n/a", out
+    assert rows[("glass", "mitsuba:prb")][3] == "n/a"         # Mitsuba cannot
+    assert "cosine similarity" in out
