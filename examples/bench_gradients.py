@@ -25,7 +25,7 @@ Tasks (each at every size of --sizes, square, or --width x --height):
   given trimesh's smooth vertex normals in a temporary PLY that both
   renderers read: flat-shading creases and point-light shadow boundaries
   are not differentiated by Mitsuba, so this is the fair case; the light
-  sits near the camera, so few cast shadows are seen). Gradient: d loss /
+  sits at the camera, so no cast shadow is seen). Gradient: d loss /
   d translate.x, and d loss / d rotate.y (degrees). Mitsuba's side is the
   pose-estimation tutorial's pattern: ``params[vertex_positions] =
   dr.ravel(T @ V0)`` (and the normals, see below), ``params.update()``;
@@ -38,9 +38,10 @@ Tasks (each at every size of --sizes, square, or --width x --height):
   all channels), and the cosine similarity of the two renderers' whole
   texel-gradient images (printed below the table).
 * shadow: a sphere over a floor, d loss / d light position x (the hard
-  shadow's boundary moves). Mitsuba's prb differentiates the shading only:
-  its projective integrators follow moving shapes, not a moving delta
-  light, and it does not flag a point light's position differentiable.
+  shadow's boundary moves). Mitsuba does not differentiate a point light's
+  position (traverse lists ``light0.position`` without its differentiable
+  flag): with gradients enabled on it, direct_projective returns 0 and prb
+  raises "not attached to the AD graph" (the row shows the error).
 * glass: a glass sphere in front of diffuse stripes (examples/fit_glass.py
   in physical mode), d loss / d refractiveindex: the refracted stripe
   edges move. Mitsuba's dielectric takes its index as a plain number
@@ -67,6 +68,13 @@ relative error is |gradient - cd(h1)| / |cd(h1)|. Ours: the Whitted image
 (the single-path image's expectation); Mitsuba: its integrator's primal,
 shared by the rows whose integrators have the same expectation
 (direct_projective and prb_projective at max_depth 2).
+
+Each task loads one Mitsuba scene, shared by its integrators (separate
+objects passed to mi.render), and the previous task's scenes are collected
+before the next: a Mitsuba render's virtual calls cover the shapes and
+BSDFs of every scene alive in the process (with another scene alive whose
+mesh positions carry gradients, prb on the light position returned 0
+instead of raising; collected, it raises again).
 
 Both sides compile with the LLVM target tracer sets for the process
 (tracer.llvm.enable_fast_gather on AVX2 CPUs without AVX-512), Mitsuba's
