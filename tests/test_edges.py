@@ -51,6 +51,14 @@ def plane_scene():
         lights=LIGHT, width=64, height=64))
 
 
+def cylinder_scene():
+    """A tilted capped cylinder: its body's tangent lines and both rims."""
+    return tracer.scene_from_dict(scene_dict(
+        [{"type": "cylinder", "center": [0.05, 0.0, 0.2], "axis": [0.3, 1, -0.2], "radius": 0.4,
+          "height": 0.45, "material": mat((0.3, 0.6, 0.9), ks=0.0)}],
+        lights=LIGHT, width=64, height=64, position=(0, 0.9, -3)))
+
+
 CASES = [(sphere_scene, "scene.shapes[0].radius", 0),
          (sphere_at_border, "scene.shapes[0].center", 0),
          (sphere_scene, "scene.shapes[0].center", 2),
@@ -65,7 +73,10 @@ CASES = [(sphere_scene, "scene.shapes[0].radius", 0),
          (sphere_scene, "camera.position", 2),
          (mesh_scene, "camera.position", 2),
          (sphere_at_border, "camera.lookAt", 0),
-         (sphere_scene, "camera.fov", 0)]
+         (sphere_scene, "camera.fov", 0),
+         (cylinder_scene, "scene.shapes[0].radius", 0),
+         (cylinder_scene, "scene.shapes[0].height", 0),
+         (cylinder_scene, "scene.shapes[0].axis", 0)]
 
 
 @pytest.mark.parametrize("maker,key,comp", CASES, ids=[f"{m.__name__}-{k.split('.', 1)[1]}-{c}"

@@ -159,10 +159,10 @@ def test04_bad_geometry_values_are_rejected_naming_the_key(swept):
 def test05_derivatives_that_would_be_wrong_are_refused(swept):
     sc, p = swept
     t = tracer.T()
-    x = t.Float(0.15)
+    x = t.Float(1.0)
     dr.enable_grad(x)
-    p["scene.shapes[3].radius"] = x
-    with pytest.raises(tracer.SceneError, match="cylinder"):
+    p["scene.shapes[3].material.isreflective"] = x
+    with pytest.raises(tracer.SceneError, match="isreflective takes true or false"):
         p.update()
     p._pending.clear()
     c = t.Array3f(-0.5, 0.0, 0.5)

@@ -56,6 +56,15 @@ def lone_sphere():
     return tracer.scene_from_dict(d)
 
 
+def lone_cylinder():
+    """A tilted capped cylinder, shiny, seen from above its top cap."""
+    d = scene_dict([{"type": "cylinder", "center": [0.05, -0.1, 0.2], "axis": [0.25, 1, -0.3],
+                     "radius": 0.55, "height": 0.5, "material": mat((0.8, 0.6, 0.4), ks=0.4)}],
+                   lights=LIGHTS[:1], width=24, height=24, position=(0.3, 1.4, -2.6))
+    d["sampling"] = {"pixeljitter": False}
+    return tracer.scene_from_dict(d)
+
+
 def glass_over_ramp():
     """A glass sphere in front of a smooth ramp: no edge seen through it."""
     glass = {"type": "sphere", "center": [0, 0, 0], "radius": 1.0,
@@ -113,6 +122,7 @@ CASES = {
     "triangle uvs": (textured_triangle, "scene.shapes[0].uv1", 0),
     "camera position, lookAt, upVector, fov": (lone_sphere, "camera.position", 0),
     "camera exposure": (lone_sphere, "camera.exposure", 0),
+    "cylinder center, axis, radius, height": (lone_cylinder, "scene.shapes[0].center", 0),
 }
 MESH = "mesh transform (translate, rotate, scale)"
 EXTRA = [("ka, kd, ks, specularexponent", full_scene, "scene.shapes[3].material.specularexponent", None),
@@ -120,6 +130,9 @@ EXTRA = [("ka, kd, ks, specularexponent", full_scene, "scene.shapes[3].material.
          (MESH, smooth_mesh, "scene.shapes[0].transform.scale", 0),
          ("triangle uvs", textured_triangle, "scene.shapes[0].uv0", 0),
          ("camera position, lookAt, upVector, fov", lone_sphere, "camera.lookAt", 0),
+         ("cylinder center, axis, radius, height", lone_cylinder, "scene.shapes[0].axis", 0),
+         ("cylinder center, axis, radius, height", lone_cylinder, "scene.shapes[0].radius", 0),
+         ("cylinder center, axis, radius, height", lone_cylinder, "scene.shapes[0].height", 0),
          ("camera position, lookAt, upVector, fov", lone_sphere, "camera.upVector", 0),
          ("camera position, lookAt, upVector, fov", lone_sphere, "camera.fov", 0),
          ("ka, kd, ks, specularexponent", full_scene, "scene.shapes[3].material.ks", None),
@@ -215,7 +228,8 @@ def test01_each_derivative_is_right_or_refused(kind, maker, key, sid, integrator
         expect = "singlepath" if "singlepath" in status else re.escape(status[4:40])
         with pytest.raises((ValueError, tracer.SceneError), match=expect):
             derivative(scene, key, integrator, ad, direction, None)
-        tracer.traverse(scene).update()
+        tracer.traverse(scene).detach()          # the refused value leaves no gradients behind
+        assert not tracer.render(scene).stats.get("edges")
         return
     mask = mask_of(scene, sid)
     g = derivative(scene, key, integrator, ad, direction, mask)
@@ -242,8 +256,7 @@ def test02_physical_mode(key):
 
 
 @pytest.mark.parametrize("key,value", [("scene.shapes[0].material.isreflective", True),
-                                       ("scene.shapes[5].radius", 0.12),
-                                       ("scene.shapes[5].axis", [0.0, 1.0, 0.0]),
+                                       ("scene.shapes[0].material.isrefractive", False),
                                        ("camera.exposure", 1.0)])
 def test03_values_without_derivatives_are_refused(key, value):
     t = tracer.T()

@@ -368,10 +368,11 @@ def sample_edges(scene, feats, density=DEFAULT_EDGE_SAMPLES, seed=0, shapes=None
                     fields=lambda e, q, k=k, circ=circ: dict(
                         sphere=np.full(len(e), k), phi=q, a=np.repeat(circ["a"][None], len(e), 0))),
                     L[j]))
-    # --- cylinder outlines (the body's tangent lines and the cap rims): only
-    # a camera with gradients moves them (cylinder values take plain numbers) ---
-    if camera and len(h.cyl_r):
+    # --- cylinder outlines (the body's tangent lines and the cap rims) ---
+    if (camera or dr.grad_enabled(scene.cyl_f)) and len(h.cyl_r):
         for k in range(len(h.cyl_r)):
+            if shapes is not None and int(h.cyl_shape[k]) not in shapes:
+                continue
             for pc in cylinder.silhouette_pieces(h, k, 0, view.o, CYL_SEGMENTS, CYL_ARCS):
                 rec = _cylinder_piece(view, pc)
                 if rec is not None:
@@ -452,7 +453,8 @@ def _cylinder_piece(view, pc):
         def point(e, q):
             radial = np.cos(q)[:, None] * pc["u"] + np.sin(q)[:, None] * pc["v"]
             return g["c"] + (pc["cap"][e] * g["h"])[:, None] * g["a"] + g["r"] * radial
-        fields = lambda e, q: dict(cyl=pc["cyl"][e], kind="rim", e=point(e, q))
+        fields = lambda e, q: dict(cyl=pc["cyl"][e], kind="rim", e=point(e, q), phi=q,
+                                   cap=pc["cap"][e], u0=np.repeat(pc["u"][None], len(e), 0))
     all_e = np.arange(len(p0))
     A, B = point(all_e, p0), point(all_e, p0 + dp)
     front = (view.depth(A) > Z_NEAR) & (view.depth(B) > Z_NEAR)
@@ -513,10 +515,16 @@ def edge_points(scene, rec, eye):
     tracer.geometry.cylinder.silhouette_samples), gathered from scene.tri_f /
     scene.sph_f / scene.cyl_f so that they carry the tables' gradients."""
     t = T()
-    if "cyl" in rec:          # a cylinder body's tangent line follows the eye; a rim is fixed
+    if "cyl" in rec:          # a body's tangent line follows the eye too
+        c, a, r, hh, _ = cylinder.gather(scene, _u(rec["cyl"]))
         if rec["kind"] == "rim":
-            return t.Array3f(*[_f(rec["e"][:, k]) for k in range(3)])
-        c, a, r, _, _ = cylinder.gather(scene, _u(rec["cyl"]))
+            # c + cap h a + r (cos phi u + sin phi v), the host's frame u kept
+            # perpendicular to a moving axis
+            u0 = t.Array3f(*[_f(rec["u0"][:, k]) for k in range(3)])
+            u = dr.normalize(u0 - dr.dot(u0, a) * a)
+            v = dr.cross(a, u)
+            phi = _f(rec["phi"])
+            return c + _f(rec["cap"]) * hh * a + r * (dr.cos(phi) * u + dr.sin(phi) * v)
         return cylinder.body_line(c, a, r, eye, _f(rec["sign"]), _f(rec["z"]), xp=dr)
     if "rows" in rec:
         g = lambda base: t.Array3f(*[dr.gather(t.Float, scene.tri_f, _u(base + c))

@@ -68,9 +68,8 @@ SUPPORT = {
     "mesh transform (translate, rotate, scale)": {"whitted": "no: " + WHITTED_WEIGHTS,
                                                   "singlepath": "silhouettes"},
     "triangle uvs": {"whitted": "yes", "singlepath": "yes"},
-    "cylinder center, axis, radius, height": {
-        "whitted": "no: plain numbers only (not differentiated)",
-        "singlepath": "no: plain numbers only (not differentiated)"},
+    "cylinder center, axis, radius, height": {"whitted": "no: " + WHITTED_WEIGHTS,
+                                              "singlepath": "silhouettes"},
 }
 
 _MATERIAL_KIND = {"ka": "ka, kd, ks, specularexponent", "kd": "ka, kd, ks, specularexponent",
@@ -89,7 +88,9 @@ _GEOMETRY_KIND = {("sphere", "center"): "sphere center, radius",
                   ("trianglemesh", "transform.rotate"): _MESH,
                   ("trianglemesh", "transform.scale"): _MESH,
                   ("triangle", "uv0"): "triangle uvs", ("triangle", "uv1"): "triangle uvs",
-                  ("triangle", "uv2"): "triangle uvs"}
+                  ("triangle", "uv2"): "triangle uvs",
+                  **{("cylinder", f): "cylinder center, axis, radius, height"
+                     for f in ("center", "axis", "radius", "height")}}
 
 
 def kind_of(key, shape_type=None):
@@ -131,7 +132,7 @@ def check(scene, integrator):
     if integrator != "singlepath":
         for what, on in (("reflectivity", g(m["reflectivity"])),
                          ("refractiveindex", g(m["refractiveindex"])),
-                         ("geometry (a sphere, vertices or a mesh's transform)", geometry),
+                         ("geometry (a sphere, cylinder, vertices or a mesh's transform)", geometry),
                          ("camera", camera)):
             if on:
                 raise ValueError(f"the scene's {what} carries gradients, and {WHITTED_WEIGHTS} "

@@ -264,7 +264,7 @@ def _add_edge_term(scene, feats, integrator, seed, edge_samples, min_weight):
         return None
     # (a moving camera moves every edge on the screen)
     geometry = dr.grad_enabled(scene.tri_f) or dr.grad_enabled(scene.sph_f) or \
-        scene.camera.grad_enabled()
+        dr.grad_enabled(scene.cyl_f) or scene.camera.grad_enabled()
     eta = dr.grad_enabled(scene.mat["refractiveindex"])
     if not (geometry or eta or dr.grad_enabled(scene.light_p)):
         return None

@@ -65,7 +65,8 @@ from .edges import (FAR_SIDE, PAST_EDGE, _View, light_positions, _f, _u, _ray_di
                     edge_points, splat, triangle_edges)
 from .geometry.interaction import surface_interaction
 from .integrators.shading import shade_hit, trace
-from .geometry import INDEX_MASK, SPHERE, TRIANGLE, TYPE_SHIFT, cylinder, sphere, triangle
+from .geometry import CYLINDER, INDEX_MASK, SPHERE, TRIANGLE, TYPE_SHIFT, cylinder, sphere, \
+    triangle
 from .types import T
 
 PILOT_SAMPLES = 2048        # uniform samples that find where the shadow edges land on the screen
@@ -225,8 +226,9 @@ def _receiver_plane(scene, ref, r0, nr):
     Array3f that follow the receivers' own values: a triangle's plane
     through its gathered vertices, a sphere's tangent plane moved with its
     centre and radius (its normal held: a turn of the plane about the
-    tangent point moves the intersection only to second order). Cylinders
-    keep the traversal's plane."""
+    tangent point moves the intersection only to second order), a
+    cylinder's moved with its centre, radius (the body) and half height
+    (a cap), its normal held too."""
     t = T()
     kind = ref >> TYPE_SHIFT
     idx = _u(ref & INDEX_MASK)
@@ -238,7 +240,14 @@ def _receiver_plane(scene, ref, r0, nr):
     is_sph = t.Bool(_u((kind == SPHERE).astype(np.uint32)) > 0)
     c, r, _ = sphere.gather(scene, idx, is_sph)
     p_sph = c + r * NR
-    R0 = dr.select(is_tri, v0, dr.select(is_sph, R0 + (p_sph - dr.detach(p_sph)), R0))
+    is_cyl = t.Bool(_u((kind == CYLINDER).astype(np.uint32)) > 0)
+    cc, ca, cr, ch, _ = cylinder.gather(scene, idx, is_cyl)
+    rel = R0 - dr.detach(cc)
+    on_cap = dr.abs(dr.dot(NR, dr.detach(ca))) > 0.5        # a cap's normal is +-a
+    p_cyl = dr.select(on_cap, cc + dr.select(dr.dot(rel, dr.detach(ca)) > 0, ch, -ch) * ca,
+                      cc + cr * NR)
+    R0 = dr.select(is_tri, v0, dr.select(is_sph, R0 + (p_sph - dr.detach(p_sph)),
+                                         dr.select(is_cyl, R0 + (p_cyl - dr.detach(p_cyl)), R0)))
     NR = dr.select(is_tri, n_tri, NR)
     return R0, NR
 

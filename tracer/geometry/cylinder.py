@@ -120,7 +120,8 @@ def silhouette_samples(pc, e, f, clear):
     cap_lit = np.einsum("ij,ij->i", to_l, pc["cap"][e][:, None] * a) > 0
     body_lit = np.einsum("ij,ij->i", to_l, radial) > 0
     return dict(cyl=pc["cyl"][e], e=P, tau=tau, out=out, inside=c,
-                silhouette=cap_lit != body_lit)
+                silhouette=cap_lit != body_lit, phi=phi, cap=pc["cap"][e],
+                u0=np.repeat(pc["u"][None], n, 0))
 
 
 def gather(scene, idx, active=True):

@@ -31,7 +31,7 @@ import drjit as dr
 import numpy as np
 
 from ..errors import SceneError
-from ..geometry import sphere, triangle
+from ..geometry import cylinder, sphere, triangle
 from ..types import T
 from .upload import _float, _uint
 from .build import VERTEX_SLOTS, as_stored, build_accel, refit_accel, shape_rows
@@ -45,6 +45,7 @@ FIELDS = {"sphere": ("center", "radius"),
           "trianglemesh": ("transform.scale", "transform.rotate", "transform.translate")}
 # fields that take Dr.Jit values with gradients
 DIFFERENTIABLE = {"sphere": ("center", "radius"),
+                  "cylinder": ("center", "axis", "radius", "height"),
                   "triangle": ("v0", "v1", "v2", "uv0", "uv1", "uv2"),
                   "plane": ("v0", "v1", "v2", "v3"),
                   "trianglemesh": ("transform.translate", "transform.rotate", "transform.scale")}
@@ -105,8 +106,7 @@ def plain_value(key, value):
 
 def check_differentiable(key, shape, field, value):
     if dr.is_array_v(value) and field not in DIFFERENTIABLE.get(shape.type, ()):
-        what = {"cylinder": "a cylinder's hit point does not follow a moving ray, so its "
-                            "derivatives would be wrong"}.get(shape.type, "not differentiated")
+        what = "not differentiated"
         raise SceneError(FILE, key, f"{field} takes plain numbers, not a Dr.Jit array: {what}")
 
 
@@ -206,6 +206,9 @@ def attach_gradients(scene, ad_values):
         if field in ("uv0", "uv1", "uv2"):
             _attach_uv(scene, i, field, v)
             continue
+        if s.type == "cylinder":
+            _attach_cylinder(scene, i, field, v)
+            continue
         n = 1 if field == "radius" else 3
         v = t.Float(v) if n == 1 else t.Array3f(v)
         comps = [v] if n == 1 else [v.x, v.y, v.z]
@@ -302,6 +305,36 @@ def _attach_linear(scene, i, field, v):
         dr.scatter_add(arr, flat, _uint(words))
         dr.eval(arr)
         setattr(scene, table, arr)
+
+
+def _attach_cylinder(scene, i, field, v):
+    """A cylinder's centre, axis (stored unit: the delta of its normalised
+    value), radius (stored negated for cylinders flagged for the float64
+    test) or half height with gradients into ``scene.cyl_f``."""
+    t = T()
+    h = scene.host
+    k = int(np.flatnonzero(h.cyl_shape == i)[0])
+    base = k * cylinder.WORDS
+    if field in ("center", "axis"):
+        v = t.Array3f(v)
+        if field == "axis":
+            v = dr.normalize(v)
+        comps, words, sign = [v.x, v.y, v.z], base + np.arange(3) + (4 if field == "axis" else 0), \
+            np.ones(3)
+    else:
+        v = t.Float(v)
+        flagged = cylinder.table_np(h.cyl_c[k:k + 1], h.cyl_a[k:k + 1], h.cyl_r[k:k + 1],
+                                    h.cyl_h[k:k + 1])[0, 3] < 0
+        comps, words = [v], np.array([base + (3 if field == "radius" else 7)])
+        sign = np.array([-1.0 if field == "radius" and flagged else 1.0])
+    flat = dr.zeros(t.Float, len(comps))
+    for c, x in enumerate(comps):
+        dr.scatter(flat, x - dr.detach(x), t.UInt32(c))
+    delta = flat * _float(sign)
+    arr = scene.cyl_f
+    dr.scatter_add(arr, delta, _uint(words))
+    dr.eval(arr)
+    scene.cyl_f = arr
 
 
 def _attach_uv(scene, i, field, v):
