@@ -199,3 +199,57 @@ def test07_point_sampled_pixels_get_no_edge_term():
         img = tracer.render(scene, integrator="singlepath", spp=1, pattern="center")
     restore(p, "scene.shapes[0].radius", base)
     assert img.stats["edges"] is None
+
+
+PLACED_MESH = CLOCK      # (not the chair: its boxes cut through each other)
+
+
+def placed_scene_data():
+    """The project's clock rotated and scaled, a tilted cylinder and a floor
+    below both (where shapes cut through each other, the curve of the cut
+    is a discontinuity no edge sampling here covers: README, "What is
+    differentiable")."""
+    return scene_dict(
+        [{"type": "trianglemesh", "file": PLACED_MESH,
+          "transform": {"scale": 1.4, "rotate": [10, 35, -5], "translate": [-0.35, 0.1, 0.2]},
+          "material": mat((0.8, 0.5, 0.3), ks=0.2)},
+         {"type": "cylinder", "center": [0.5, -0.2, 0.1], "axis": [0.2, 1, -0.1], "radius": 0.22,
+          "height": 0.3, "material": mat((0.3, 0.6, 0.9), ks=0.2)},
+         {"type": "plane", "v0": [-3, -0.9, -2], "v1": [-3, -0.9, 3], "v2": [3, -0.9, 3],
+          "v3": [3, -0.9, -2], "material": mat((0.7, 0.7, 0.7), ks=0.0)}],
+        lights=LIGHT, width=48, height=48, position=(0.2, 0.6, -2.6))
+
+
+# (key, component, power of the scale the derivative carries: d image / d x
+# scales as 1/s for a length, not at all for an angle)
+PLACED = [("scene.shapes[0].transform.rotate", 1, 0), ("scene.shapes[1].radius", 0, 1),
+          ("camera.position", 0, 1)]
+_placed_ref = {}
+
+
+def placed_derivative(key, comp, scale=1.0, offset=(0.0, 0.0, 0.0)):
+    from hard_cases import transform_scene
+    scene = tracer.scene_from_dict(transform_scene(placed_scene_data(), scale, offset))
+    g, img = reverse(scene, key, comp, spp=16, edge_samples=32, seed=1)
+    assert img.stats["edges"]["edge_samples"] > 100
+    return g
+
+
+@pytest.mark.parametrize("double", [False, True])
+@pytest.mark.parametrize("scale,offset", [(1e-4, 0.0), (1e4, 0.0), (1.0, 1e5)],
+                         ids=["x1e-4", "x1e4", "+1e5"])
+def test09_rotation_cylinder_and_camera_derivatives_at_any_scale(scale, offset, double):
+    """A mesh's rotation, a cylinder's radius and the camera's position
+    differentiate the same in a scene scaled by 1e-4 or 1e4 or moved 1e5
+    from the origin, in float32 and float64, as at unit scale in float32
+    (once scaled: a length's derivative carries 1/s); the unit-scale
+    derivatives themselves are checked against central differences in
+    test01 and tests/test_gradient_matrix.py."""
+    off = tuple(float(v) for v in np.array([1.0, -0.3, 2.0]) * offset)
+    for key, comp, power in PLACED:
+        if key not in _placed_ref:
+            _placed_ref[key] = placed_derivative(key, comp)
+        ref = _placed_ref[key]
+        with tracer.variant(double=double):
+            g = placed_derivative(key, comp, scale, off) * scale ** power
+        assert abs(g - ref) <= 0.05 * abs(ref), (key, g, ref)
