@@ -311,21 +311,28 @@ def test09_texture_tensors_carry_gradients():
     dr.enable_grad(tex)
     p[key] = tex
     p.update()
-    img = tracer.render(sc, integrator="singlepath", spp=1, pattern="center")
+    render = lambda: tracer.render(sc, integrator="singlepath", spp=1, pattern="center")
+    check_texel_gradients(p, key, tex, texels, render, 3)
+
+
+def check_texel_gradients(p, key, tex, texels, render, n):
+    """The reverse-mode gradient of sum(render()) w.r.t. the texels of `tex`
+    (set as `key`) against central differences at the n largest texels."""
+    img = render()
     dr.backward(dr.sum(img.tensor.array))
     g = dr.grad(tex).numpy()
     assert np.abs(g).max() > 0
-    for (y, x, c) in [tuple(i) for i in np.argwhere(np.abs(g) > 0.1 * np.abs(g).max())[:3]]:
+    for (y, x, c) in [tuple(i) for i in np.argwhere(np.abs(g) > 0.1 * np.abs(g).max())[:n]]:
         f = []
         for s in (1, -1):
             v = texels.copy()
             v[y, x, c] += s * 0.05
             p[key] = v
             p.update()
-            f.append(float(tracer.render(sc, integrator="singlepath", spp=1,
-                                         pattern="center").numpy().sum()))
+            f.append(float(render().numpy().sum()))
         fd = (f[0] - f[1]) / 0.1
         assert abs(g[y, x, c] - fd) <= 0.02 * abs(fd), (y, x, c, g[y, x, c], fd)
+    return img
 
 
 def test09b_texture_derivatives_through_the_whitted_tree_in_reverse_mode():
@@ -347,21 +354,9 @@ def test09b_texture_derivatives_through_the_whitted_tree_in_reverse_mode():
     dr.enable_grad(tex)
     p[key] = tex
     p.update()
-    img = tracer.render(sc, spp=1, pattern="center")
+    img = check_texel_gradients(p, key, tex, texels,
+                                lambda: tracer.render(sc, spp=1, pattern="center"), 4)
     assert {"reflection", "refraction"} <= set(img.stats["features"])
-    dr.backward(dr.sum(img.tensor.array))
-    g = dr.grad(tex).numpy()
-    assert np.abs(g).max() > 0
-    for (y, x, c) in [tuple(i) for i in np.argwhere(np.abs(g) > 0.1 * np.abs(g).max())[:4]]:
-        f = []
-        for s in (1, -1):
-            v = texels.copy()
-            v[y, x, c] += s * 0.05
-            p[key] = v
-            p.update()
-            f.append(float(tracer.render(sc, spp=1, pattern="center").numpy().sum()))
-        fd = (f[0] - f[1]) / 0.1
-        assert abs(g[y, x, c] - fd) <= 0.02 * abs(fd), (y, x, c, g[y, x, c], fd)
 
 
 def test09c_after_a_fit_detach_renders_the_values_as_they_are():

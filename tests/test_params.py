@@ -38,7 +38,7 @@ def test01_print_shows_key_type_value_and_integrators():
         ["vec3", "[0.8,", "0.8,", "0.8]", "whitted,", "singlepath"]
     assert lines["scene.lightsources[0].position"].endswith(
         "  whitted (interior), singlepath (shadows)")
-    assert lines["scene.shapes[2].center"].endswith("  -")                 # a cylinder's
+    assert lines["scene.shapes[2].center"].endswith("  singlepath (silhouettes)")  # a cylinder's
     assert lines["scene.shapes[0].center"].endswith("  singlepath (silhouettes)")   # a sphere's
     assert "names: shapes.ball = scene.shapes[0], shapes.floor = scene.shapes[1], " \
            "lights.key = scene.lightsources[0]" in text

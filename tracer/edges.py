@@ -7,28 +7,36 @@ derivative (what AD of the samples gives) the boundary term
 ``∫_{Γ∩P} (L⁻ − L⁺) v_n dl``: n is Γ's screen normal, L± the radiance just
 on either side (y ± eps n), v_n the normal velocity of Γ on the screen.
 
-Per render (single-path integrator, pinhole camera, some triangle or
-sphere table carrying gradients) this module:
+Per render (single-path integrator, pinhole camera, geometry or camera
+values carrying gradients) this module:
 
-* finds on the host the candidate silhouette edges of the shapes whose
-  values carry gradients, as seen from the camera: triangle edges shared by
-  a front- and a back-facing triangle and boundary edges (one triangle:
-  single triangles, planes' outer edges, open meshes), and each sphere's
-  silhouette circle (the tangent circle of the view cone, K chords for the
-  sampling measure; every sample is moved onto the exact circle and
-  weighted by its Jacobian, so the discretisation adds no bias; a circle
-  that the camera's plane cuts, a large sphere used as a floor, gets
-  CUT_REFINE times more chords and keeps those wholly in front: it was
-  skipped before, and a sphere floor's horizon then had no derivative,
-  tests/test_shadow_edges.py test04);
+* finds on the host the candidate edges of the shapes whose values carry
+  gradients (every shape's when the camera's do), as seen from the camera:
+  triangle edges shared by a front- and a back-facing triangle, boundary
+  edges (one triangle: single triangles, planes' outer edges, open meshes),
+  creases (normal jumps), and on meshes with vertex normals the shading
+  terminators (silhouettes as seen from a light); on a closed mesh the
+  camera is outside of, the edges whose triangles all face away are left
+  out (they cannot be seen); each sphere's silhouette circle (the tangent
+  circle of the view cone, K chords for the sampling measure; every sample
+  is moved onto the exact circle and weighted by its Jacobian, so the
+  discretisation adds no bias; a circle that the camera's plane cuts, a
+  large sphere used as a floor, gets CUT_REFINE times more chords and
+  keeps those wholly in front); each cylinder's body tangent lines and cap
+  rims (curves sampled the same way);
 * clips them to the image, and draws N stratified samples uniform in the
   total screen length (seeded);
-* traces two detached primary rays per sample at ``x ± eps n`` with the
-  Whitted radiance (the single-path estimator's expectation: no noise in
-  the jump); an edge hidden behind something gives L⁺ = L⁻ by itself;
+* takes the jump at the edge point P itself (face_jump): each side shows
+  the edge's own nearest triangle covering it (decided on the host, once
+  per edge), shaded a few error bounds inside it with the Whitted radiance
+  (the single-path estimator's expectation: no noise in the jump), or,
+  where none covers it, the camera ray going on past P; 0 where something
+  hides P. Spheres and cylinders take two detached primary rays at
+  ``x ± eps n`` (jump_across);
 * computes the sample's screen position differentiably, gathering the edge
-  endpoints (or the sphere's centre and radius) from ``scene.tri_f`` /
-  ``scene.sph_f`` and projecting as tracer.camera does, and scatter-adds
+  endpoints (or the sphere's or cylinder's values) from ``scene.tri_f`` /
+  ``scene.sph_f`` / ``scene.cyl_f`` and projecting through the device
+  camera (whose values may carry gradients), and scatter-adds
   ``(L⁻ − L⁺) · n·(x − detach(x)) · length / N`` into the pixel holding x.
 
 The term is exactly 0 in value (``x − detach(x)``); render() adds it with

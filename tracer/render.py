@@ -157,10 +157,13 @@ def render(scene, spp=None, seed=None, pattern=None, features=None, progress=Fal
     accumulated, so memory does not grow with spp; every pass has the same
     shape, and the seed and pass offsets are opaque, so one kernel serves all.
     progress : show a tqdm progress bar over the passes.
-    integrator : "whitted" (the deterministic ray tree) or "singlepath" (one
-    random child per hit and one random light: the same expectation,
-    differentiable in both modes w.r.t. colours, lights, reflectivity and
-    refractive index, but not visibility; noisy, use spp > 1).
+    integrator : "whitted" (the deterministic ray tree; derivatives w.r.t.
+    values that do not change ray weights or directions) or "singlepath"
+    (one random child per hit and one random light: the same expectation,
+    differentiable in both modes w.r.t. the continuous values, the
+    visibility changes included: silhouettes, shadow boundaries and edges
+    in mirrors and through glass, see `edge_samples`; noisy, use spp > 1;
+    tracer.gradients.SUPPORT says what each value gets, and which refuse).
     min_weight : children of the Whitted tree whose RGB weight is at most
     this are not traced (default tolerances.MIN_RAY_WEIGHT; opaque: a sweep
     over it compiles nothing).
@@ -182,12 +185,12 @@ def render(scene, spp=None, seed=None, pattern=None, features=None, progress=Fal
     the adaptive pattern, time_budget/target_error, more pixels than
     pass_lanes) the render is the plain one; ``stats["frozen"]`` says which ran and
     ``stats["frozen_fallback"]`` why not.
-    edge_samples : with integrator "singlepath" and triangle or sphere values
-    carrying gradients (pinhole camera), the derivatives of the silhouettes
-    seen by the camera are added by edge sampling (:mod:`tracer.edges`):
-    this many samples per pixel of silhouette length on the screen (default
-    edges.DEFAULT_EDGE_SAMPLES = 32; two extra primary rays each); 0 turns
-    the term off. With light positions or geometry carrying gradients the
+    edge_samples : with integrator "singlepath" and geometry or camera
+    values carrying gradients (pinhole camera), the derivatives of the
+    edges seen by the camera are added by edge sampling (:mod:`tracer.edges`):
+    this many samples per pixel of edge length on the screen (default
+    edges.DEFAULT_EDGE_SAMPLES = 32; both sides shaded at the edge point);
+    0 turns the edge terms off (the shading's derivative only). With light positions or geometry carrying gradients the
     point lights' shadow boundaries on surfaces seen directly are added the
     same way (:mod:`tracer.shadow_edges`: as many samples per pixel of
     shadow edge on the screen, at least 2048; a ray from the light and two
