@@ -222,8 +222,9 @@ def placed_scene_data():
 
 # (key, component, power of the scale the derivative carries: d image / d x
 # scales as 1/s for a length, not at all for an angle)
-PLACED = [("scene.shapes[0].transform.rotate", 1, 0), ("scene.shapes[1].radius", 0, 1),
-          ("camera.position", 0, 1)]
+PLACED = [("scene.shapes[0].transform.rotate", 1, 0), ("scene.shapes[0].transform.scale", 0, 1),
+          ("scene.shapes[1].radius", 0, 1), ("scene.shapes[1].height", 0, 1),
+          ("scene.shapes[1].axis", 0, 0), ("camera.position", 0, 1)]
 _placed_ref = {}
 
 
@@ -239,9 +240,10 @@ def placed_derivative(key, comp, scale=1.0, offset=(0.0, 0.0, 0.0)):
 @pytest.mark.parametrize("scale,offset", [(1e-4, 0.0), (1e4, 0.0), (1.0, 1e5)],
                          ids=["x1e-4", "x1e4", "+1e5"])
 def test09_rotation_cylinder_and_camera_derivatives_at_any_scale(scale, offset, double):
-    """A mesh's rotation, a cylinder's radius and the camera's position
-    differentiate the same in a scene scaled by 1e-4 or 1e4 or moved 1e5
-    from the origin, in float32 and float64, as at unit scale in float32
+    """A mesh's rotation and scale, a cylinder's radius, height and axis and
+    the camera's position differentiate the same in a scene scaled by 1e-4
+    or 1e4 or moved 1e5 from the origin, in float32 and float64, as at unit
+    scale in float32
     (once scaled: a length's derivative carries 1/s); the unit-scale
     derivatives themselves are checked against central differences in
     test01 and tests/test_gradient_matrix.py."""
