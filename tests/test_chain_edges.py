@@ -206,8 +206,11 @@ def test07_lens_values_refuse_derivatives_saying_why():
     line sampling was measured biased (lens_scene, a Gaussian-weighted loss
     around the sphere, 4 seeds x 64 spp: aperture -10.7, -8.1, +2.2, -4.8
     against -11.2 / -11.6 by central differences at 4096 spp, h 0.03 / 0.01;
-    focus distance 2.7, 2.5, 0.1, 1.7 against 3.20 / 3.19), so they are
-    refused with the reason, as a silent wrong number would not be."""
+    focus distance 2.7, 2.5, 0.1, 1.7 against 3.20 / 3.19; at 128 edge
+    samples per pixel the aperture's mean over 8 seeds is -6.6 +- 0.7; the
+    sphere alone, no floor: -14.9 +- 0.5 against -20.6, so not the
+    shadows), so they are refused with the reason, as a silent wrong
+    number would not be."""
     scene = lens_scene("sphere")
     p = tracer.traverse(scene)
     t = tracer.T()

@@ -42,7 +42,7 @@ EXPOSURE = ("no: exposure scales only the displayed image (PNG/PPM); img.tensor 
             "radiance before it, which does not depend on it")
 
 LENS = ("no: their derivative is that of the defocus blur, edges moving with each lens point, "
-        "which the line sampling gets biased (about half of central differences and noisy, "
+        "which the line sampling gets biased (28-60% short of central differences, "
         "tests/test_chain_edges.py test07): plain numbers only; fit the camera's position, "
         "lookAt and fov instead")
 
