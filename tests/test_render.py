@@ -286,3 +286,31 @@ def test13_packet_row_gathers_change_kernels_not_images(name, monkeypatch):
     assert out["1"][0].std() > 0.01                          # a real picture
     assert np.array_equal(out["1"][0], out["0"][0])
     assert out["1"][1] != out["0"][1]                        # the radiance kernel differs
+
+
+def test14_a_prime_spp_beyond_one_pass_takes_few_passes():
+    """Passes split the samples with a shorter last pass where no divisor of
+    spp fits: 13 samples in passes of at most 5 are 5 + 5 + 3, the same
+    samples (stratified) as one pass of 13, summed in another order."""
+    sc = tracer.load_scene(os.path.join(SCENES, "05_blinn_phong.json"), width=16, height=12)
+    one = tracer.render(sc, spp=13, pattern="stratified")
+    split = tracer.render(sc, spp=13, pattern="stratified", pass_lanes=16 * 12 * 5)
+    assert one.stats["passes"] == 1 and split.stats["passes"] == 3
+    assert split.stats["samples_per_pass"] == 5
+    assert np.allclose(one.numpy(), split.numpy(), atol=1e-6)
+    # a divisor that is at least half of what fits is still taken (every
+    # pass the same kernel): 12 samples in passes of at most 5 are 4 + 4 + 4
+    assert tracer.render(sc, spp=12, pattern="stratified",
+                         pass_lanes=16 * 12 * 5).stats["samples_per_pass"] == 4
+
+
+@pytest.mark.skipif(not os.path.isdir(REAL), reason="../shared/real-assets absent")
+def test15_prime_spp_of_a_coursework_scene_finishes():
+    """Issue 20's fuzz case: simple_phong.json at 16x12 with 65537
+    stratified samples (prime) was 65537 passes of one sample, still
+    tracing after 5 minutes; now two passes."""
+    sc = tracer.load_scene(real_asset("coursework-scenes", "simple_phong.json"), width=16,
+                           height=12)
+    img = tracer.render(sc, spp=65537, pattern="stratified")
+    assert img.stats["passes"] == 2
+    assert np.isfinite(img.numpy()).all() and img.numpy().max() > 0

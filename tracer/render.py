@@ -135,14 +135,19 @@ def plan_passes(n_pix, spp, pass_lanes=PASS_LANES):
     """Split n_pix x spp samples into passes of at most `pass_lanes` lanes.
 
     Returns (pixel_chunk, samples_per_pass): each pass traces `samples_per_pass`
-    samples (a divisor of spp, so every pass has the same shape and the same
-    kernel) of `pixel_chunk` consecutive pixels."""
+    samples of `pixel_chunk` consecutive pixels. It is a divisor of spp
+    (every pass the same shape, one kernel) unless the largest divisor that
+    fits is under half of what fits: then the last pass takes the rest (a
+    second kernel, once). A prime spp whose samples do not fit one pass
+    was 65,537 passes of one sample each before, each traced in Python and
+    launched (issue 20: a render that never finished)."""
     if n_pix >= pass_lanes:
         return pass_lanes, 1
-    k = max(1, min(spp, pass_lanes // n_pix))
+    fit = max(1, min(spp, pass_lanes // n_pix))
+    k = fit
     while spp % k:
         k -= 1
-    return n_pix, k
+    return n_pix, (k if 2 * k >= fit else fit)
 
 
 def render(scene, spp=None, seed=None, pattern=None, features=None, progress=False,
@@ -511,8 +516,10 @@ def _sample_sum(scene, feats, pattern, spp, seed, integrator, min_weight, pass_l
     acc = dr.zeros(t.Array3f, n_pix)
     seed_o = seed if dr.is_array_v(seed) else dr.opaque(t.UInt32, seed)
     rays = 0 if feats.count_rays else None
+    k_full = k
     for p0, s0 in passes:
         m = min(chunk, n_pix - p0)
+        k = min(k_full, spp - s0)             # (a shorter last pass: plan_passes)
         lane = dr.arange(t.UInt32, m * k)
         # Samples of one pixel are adjacent lanes: block_sum adds them in a
         # fixed order (deterministic on any thread count).
@@ -545,7 +552,7 @@ def _sample_sum(scene, feats, pattern, spp, seed, integrator, min_weight, pass_l
         ks.collect()
         if bar is not None:
             bar.update(m * k)
-    return acc, len(passes), k, rays
+    return acc, len(passes), k_full, rays
 
 
 def _to_image(cam, acc):
