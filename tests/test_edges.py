@@ -51,6 +51,18 @@ def plane_scene():
         lights=LIGHT, width=64, height=64))
 
 
+def binary_scene():
+    """The coursework's binary mode (1 on every shape): all of its
+    derivative is the silhouettes'."""
+    d = scene_dict([{"type": "sphere", "center": [0.1, 0.05, 0], "radius": 0.6,
+                     "material": mat((0.8, 0.6, 0.4))},
+                    {"type": "trianglemesh", "file": CLOCK,
+                     "transform": {"scale": 1.2, "rotate": [20, 30, 0], "translate": [-0.5, 0.4, 0.5]},
+                     "material": mat((0.8, 0.5, 0.3))}],
+                   lights=LIGHT, width=64, height=64, mode="binary")
+    return tracer.scene_from_dict(d)
+
+
 def cylinder_scene():
     """A tilted capped cylinder: its body's tangent lines and both rims."""
     return tracer.scene_from_dict(scene_dict(
@@ -74,6 +86,9 @@ CASES = [(sphere_scene, "scene.shapes[0].radius", 0),
          (mesh_scene, "camera.position", 2),
          (sphere_at_border, "camera.lookAt", 0),
          (sphere_scene, "camera.fov", 0),
+         (binary_scene, "scene.shapes[0].radius", 0),
+         (binary_scene, "scene.shapes[1].transform.rotate", 1),
+         (binary_scene, "camera.position", 2),
          (cylinder_scene, "scene.shapes[0].radius", 0),
          (cylinder_scene, "scene.shapes[0].height", 0),
          (cylinder_scene, "scene.shapes[0].axis", 0)]
@@ -84,7 +99,13 @@ CASES = [(sphere_scene, "scene.shapes[0].radius", 0),
 def test01_silhouette_derivatives_match_central_differences(maker, key, comp):
     scene = maker()
     g, img = reverse(scene, key, comp, edge_samples=64)
-    interior, _ = reverse(scene, key, comp, edge_samples=0)
+    if maker is binary_scene:               # no interior: the image is 1 on every shape
+        with pytest.raises(ValueError, match="binary mode.*edge_samples > 0"):
+            reverse(scene, key, comp, edge_samples=0)
+        tracer.traverse(scene).detach()
+        interior = 0.0
+    else:
+        interior, _ = reverse(scene, key, comp, edge_samples=0)
     # (rotations are in degrees: a step of 0.2 moves the outline ~0.1 px)
     per = 180 / np.pi if key.endswith("rotate") else 1.0
     fd = central(scene, key, comp, h=0.2 if per != 1 else 1e-2)

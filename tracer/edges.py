@@ -747,7 +747,9 @@ def face_jump(scene, feats, s, min_weight):
         dr.eval(Lr)
         k2 = dr.arange(t.UInt32, 2 * m)
         L = dr.gather(t.Array3f, Lr, k2)
-        if kids:
+        if f.mode == "binary":                    # a hit is 1 (the coursework's mode)
+            L_face = dr.full(t.Array3f, 1.0, 2 * m)
+        elif kids:
             L_face = sh.contrib + sh.kr * dr.gather(t.Array3f, Lr, k2 + n2) + \
                 sh.kt * dr.gather(t.Array3f, Lr, k2 + 2 * n2)
         else:

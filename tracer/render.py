@@ -266,7 +266,14 @@ def _add_edge_term(scene, feats, integrator, seed, edge_samples, min_weight):
     it only where it crosses the centre), so it gets none."""
     from . import edges
     density = edges.DEFAULT_EDGE_SAMPLES if edge_samples is None else float(edge_samples)
-    if not density > 0 or integrator != "singlepath" or feats.mode == "binary":
+    # (binary mode too: its image is 1 on every shape, so its derivative is
+    # all silhouette; without this term it had none, and backward() raised)
+    if feats.mode == "binary" and integrator == "singlepath" and not density > 0 and \
+            _grad_enabled(_device_state(scene)):
+        raise ValueError("in binary mode the image is 1 on every shape, so its derivative is "
+                         "all in the silhouettes: edge_samples=0 leaves none (use "
+                         "edge_samples > 0, the default)")
+    if not density > 0 or integrator != "singlepath":
         return None
     if not (feats.jitter and scene.desc.sampling.pixel_jitter):
         return None
