@@ -2,6 +2,7 @@
 keep every value in its key's range (so params.update accepts each step),
 honour per-key learning rates, reset a key's state when it is re-assigned,
 and compile no kernel after the first steps of a render fit."""
+import os
 import warnings
 
 import drjit as dr
@@ -9,7 +10,7 @@ import numpy as np
 import pytest
 
 import tracer
-from conftest import mat, scene_dict
+from conftest import ROOT, mat, scene_dict
 
 POS = "scene.lightsources[0].position"
 INTENSITY = "scene.lightsources[0].intensity"
@@ -219,3 +220,25 @@ def test08_render_fit_recovers_kd_without_recompiling():
     assert len(set(hashes[1:])) == 1
     kd = as_np(opt[KD])[0]
     assert abs(kd - true_kd) < 0.05 * true_kd, kd
+
+
+def test09_a_mesh_scale_and_the_camera_step_like_any_vector():
+    """Issue 21 made a mesh's scale and the camera's values differentiable;
+    the optimizer steps them (a scale given as one number becomes a
+    3-vector) and params.update(opt) applies the step."""
+    sc = tracer.load_scene(os.path.join(ROOT, "scenes", "11_chair.json"), width=16, height=12)
+    p = tracer.traverse(sc)
+    key = next(k for k in p.keys() if k.endswith("transform.scale"))
+    opt = tracer.opt.SGD(lr=0.1)
+    opt[key] = 1.0
+    opt["camera.fov"] = p["camera.fov"]
+    t = tracer.T()
+    dr.set_grad(opt[key], t.Array3f(1.0, -1.0, 0.5))
+    dr.set_grad(opt["camera.fov"], t.Float(2.0))
+    opt.step()
+    p.update(opt)
+    value = lambda k: np.asarray(dr.detach(p[k]).numpy(), np.float64).ravel()
+    assert value(key) == pytest.approx([0.9, 1.1, 0.95], abs=1e-6)
+    assert value("camera.fov") == pytest.approx([45.0 - 0.2], abs=1e-5)
+    p.detach()
+    assert p[key] == pytest.approx((0.9, 1.1, 0.95), abs=1e-6)      # plain again

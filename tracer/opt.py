@@ -61,8 +61,7 @@ def bounds(key, double=False):
     (inside open bounds, rounded inwards to float32 unless `double`), and
     ``1``, ``2``, ``3`` (components) or ``"texture"``.
     KeyError for a name no scene file has; TypeError for values that are not
-    continuous numbers (exposure, a lens's aperture and focus, flags, directions,
-    a mesh's scale)."""
+    continuous numbers (exposure, a lens's aperture and focus, flags, directions)."""
     lim = tol.validation_limits(double)
     if key.endswith("." + geoparams.TEXTURE):
         return _inward(0.0, lim.max_radiometric, double) + ("texture",)
@@ -74,7 +73,7 @@ def bounds(key, double=False):
         from .gradients import EXPOSURE, LENS
         why = EXPOSURE if key == "camera.exposure" else LENS
         raise TypeError(f"{key}: takes plain numbers, so an optimizer cannot fit it: {why[4:]}")
-    if rule.type not in ("number", "vector"):
+    if rule.type not in ("number", "vector", "scale"):
         raise TypeError(f"{key}: a {rule.type} value, not a number or vector an optimizer can step")
     lo = -np.inf if rule.lo is None else float(rule.lo)
     hi = np.inf if rule.hi is None else float(rule.hi)
@@ -88,7 +87,9 @@ def bounds(key, double=False):
     if rule.hi_open and not k_hi < hi:
         hi -= tol.OPEN_BOUND_MARGIN * max(1.0, abs(hi))
     lo, hi = max(lo, k_lo), min(hi, k_hi)
-    return _inward(lo, hi, double) + (rule.n if rule.type == "vector" else 1,)
+    # (a mesh's scale steps as a 3-vector; a step onto 0 is params.update's to reject)
+    n = rule.n if rule.type == "vector" else 3 if rule.type == "scale" else 1
+    return _inward(lo, hi, double) + (n,)
 
 
 def _inward(lo, hi, double):
