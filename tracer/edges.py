@@ -80,10 +80,10 @@ Z_NEAR = 1e-6                # edges are clipped to this depth in front of the c
 MAX_MATES = 4                # triangles of one edge whose sides are told apart (non-manifold
                              # edges shared by more keep the first 4)
 # The camera ray to a triangle edge point P is tested for occluders up to
-# (1 - PAST_EDGE) |P|, and the ray past a silhouette starts at (1 + PAST_EDGE)
-# |P| (camera-relative, so both scale with the scene): the edge's own
-# triangles contain P and cross these rays only at P, and float32 puts P and
-# those crossings within ~1e-6 |P| of where they are.
+# (1 - PAST_EDGE) |P|, and a shadow-edge receiver ray starts PAST_EDGE times
+# its distance past the edge point (relative, so both scale with the
+# scene): the edge's own triangles contain the point and cross these rays
+# only there, and float32 puts them within ~1e-6 of the distance.
 PAST_EDGE = {False: 1e-4, True: 1e-9}
 # The ray past a silhouette (and the two rays that check a shadow boundary is
 # seen on both sides) leave the edge point by this angle (radians) towards
@@ -170,24 +170,23 @@ def _hidden_closed(h, rows, V, inv, counts, order, start, swap, shape3, view):
     second = order[np.minimum(start + 1, len(order) - 1)]
     good = paired & (shape3[second] == g_shape) & (swap[first] != swap[second])
     tri_shape = np.asarray(h.tri_shape)[rows]
+    dot = lambda x, y: np.einsum("ij,ij->i", x, y)
     fn = np.cross(V[:, 1] - V[:, 0], V[:, 2] - V[:, 0])
-    front = np.einsum("ij,ij->i", fn, view.o - V[:, 0]) > 0        # by the winding
+    front = dot(fn, view.o - V[:, 0]) > 0                         # by the winding
     for sid in np.unique(g_shape):
         mine = g_shape == sid
         if not good[mine].all():
             continue                                              # open or not manifold
-        T_ = V[tri_shape == sid] - view.o
-        a, b, c = T_[:, 0], T_[:, 1], T_[:, 2]
+        Vs = V[tri_shape == sid]
+        a, b, c = (Vs[:, k] - view.o for k in range(3))
         la, lb, lc = (np.linalg.norm(x, axis=1) for x in (a, b, c))
-        dot = lambda x, y: np.einsum("ij,ij->i", x, y)
         num = dot(a, np.cross(b, c))
         den = la * lb * lc + dot(a, b) * lc + dot(a, c) * lb + dot(b, c) * la
         winding = np.sum(2 * np.arctan2(num, den)) / (4 * math.pi)
         if abs(winding) > 0.5:
             continue                                              # the view point is inside
         # outward normals have a positive signed volume; flip for inward ones
-        outward = np.sum(dot(V[tri_shape == sid][:, 0], np.cross(V[tri_shape == sid][:, 1],
-                                                                  V[tri_shape == sid][:, 2]))) > 0
+        outward = np.sum(dot(Vs[:, 0], np.cross(Vs[:, 1], Vs[:, 2]))) > 0
         faces = front if outward else ~front
         vis = faces[first // 3] | faces[second // 3]
         hidden |= mine & ~vis
@@ -458,9 +457,7 @@ def _cylinder_piece(view, pc):
         fields = lambda e, q: dict(cyl=pc["cyl"][e], kind="cyl", sign=pc["sign"][e], z=q)
     else:
         p0, dp = pc["phi0"], pc["dphi"]
-        def point(e, q):
-            radial = np.cos(q)[:, None] * pc["u"] + np.sin(q)[:, None] * pc["v"]
-            return g["c"] + (pc["cap"][e] * g["h"])[:, None] * g["a"] + g["r"] * radial
+        point = lambda e, q: cylinder.rim_points(pc, e, q)[0]
         fields = lambda e, q: dict(cyl=pc["cyl"][e], kind="rim", e=point(e, q), phi=q,
                                    cap=pc["cap"][e], u0=np.repeat(pc["u"][None], len(e), 0))
     all_e = np.arange(len(p0))
@@ -554,17 +551,14 @@ def edge_points(scene, rec, eye):
         (dr.cos(phi) * e1 + dr.sin(phi) * e2)
 
 
-def jump_across(scene, feats, x, nrm, min_weight, clip=False):
+def jump_across(scene, feats, x, nrm, min_weight):
     """Radiance on the far side minus the near side of an image-space curve,
     L(x - EPS_PX n) - L(x + EPS_PX n), for pixel positions x (m, 2) with
-    normals nrm (m, 2): two detached camera rays per sample (clip: keep
-    them inside the image). Non-finite jumps are 0."""
+    normals nrm (m, 2): two detached camera rays per sample. Non-finite
+    jumps are 0."""
     t = T()
     m = len(x)
     xs = np.concatenate([x + EPS_PX * nrm, x - EPS_PX * nrm])
-    if clip:
-        xs[:, 0] = np.clip(xs[:, 0], 0.0, scene.camera.width)
-        xs[:, 1] = np.clip(xs[:, 1], 0.0, scene.camera.height)
     with dr.suspend_grad():
         zero = dr.zeros(t.UInt32, 2 * m)
         o, d = pinhole_rays(scene.camera, zero, zero, _f(xs[:, 0]), _f(xs[:, 1]))
@@ -665,7 +659,7 @@ def _barycentrics(h, side, s):
     return w[:, 1], w[:, 2]
 
 
-def face_jump(scene, feats, s, min_weight):
+def face_jump(scene, feats, s, nrm, min_weight):
     """L(-n side) - L(+n side) at the edge points of triangle-edge samples
     `s` (Mitsuba's projective integrators do the same): each side shows the
     edge's own nearest triangle covering it, shaded right at the edge point
@@ -676,7 +670,8 @@ def face_jump(scene, feats, s, min_weight):
     distance away, keeps other edges out of the jump: faces next to a
     silhouette seen nearly edge-on project thinner than any such distance,
     and rays beside a hidden crease near a silhouette straddle the
-    silhouette (issue 21: a silhouette counted twice or three times)."""
+    silhouette (issue 21: a silhouette counted twice or three times).
+    nrm : (m, 2) the samples' screen normals."""
     t = T()
     view = _View(scene.camera)
     h = scene.host
@@ -687,8 +682,6 @@ def face_jump(scene, feats, s, min_weight):
     P = A + s["s"][:, None] * (B - A)
     pos, neg = s["pos"], s["neg"]
     past = PAST_EDGE[t.double]
-    tan = s["tangent"] / np.linalg.norm(s["tangent"], axis=1)[:, None]
-    nrm = np.stack([-tan[:, 1], tan[:, 0]], axis=1)
     step = FAR_SIDE[t.double] * view.sy          # FAR_SIDE radians, in pixels
     far = _ray_dirs(view, np.concatenate([s["x"] + step * nrm, s["x"] - step * nrm]))
     far /= np.linalg.norm(far, axis=1)[:, None]
@@ -824,8 +817,13 @@ def primary_edge_term(scene, feats, seed, density=DEFAULT_EDGE_SAMPLES, min_weig
     # detached primary rays across a sphere's outline ---
     x = np.concatenate([p[1] for p in parts])
     m = len(x)
-    jumps = [face_jump(scene, feats, smp["tri"], min_weight) if kind == "tri" else
-             jump_across(scene, feats, p[1], p[2], min_weight) for kind, p in zip(kinds, parts)]
+    # (the triangles' part comes first, then every curve in one launch)
+    jumps = [face_jump(scene, feats, smp["tri"], parts[0][2], min_weight)] \
+        if kinds[0] == "tri" else []
+    curves = [p for kind, p in zip(kinds, parts) if kind != "tri"]
+    if curves:
+        jumps.append(jump_across(scene, feats, np.concatenate([p[1] for p in curves]),
+                                 np.concatenate([p[2] for p in curves]), min_weight))
     jump = jumps[0] if len(jumps) == 1 else t.Array3f(*[concat([j[c] for j in jumps])
                                                         for c in range(3)])
     vn = concat([p[4] for p in parts])

@@ -61,8 +61,8 @@ import drjit as dr
 import numpy as np
 
 from .accel.traverse import PrelimHit, any_hit, closest_hit
-from .edges import (FAR_SIDE, PAST_EDGE, _View, light_positions, _f, _u, _ray_dirs, _sphere_circle, _circle_points, concat,
-                    edge_points, splat, triangle_edges)
+from .edges import (FAR_SIDE, PAST_EDGE, _View, _circle_points, _f, _ray_dirs, _sphere_circle, _u,
+                    concat, edge_points, light_positions, splat, triangle_edges)
 from .geometry.interaction import surface_interaction
 from .integrators.shading import shade_hit, trace
 from .geometry import CYLINDER, INDEX_MASK, SPHERE, TRIANGLE, TYPE_SHIFT, cylinder, sphere, \
@@ -97,7 +97,7 @@ def _pieces(scene):
         if len(h.tri_v):
             # (creases cast no shadow: only silhouettes as seen from the light
             # and boundary edges; issue 21: creases took 95% of the samples)
-            rows, sa, sb, mrows, mopp = triangle_edges(scene, lv, None, creases=False, mates=True)
+            rows, sa, sb = triangle_edges(scene, lv, None, creases=False)
             if len(rows):
                 k = np.arange(len(rows))
                 V = np.asarray(h.tri_v[rows], np.float64)

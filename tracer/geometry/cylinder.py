@@ -94,6 +94,14 @@ def body_line(c, a, r, L, sign, z, xp=np):
     return c + col(z) * a + col(r * ca) * w + col(sign * r * sa) * w2
 
 
+def rim_points(pc, e, phi):
+    """Points (n, 3) at angles phi on the cap rims of rim pieces `pc` (from
+    silhouette_pieces; e: piece indices), and their unit radial directions."""
+    g = pc["geo"]
+    radial = np.cos(phi)[:, None] * pc["u"] + np.sin(phi)[:, None] * pc["v"]
+    return g["c"] + (pc["cap"][e] * g["h"])[:, None] * g["a"] + g["r"] * radial, radial
+
+
 def silhouette_samples(pc, e, f, clear):
     """Host records of samples (piece indices e, fractions f) on a cylinder
     piece list `pc`: the point, its unit tangent, and what the device needs
@@ -110,8 +118,7 @@ def silhouette_samples(pc, e, f, clear):
         return dict(cyl=pc["cyl"][e], sign=pc["sign"][e], z=z, e=P, tau=a,
                     out=clear * out, inside=c, silhouette=np.ones(n, bool))
     phi = pc["phi0"][e] + f * pc["dphi"][e]
-    radial = np.cos(phi)[:, None] * pc["u"] + np.sin(phi)[:, None] * pc["v"]
-    P = c + (pc["cap"][e] * g["h"])[:, None] * a + g["r"] * radial
+    P, radial = rim_points(pc, e, phi)
     tau = -np.sin(phi)[:, None] * pc["u"] + np.cos(phi)[:, None] * pc["v"]
     out = clear * (g["r"] * radial + (pc["cap"][e] * g["r"])[:, None] * a)
     # a rim point is a silhouette where exactly one of its two faces (the cap,

@@ -212,9 +212,7 @@ def attach_gradients(scene, ad_values):
         n = 1 if field == "radius" else 3
         v = t.Float(v) if n == 1 else t.Array3f(v)
         comps = [v] if n == 1 else [v.x, v.y, v.z]
-        flat = dr.zeros(t.Float, n)
-        for c, x in enumerate(comps):
-            dr.scatter(flat, x - dr.detach(x), t.UInt32(c))
+        flat = _zero_delta(comps)
         if s.type == "sphere":
             k = int(np.flatnonzero(h.sph_shape == i)[0])
             table = "sph_f"
@@ -237,13 +235,29 @@ def attach_gradients(scene, ad_values):
                                         for j, name in enumerate(slots[loc]) if name == field])
                 comp = words % triangle.STRIDE % 3
             sign = np.ones(len(words))
-        # index arrays allocated by Dr.Jit itself (upload._uint: a numpy-backed
-        # array's alignment varied, and with it the kernel's hash)
         delta = dr.gather(t.Float, flat, _uint(comp)) * _float(sign)
-        arr = getattr(scene, table)
-        dr.scatter_add(arr, delta, _uint(words))
-        dr.eval(arr)          # its own small kernel, not fused into the next render's
-        setattr(scene, table, arr)
+        _add_to_table(scene, table, delta, words)
+
+
+def _zero_delta(comps):
+    """``x - detach(x)`` of each value of `comps` (width-1 Floats) as one
+    Float: 0 in value, with their gradients."""
+    t = T()
+    flat = dr.zeros(t.Float, len(comps))
+    for c, x in enumerate(comps):
+        dr.scatter(flat, x - dr.detach(x), t.UInt32(c))
+    return flat
+
+
+def _add_to_table(scene, table, delta, words):
+    """Add `delta` (0 in value) to the words `words` of the device table
+    `table`, evaluated as its own small kernel (not fused into the next
+    render's); the index array is allocated by Dr.Jit itself (upload._uint:
+    a numpy-backed array's alignment varied, and with it the kernel's hash)."""
+    arr = getattr(scene, table)
+    dr.scatter_add(arr, delta, _uint(words))
+    dr.eval(arr)
+    setattr(scene, table, arr)
 
 
 def _rotation_ad(deg):
@@ -301,10 +315,7 @@ def _attach_linear(scene, i, field, v):
         base = dr.arange(t.UInt32, dr.width(delta)) * 3
         for c in range(3):
             dr.scatter(flat, delta[c], base + c)
-        arr = getattr(scene, table)
-        dr.scatter_add(arr, flat, _uint(words))
-        dr.eval(arr)
-        setattr(scene, table, arr)
+        _add_to_table(scene, table, flat, words)
 
 
 def _attach_cylinder(scene, i, field, v):
@@ -327,14 +338,7 @@ def _attach_cylinder(scene, i, field, v):
                                     h.cyl_h[k:k + 1])[0, 3] < 0
         comps, words = [v], np.array([base + (3 if field == "radius" else 7)])
         sign = np.array([-1.0 if field == "radius" and flagged else 1.0])
-    flat = dr.zeros(t.Float, len(comps))
-    for c, x in enumerate(comps):
-        dr.scatter(flat, x - dr.detach(x), t.UInt32(c))
-    delta = flat * _float(sign)
-    arr = scene.cyl_f
-    dr.scatter_add(arr, delta, _uint(words))
-    dr.eval(arr)
-    scene.cyl_f = arr
+    _add_to_table(scene, "cyl_f", _zero_delta(comps) * _float(sign), words)
 
 
 def _attach_uv(scene, i, field, v):
@@ -344,13 +348,7 @@ def _attach_uv(scene, i, field, v):
     v = t.Array2f(v)
     row = int(np.flatnonzero(h.tri_shape == i)[0])
     slot = int(field[-1])
-    flat = dr.zeros(t.Float, 2)
-    for c in range(2):
-        dr.scatter(flat, v[c] - dr.detach(v[c]), t.UInt32(c))
-    arr = scene.tri_uv
-    dr.scatter_add(arr, flat, _uint(row * 6 + 2 * slot + np.arange(2)))
-    dr.eval(arr)
-    scene.tri_uv = arr
+    _add_to_table(scene, "tri_uv", _zero_delta([v.x, v.y]), row * 6 + 2 * slot + np.arange(2))
 
 
 def load_texture_value(key, value):
