@@ -39,3 +39,7 @@ if [ ! -f "$stamp" ] || [ pyproject.toml -nt "$stamp" ]; then
     .venv/bin/python -m pip install -q -e ".[test,dask]"
     touch "$stamp"
 fi
+# The BVH builder is numba code: fill numba's on-disk cache once here (~7 s
+# the first time, 0.2 s when it is current) so that the first render of a
+# new clone loads machine code instead of compiling it.
+.venv/bin/python -c "from tracer.accel.bvh import compile_builder; compile_builder()"

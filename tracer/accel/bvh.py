@@ -145,14 +145,30 @@ def build_bvh(lo, hi, max_leaf=MAX_LEAF, n_bins=N_BINS, threads=None, sweep_max=
     time; binning a strided sample of 4096-8192 rows in larger nodes: 0.89x
     CPU time at 1M but SAH 67.50 there, not kept. Reproduce: ``examples/bench_traversal.py --sizes 100k,1M`` (build
     time and SAH columns). The first call of a new install compiles for
-    6.5-7.3 s; numba caches the machine code (``cache=True``) and later
-    processes load it in 0.2 s.
+    6.5-7.7 s; numba caches the machine code (``cache=True``), the set-up
+    fills that cache (:func:`compile_builder`) and later processes load it
+    in 0.2 s.
     """
     c, lo, hi, ids = _rows(lo, hi)
     threads = min(2, os.cpu_count() or 1) if threads is None else threads
     if threads > 1 and len(ids) >= PARALLEL_MIN:
         return _build_split(c, lo, hi, ids, max_leaf, n_bins, sweep_max)
     return _build_part(c, lo, hi, ids, max_leaf, n_bins, sweep_max)
+
+
+def compile_builder():
+    """Compile the builder into numba's on-disk cache (``cache=True``: the
+    ``__pycache__`` beside this module, or ``NUMBA_CACHE_DIR``) by building
+    a tree over a few boxes: every compiled function is reached from
+    :func:`_build_rows`, with the one signature :func:`_rows` gives them.
+    .ci/setup.sh calls it, so the first render of a new install loads the
+    machine code (~0.2 s) instead of compiling it (~7 s on the 2-core Zen 5
+    EPYC, ``examples/bench_build.py``). Returns the seconds it took."""
+    import time
+    t0 = time.perf_counter()
+    lo = np.random.default_rng(0).random((64, 3))
+    build_bvh(lo, lo + 0.05, threads=1)
+    return time.perf_counter() - t0
 
 
 def _build_part(c, lo, hi, ids, max_leaf, n_bins, sweep_max):
