@@ -12,8 +12,8 @@ study_mod = importlib.import_module("tracer.study")   # the module (tracer.study
 from conftest import SCENES
 
 SCENE = os.path.join(SCENES, "07_refraction.json")     # glass + mirror: every axis matters
-REQUIRED = ("spp", "pattern", "nbounces", "min_weight", "precision", "integrator", "seconds",
-            "compile_seconds", "rays", "rmse", "p99", "flip", "axis", *study_mod.ROBUSTNESS)
+REQUIRED = ("spp", "pattern", "nbounces", "min_weight", "precision", "integrator",
+            "wall_seconds", "kernel_seconds", "compile_seconds", "rays", "rmse", "p99", "flip", "axis", *study_mod.ROBUSTNESS)
 BUDGET = 2.0            # seconds: the spp axis to 1024 does not fit it (even with warm kernel caches)
 
 
@@ -25,7 +25,7 @@ def runs(tmp_path_factory):
                         ref_max_spp=1024, quiet=True)
     first = (time.perf_counter() - t0, rows, dict(tracer.study.last_info))
     t0 = time.perf_counter()
-    rows2 = tracer.study(SCENE, out, budget=BUDGET, width=32, height=24, max_spp=1024,
+    rows2 = tracer.study(SCENE, out, budget=BUDGET, width=32, max_spp=1024,   # 800x600: 32x24
                          ref_max_spp=1024, quiet=True)
     second = (time.perf_counter() - t0, rows2, dict(tracer.study.last_info))
     return out, first, second
@@ -49,7 +49,9 @@ def test01_csv_has_the_columns_and_plausible_values(runs):
     assert f64 and abs(float(f64[0]["rmse"]) - float(base["rmse"])) < 0.1 * float(base["rmse"])
     for r in csv_rows:
         assert float(r["rmse"]) > 0 and float(r["p99"]) >= 0 and 0 <= float(r["flip"]) <= 1
-        assert float(r["seconds"]) > 0
+        # the wall time of a call holds its kernels' execution (and the tracing and
+        # launches around them)
+        assert 0 < float(r["kernel_seconds"]) <= float(r["wall_seconds"])
         if r["integrator"] == "whitted" and r["pattern"] != "adaptive":
             assert int(r["rays"]) > 0
         else:
@@ -66,6 +68,21 @@ def test02_png_and_report(runs):
     assert png.size[0] > 200 and np.asarray(png.convert("L")).std() > 1
     report = open(os.path.join(out, "report.md")).read()
     assert "## Pareto front" in report and "Knee:" in report and "## Reference" in report and "estimated RMS error" in report
+    assert "Time is wall seconds of the call" in report and "| wall s | kernel s |" in report
+
+
+def test02b_front_and_knee_follow_the_clock(runs):
+    """The front is the one of the clock asked for: with wall time (the
+    default) it is the rows no other row beats in error and wall seconds."""
+    out, _, (_, rows, _) = runs
+    csv_rows = read_csv(out)
+    for key in ("wall_seconds", "kernel_seconds"):
+        front = study_mod.pareto_front(rows, key)
+        t = [r[key] for r in front]
+        assert t == sorted(t) and all(
+            not any(o[key] < f[key] and o["rmse"] < f["rmse"] for o in rows) for f in front)
+    on_front = {r["label"] for r in csv_rows if r["pareto"] == "1"}
+    assert on_front == {r["label"] for r in study_mod.pareto_front(rows, "wall_seconds")}
 
 
 def test03_budget_is_kept(runs):
@@ -84,10 +101,11 @@ def test04_reference_is_cached(runs):
     assert not info["reference"]["cached"] and info2["reference"]["cached"]
     assert os.path.exists(info2["cache"])
     assert info2["reference"]["spp"] == info["reference"]["spp"]
+    assert (info2["width"], info2["height"]) == (32, 24)     # the width alone keeps the aspect
 
 
 def test05_knee_and_front(tmp_path):
-    rows = [{"label": str(i), "seconds": t, "rmse": e}
+    rows = [{"label": str(i), "wall_seconds": t, "rmse": e}
             for i, (t, e) in enumerate([(1, 1.0), (2, 0.5), (4, 0.25), (8, 0.2), (64, 0.1),
                                         (3, 0.9), (100, 0.5)])]
     front = study_mod.pareto_front(rows)

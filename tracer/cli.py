@@ -105,7 +105,7 @@ def _study(args):
     _check_folder(args.output)
     rows = tracer.study(args.scene, args.output, budget=args.budget, width=args.width,
                         height=args.height, max_spp=args.max_spp, ref_max_spp=args.ref_max_spp,
-                        quiet=args.quiet)
+                        quiet=args.quiet, clock=args.clock)
     info = tracer.study.last_info
     ref = info["reference"]
     print(f"{len(rows)} settings in {info['total_seconds']:.1f} s; reference {ref['spp']} spp, "
@@ -227,8 +227,13 @@ def main(argv=None):
                     "report.md; the reference cache in cache/)")
     st.add_argument("--budget", type=float, metavar="SECONDS",
                     help="bound the study's run time by thinning the grid")
-    st.add_argument("--width", type=int, help="image width (default: the scene's, scaled to 320)")
-    st.add_argument("--height", type=int, help="image height (give with --width)")
+    st.add_argument("--width", type=int, help="image width (default: the scene's, scaled to 320; "
+                    "alone, the height follows the scene's aspect)")
+    st.add_argument("--height", type=int, help="image height (alone, the width follows the "
+                    "scene's aspect)")
+    st.add_argument("--clock", choices=("wall", "kernel"), default="wall",
+                    help="the time of the front, knee, plot and report: the wall time of a warm "
+                    "call (what you wait for) or kernel execution only")
     st.add_argument("--max-spp", type=int, default=1024, help="the spp axis goes 1, 2, 4 .. this")
     st.add_argument("--ref-max-spp", type=int, default=4096,
                     help="the most samples the float64 reference may take")

@@ -17,8 +17,17 @@ sampling pattern:
 
 Each setting's displayed image (Image.display) is compared with the
 reference: RMSE, the 99th percentile of the absolute error, and mean FLIP
-(LDR). "seconds" is kernel execution time (compile excluded; compile and wall
-seconds are their own columns). The reference is a float64 stratified
+(LDR). Time is what the user's call waits for: "wall_seconds" is the wall
+time of ``tracer.render`` with that setting, warm (the setting is rendered
+once first, so its kernels are compiled: compile time is excluded and is
+its own column, "compile_seconds"), the median of as many calls as fit
+SHORT_RENDER_S (at least one, at most MAX_TIMED); it includes tracing the
+kernel in Python, launching it and, for the adaptive pattern, the host's
+work between rounds. "kernel_seconds" is the median kernel execution time
+of the same calls. The Pareto front, the knee, pareto.png and report.md use
+the wall time (``clock="kernel"`` uses the kernel time, and says so). The
+ray counts come from a separate counting render (count_rays compiles its
+own kernel and reads counts back, so it is never timed). The reference is a float64 stratified
 progressive render (render(target_error=E)) with E a tenth of the smallest
 RMSE in the grid, cached in ``out_dir/cache`` by a hash of the scene file's
 bytes, the resolution and the reference settings.
@@ -51,10 +60,13 @@ KNEE_COST = 4.0          # halving the error costs more than this factor in time
 REF_SEED = 0x5EED        # the reference's seed (the grid uses seed 0)
 REF_SETTINGS = {"precision": "float64", "pattern": "stratified", "seed": REF_SEED,
                 "batch_spp": 16, "version": 1}
-SHORT_RENDER_S = 0.05    # renders shorter than this are timed again (up to 20 runs; fastest kept)
+SHORT_RENDER_S = 0.25    # a setting is timed over this many seconds of calls (median kept)
+MAX_TIMED = 9            # .. and at most this many calls
+CLOCKS = {"wall": ("wall_seconds", "wall seconds of the call (warm: compile excluded)"),
+          "kernel": ("kernel_seconds", "kernel execution seconds (compile excluded)")}
 DEFAULT_WIDTH = 320      # the study's default width (the scene's aspect kept)
 COLUMNS = ("axis", "label", "spp", "pattern", "nbounces", "min_weight", "precision",
-           "integrator", *ROBUSTNESS, "seconds", "compile_seconds", "wall_seconds", "rays",
+           "integrator", *ROBUSTNESS, "wall_seconds", "kernel_seconds", "compile_seconds", "rays",
            "rmse", "p99", "flip", "pareto")
 
 
@@ -135,11 +147,14 @@ def thin_grid(grid, budget_s, per_sample_s, overhead_s, have=()):
     execution); equal-time singlepath costs the base twice (pilot and
     render). have : axes that already have a point (none kept for them).
     The cheapest setting of every other axis is kept; the rest are added
-    cheapest first while they fit, i.e. the most expensive are dropped first."""
+    cheapest first while they fit, i.e. the most expensive are dropped first.
+    Each setting is rendered RENDERS times (a warm-up, the timed calls, the
+    ray count; see :func:`_render_setting`)."""
     def cost(s):
         if s.integrator == "singlepath":
-            return 2 * BASE["spp"] * per_sample_s + 2 * overhead_s
-        return s.spp * per_sample_s * (2.0 if s.precision == "float64" else 1.0) + overhead_s
+            return 2 * RENDERS * BASE["spp"] * per_sample_s + 2 * overhead_s
+        f64 = 2.0 if s.precision == "float64" else 1.0
+        return RENDERS * s.spp * per_sample_s * f64 + overhead_s
 
     keep, left = set(), budget_s
     for axis in dict.fromkeys(s.axis for s in grid if s.axis not in have):
@@ -169,23 +184,24 @@ def errors(display, ref_display):
     return rmse, p99, float(flip)
 
 
-def pareto_front(rows):
-    """Rows no other row beats in both error and time, by increasing time."""
+def pareto_front(rows, key="wall_seconds"):
+    """Rows no other row beats in both error and time (row[key]), by
+    increasing time."""
     front, best = [], float("inf")
-    for r in sorted(rows, key=lambda r: (r["seconds"], r["rmse"])):
+    for r in sorted(rows, key=lambda r: (r[key], r["rmse"])):
         if r["rmse"] < best:
             front.append(r)
             best = r["rmse"]
     return front
 
 
-def halving_costs(front):
+def halving_costs(front, key="wall_seconds"):
     """For each front point (t, e): t(e/2) / t along the front, interpolated in
     log-log (extrapolated along the last segment past the front's end; None
-    for a front of one point)."""
+    for a front of one point). t is row[key]."""
     if len(front) < 2:
         return [None] * len(front)
-    lt = np.log([r["seconds"] for r in front])
+    lt = np.log([r[key] for r in front])
     le = np.log([r["rmse"] for r in front])
     out = []
     for i in range(len(front)):
@@ -202,11 +218,11 @@ def halving_costs(front):
     return out
 
 
-def find_knee(front):
+def find_knee(front, key="wall_seconds"):
     """(index of the knee in `front` or None, halving costs): the first front
     point from which on halving the error costs more than KNEE_COST at every
     point of the front."""
-    costs = halving_costs(front)
+    costs = halving_costs(front, key)
     knee = None
     for i in range(len(costs) - 1, -1, -1):
         if costs[i] is None or costs[i] <= KNEE_COST:
@@ -260,26 +276,37 @@ def save_reference(path, ref):
 
 # --- the study -----------------------------------------------------------------
 
+RENDERS = 3              # renders of a setting: warm-up, timed call(s), ray count
+
+
 def _render_setting(s, scene, seed=0):
     """Render setting `s` (float32 scene `scene`; float64 loads its own).
-    Returns (display (H, W, 3), row of times)."""
+    Returns (display (H, W, 3), row of times, seconds spent in all).
+
+    The first call compiles what the setting needs (its compile seconds are
+    the row's); the timed calls that follow are the warm call a user repeats
+    (the same image: same seed); a Whitted setting's rays are counted by one
+    more render with count_rays (its own kernel, never timed)."""
     kw = dict(spp=s.spp, pattern=s.pattern, seed=seed, features=s.features(scene),
-              integrator=s.integrator, min_weight=s.min_weight,
-              count_rays=s.integrator == "whitted" and s.pattern != "adaptive")
-    t0 = time.perf_counter()
+              integrator=s.integrator, min_weight=s.min_weight)
+    t_start = time.perf_counter()
     img = render(scene, **kw)
-    wall = time.perf_counter() - t0
-    st = img.stats
-    seconds, spent = st["execute_seconds"], st["execute_seconds"]
-    while spent < SHORT_RENDER_S and spent < 20 * seconds:    # short: time again, keep the fastest
-        again = render(scene, **kw).stats["execute_seconds"]
-        seconds, spent = min(seconds, again), spent + again
-    return img.display(), {"seconds": seconds, "compile_seconds": st["compile_seconds"],
-                           "wall_seconds": wall, "rays": st["rays"] if st["rays"] else ""}
+    walls, kernels = [], []
+    while not walls or (sum(walls) < SHORT_RENDER_S and len(walls) < MAX_TIMED):
+        t0 = time.perf_counter()
+        again = render(scene, **kw)
+        walls.append(time.perf_counter() - t0)
+        kernels.append(again.stats["execute_seconds"])
+    rays = ""
+    if s.integrator == "whitted" and s.pattern != "adaptive":
+        rays = render(scene, count_rays=True, **kw).stats["rays"] or ""
+    times = {"wall_seconds": float(np.median(walls)), "kernel_seconds": float(np.median(kernels)),
+             "compile_seconds": img.stats["compile_seconds"], "rays": rays}
+    return img.display(), times, time.perf_counter() - t_start
 
 
 def study(scene_path, out_dir, budget=None, width=None, height=None, max_spp=1024,
-          ref_max_spp=4096, quiet=False, patterns=None):
+          ref_max_spp=4096, quiet=False, patterns=None, clock="wall"):
     """Run the study of `scene_path`; write study.csv, pareto.png and report.md
     to `out_dir` (the reference cache to out_dir/cache). Returns the rows (dicts
     with COLUMNS) and sets study.last_info (reference, timings).
@@ -289,42 +316,46 @@ def study(scene_path, out_dir, budget=None, width=None, height=None, max_spp=102
     rest as its time budget (a cached reference is always reused then).
     Compiling kernels counts, and a cold kernel cache can exceed a small
     budget: every axis kept compiles its own kernel.
-    width, height : default the scene's size scaled to DEFAULT_WIDTH wide.
+    width, height : default the scene's size scaled to DEFAULT_WIDTH wide;
+    one of them alone keeps the scene's aspect.
     max_spp : the spp axis goes 1, 2, 4 .. max_spp; ref_max_spp caps the
     reference's samples.
+    clock : "wall" (default: what the user's call waits for) or "kernel"
+    (kernel execution only): the time of the front, the knee, the plot, the
+    report and the singlepath setting's equal time (CLOCKS).
     """
     from tqdm import tqdm
     from .scene import load_scene
+    if clock not in CLOCKS:
+        raise ValueError(f"clock must be one of {sorted(CLOCKS)}, got {clock!r}")
+    key = CLOCKS[clock][0]
     t_start = time.perf_counter()
     os.makedirs(out_dir, exist_ok=True)
     probe = load_scene(scene_path)
+    w0, h0 = probe.camera.width, probe.camera.height
     if width is None and height is None:
-        w0, h0 = probe.camera.width, probe.camera.height
         width = min(w0, DEFAULT_WIDTH)
+    if height is None:
         height = max(1, round(h0 * width / w0))
-    elif width is None or height is None:
-        raise ValueError("give both width and height, or neither")
+    elif width is None:
+        width = max(1, round(w0 * height / h0))
     scene = load_scene(scene_path, width=width, height=height)
     nb = scene.features.nbounces
     grid = make_grid(nb, max_spp, patterns)
 
     # --- base first: it times a sample, and it is the equal-time target ---
     bar = tqdm(total=len(grid), desc="study", unit="render", disable=quiet)
-    results = []                                  # (setting, display, times)
     base = grid[0]
-    _, warm = _render_setting(base, scene, seed=1)   # warm-up: the first render ran 1.5x slow
-    disp, times = _render_setting(base, scene)
-    times["compile_seconds"], times["wall_seconds"] = warm["compile_seconds"], warm["wall_seconds"]
-    times["seconds"] = min(times["seconds"], warm["seconds"])
-    results.append((base, disp, times))
+    disp, times, spent = _render_setting(base, scene)
+    results = [(base, disp, times, spent)]        # (setting, display, times, seconds spent)
     bar.update(1)
-    per_sample = times["seconds"] / base.spp
+    per_sample = times["kernel_seconds"] / base.spp
     pending, kept = grid[1:], 1
     while pending:
         if budget is not None:
             # re-thin after every render, with the overhead seen so far (a cold kernel
             # cache makes every new kernel compile; a warm one makes renders cheap)
-            overhead = float(np.mean([max(r[2]["wall_seconds"] - r[2]["seconds"], 0.0)
+            overhead = float(np.mean([max(r[3] - RENDERS * r[2]["kernel_seconds"], 0.0)
                                       for r in results]))
             left = 0.6 * budget - (time.perf_counter() - t_start)
             pending = thin_grid(pending, left, per_sample, overhead,
@@ -335,24 +366,28 @@ def study(scene_path, out_dir, budget=None, width=None, height=None, max_spp=102
                 break
         s = pending.pop(0)
         if s.integrator == "singlepath":
-            s.spp = _equal_time_spp(s, scene, results[0][2]["seconds"])
-        bar.set_postfix_str(s.label())
+            bar.set_postfix_str(f"{s.integrator} at the base's {clock} time")
+            s.spp = _equal_time_spp(s, scene, results[0][2][key], key)
+        else:
+            bar.set_postfix_str(s.label())
         if s.precision == "float64":
             with variant(double=True):
-                disp, times = _render_setting(s, load_scene(scene_path, width=width, height=height))
+                disp, times, spent = _render_setting(
+                    s, load_scene(scene_path, width=width, height=height))
         else:
-            disp, times = _render_setting(s, scene)
+            disp, times, spent = _render_setting(s, scene)
             if s.integrator == "singlepath":
-                s, disp, times = _closer_to_equal_time(s, scene, disp, times, results[0][2]["seconds"])
-        results.append((s, disp, times))
+                s, disp, times = _closer_to_equal_time(s, scene, disp, times,
+                                                       results[0][2][key], key)
+        results.append((s, disp, times, spent))
         kept += 1
         bar.update(1)
     bar.close()
     t_grid = time.perf_counter() - t_start
 
     # --- the reference: E = a tenth of the smallest error in the grid ---
-    key = reference_key(scene_path, width, height, ref_max_spp)
-    cache = os.path.join(out_dir, "cache", f"reference_{key}.npz")
+    ref_key = reference_key(scene_path, width, height, ref_max_spp)
+    cache = os.path.join(out_dir, "cache", f"reference_{ref_key}.npz")
     ref = load_cached_reference(cache)
     ref_time_budget = None if budget is None else 0.4 * budget
     for _ in range(3):
@@ -375,13 +410,13 @@ def study(scene_path, out_dir, budget=None, width=None, height=None, max_spp=102
     best = min(range(len(rows)), key=lambda i: rows[i]["rmse"])
     outliers = _outliers(results[best][1], ref["display"], rows[best]["label"])
 
-    front = pareto_front(rows)
+    front = pareto_front(rows, key)
     for r in rows:
         r["pareto"] = int(any(r is f for f in front))
-    knee, costs = find_knee(front)
+    knee, costs = find_knee(front, key)
     info = {"scene": scene_path, "width": width, "height": height, "reference": ref,
             "grid_seconds": t_grid, "grid_size": len(grid), "kept": kept,
-            "budget": budget, "cache": cache, "outliers": outliers}
+            "budget": budget, "cache": cache, "outliers": outliers, "clock": clock}
     info["total_seconds"] = time.perf_counter() - t_start
     write_csv(os.path.join(out_dir, "study.csv"), rows)
     plot_pareto(os.path.join(out_dir, "pareto.png"), rows, front, knee, info)
@@ -390,13 +425,12 @@ def study(scene_path, out_dir, budget=None, width=None, height=None, max_spp=102
     return rows
 
 
-def _equal_time_spp(s, scene, target_s):
-    """spp of singlepath that takes about `target_s` seconds of execution:
-    measured on a pilot render of BASE spp (after one to compile)."""
+def _equal_time_spp(s, scene, target_s, key):
+    """spp of singlepath that takes about `target_s` seconds (times[key]):
+    measured on a pilot render of BASE spp."""
     pilot = Setting(s.axis, BASE["spp"], s.pattern, s.nbounces, integrator=s.integrator)
-    _render_setting(pilot, scene)                 # compiles
-    _, t = _render_setting(pilot, scene, seed=1)
-    per_sample = max(t["seconds"], 1e-9) / BASE["spp"]
+    _, t, _ = _render_setting(pilot, scene)
+    per_sample = max(t[key], 1e-9) / BASE["spp"]
     return int(min(max(1, round(target_s / per_sample)), 1 << 16))
 
 
@@ -412,26 +446,27 @@ def _outliers(display, ref_display, label):
             "rmse_without": float(np.sqrt(d[~far].mean())) if (~far).any() else 0.0}
 
 
-def _closer_to_equal_time(s, scene, disp, times, target_s, tries=2):
+def _closer_to_equal_time(s, scene, disp, times, target_s, key, tries=2):
     """Re-render singlepath with spp scaled by target / measured (up to `tries`
-    times while the time is off by more than 25%: timings on a shared machine
-    drift); keeps the render whose time is closest to the target."""
-    best = (abs(math.log(times["seconds"] / target_s)), s.spp, disp, times)
+    times while the time, times[key], is off by more than 25%: timings on a
+    shared machine drift); keeps the render whose time is closest to the
+    target."""
+    best = (abs(math.log(times[key] / target_s)), s.spp, disp, times)
     for _ in range(tries):
-        ratio = target_s / max(best[3]["seconds"], 1e-9)
+        ratio = target_s / max(best[3][key], 1e-9)
         if 0.8 < ratio < 1.25:
             break
         s.spp = int(min(max(1, round(best[1] * ratio)), 1 << 16))
-        d, t = _render_setting(s, scene)
-        if abs(math.log(t["seconds"] / target_s)) < best[0]:
-            best = (abs(math.log(t["seconds"] / target_s)), s.spp, d, t)
+        d, t, _ = _render_setting(s, scene)
+        if abs(math.log(t[key] / target_s)) < best[0]:
+            best = (abs(math.log(t[key] / target_s)), s.spp, d, t)
     s.spp = best[1]
     return s, best[2], best[3]
 
 
 def _rows(results, ref_display):
     rows = []
-    for s, disp, times in results:
+    for s, disp, times, _ in results:
         rmse, p99, flip = errors(disp, ref_display)
         row = {"axis": s.axis, "label": s.label(), "spp": s.spp, "pattern": s.pattern,
                "nbounces": s.nbounces, "min_weight": s.min_weight, "precision": s.precision,
@@ -456,23 +491,24 @@ def plot_pareto(path, rows, front, knee, info):
     import matplotlib
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
+    key, what = CLOCKS[info["clock"]]
     fig, ax = plt.subplots(figsize=(9, 6.5), dpi=110)
     axes = list(dict.fromkeys(r["axis"] for r in rows))
     cmap = plt.get_cmap("tab10")
     for i, a in enumerate(axes):
-        pts = sorted((r for r in rows if r["axis"] == a), key=lambda r: r["seconds"])
-        ax.plot([r["seconds"] for r in pts], [r["rmse"] for r in pts], color=cmap(i % 10),
+        pts = sorted((r for r in rows if r["axis"] == a), key=lambda r: r[key])
+        ax.plot([r[key] for r in pts], [r["rmse"] for r in pts], color=cmap(i % 10),
                 ls="-" if a.startswith("spp/") else "none", label=a,
                 ms=6 if a != "base" else 14, lw=1, alpha=0.85, marker="*" if a == "base" else "o",
                 zorder=3 if a == "base" else 2)
-    ax.plot([r["seconds"] for r in front], [r["rmse"] for r in front], "-", color="black", lw=2,
+    ax.plot([r[key] for r in front], [r["rmse"] for r in front], "-", color="black", lw=2,
             alpha=0.5, label="Pareto front", zorder=0)
     # front points are numbered on the plot and named in a box: neighbours at
     # about the same time (nbounces, min_weight, base) would overlap as labels
     names = []
     for i, r in enumerate(front):
         off = [(5, 4), (5, -10), (-12, 4), (-12, -10)][i % 4]
-        ax.annotate(str(i + 1), (r["seconds"], r["rmse"]), textcoords="offset points",
+        ax.annotate(str(i + 1), (r[key], r["rmse"]), textcoords="offset points",
                     xytext=off, fontsize=7.5, fontweight="bold" if i == knee else "normal")
         names.append(f"{i + 1}: {r['label']}" + ("  <- knee" if i == knee else ""))
     ax.text(0.015, 0.02, "Pareto front\n" + "\n".join(names), transform=ax.transAxes,
@@ -485,7 +521,7 @@ def plot_pareto(path, rows, front, knee, info):
                 ha="right", fontsize=7, color="grey")
     ax.set_xscale("log")
     ax.set_yscale("log")
-    ax.set_xlabel("kernel execution seconds (compile excluded)")
+    ax.set_xlabel(what)
     ax.set_ylabel("RMSE of the displayed image vs. the reference")
     ax.set_title(f"{os.path.basename(info['scene'])} at {info['width']}x{info['height']}: "
                  f"error vs. time")
@@ -499,7 +535,8 @@ def plot_pareto(path, rows, front, knee, info):
 def _fmt_row(r, cost=None):
     rays = f"{r['rays']:,}" if r["rays"] != "" else ""
     c = "" if cost is None else (f"{cost:.2f}x" if cost < 1000 else "> 1000x")
-    return (f"| {r['label']} | {r['axis']} | {r['seconds']:.4g} | {r['rmse']:.4g} | "
+    return (f"| {r['label']} | {r['axis']} | {r['wall_seconds']:.4g} | "
+            f"{r['kernel_seconds']:.4g} | {r['rmse']:.4g} | "
             f"{r['p99']:.4g} | {r['flip']:.4g} | {rays} | {c} |")
 
 
@@ -512,12 +549,19 @@ def _ref_share(ref, rows):
 
 def write_report(path, rows, front, knee, costs, info):
     ref = info["reference"]
+    key, what = CLOCKS[info["clock"]]
     L = [f"# Error vs. time: {os.path.basename(info['scene'])} at {info['width']}x{info['height']}",
          "",
          "Written by `tracer study` (tracer/study.py). Base setting: 16 spp stratified, "
          f"nbounces {rows[0]['nbounces']}, min_weight 1e-4, float32, every robustness switch on, "
-         "Whitted; each axis varies one value from it. Seconds are kernel execution seconds "
-         "(compile excluded); errors are of the displayed image (Image.display) against the "
+         "Whitted; each axis varies one value from it. Time is " + what + ": "
+         + ("the median wall time of warm tracer.render calls of the setting (its kernels "
+            "compiled by a call before; tracing, launches and the adaptive pattern's host work "
+            "between rounds included); 'kernel s' is kernel execution alone. "
+            if key == "wall_seconds" else
+            "the median kernel execution time of warm calls ('wall s' is what the call "
+            "took). ")
+         + "Errors are of the displayed image (Image.display) against the "
          "reference: RMSE, the 99th percentile of the absolute error (p99), mean FLIP (LDR).",
          "",
          f"{len(rows)} settings rendered"
@@ -547,19 +591,24 @@ def write_report(path, rows, front, knee, costs, info):
          "the front (t(e/2)/t, log-log interpolation between front points, extrapolated "
          "along the last segment past the front's end).",
          "",
-         "| setting | axis | seconds | RMSE | p99 | FLIP | rays | halve |",
-         "|---|---|---|---|---|---|---|---|"]
+         "| setting | axis | wall s | kernel s | RMSE | p99 | FLIP | rays | halve |",
+         "|---|---|---|---|---|---|---|---|---|"]
     L += [_fmt_row(r, c) for r, c in zip(front, costs)]
     sp = [r for r in rows if r["integrator"] == "singlepath"]
     if sp:
-        L += ["", f"Equal time: singlepath at {sp[0]['spp']} spp took {sp[0]['seconds']:.3g} s, "
-              f"{sp[0]['seconds'] / rows[0]['seconds']:.2f}x the base's {rows[0]['seconds']:.3g} s; "
+        L += ["", f"Equal time ({info['clock']}): singlepath at {sp[0]['spp']} spp took "
+              f"{sp[0][key]:.3g} s, "
+              f"{sp[0][key] / rows[0][key]:.2f}x the base's {rows[0][key]:.3g} s; "
               f"its RMSE is {sp[0]['rmse'] / rows[0]['rmse']:.2f}x the base's."]
     o = info["outliers"]
-    L += ["", f"The smallest error ({o['label']}) is carried by a few pixels: {o['pixels']} of "
-          f"{o['of']} differ from the reference by more than {OUTLIER:g} (any channel) and hold "
-          f"{o['share']:.0%} of its squared error; without them its RMSE is "
-          f"{o['rmse_without']:.3g}."]
+    if o["pixels"]:
+        L += ["", f"Far-off pixels in the smallest error ({o['label']}): {o['pixels']} of "
+              f"{o['of']} differ from the reference by more than {OUTLIER:g} (any channel) and "
+              f"hold {o['share']:.0%} of its squared error; without them its RMSE is "
+              f"{o['rmse_without']:.3g}."]
+    else:
+        L += ["", f"No pixel of the smallest error ({o['label']}) differs from the reference "
+              f"by more than {OUTLIER:g} (any channel): its error is spread over the image."]
     L += ["", "## Knee", "",
           f"Definition: walking the front by increasing time, the knee is the first point "
           f"from which on halving the error costs more than {KNEE_COST:g}x the time: the "
@@ -572,10 +621,11 @@ def write_report(path, rows, front, knee, costs, info):
                  f"at most {KNEE_COST:g}x the time.")
     else:
         r = front[knee]
-        L.append(f"**Knee: {r['label']}** ({r['seconds']:.4g} s, RMSE {r['rmse']:.4g}; "
+        L.append(f"**Knee: {r['label']}** ({r[key]:.4g} s, RMSE {r['rmse']:.4g}; "
                  f"halving its error costs {costs[knee]:.2f}x the time).")
     L += ["", "## Every setting", "",
-          "| setting | axis | seconds | RMSE | p99 | FLIP | rays | |", "|---|---|---|---|---|---|---|---|"]
+          "| setting | axis | wall s | kernel s | RMSE | p99 | FLIP | rays | |",
+          "|---|---|---|---|---|---|---|---|---|"]
     L += [_fmt_row(r) for r in rows]
     L += [""]
     with open(path, "w") as f:
