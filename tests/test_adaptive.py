@@ -84,3 +84,25 @@ def test05_scene_file_adaptive_needs_four_samples():
         tracer.scene_from_dict(data)
     data["sampling"] = {"spp": 8, "pattern": "adaptive"}
     assert tracer.render(tracer.scene_from_dict(data)).stats["pattern"] == "adaptive"
+
+
+def test09_rounds_replay_one_recording_with_the_plain_image(thin_scene, monkeypatch):
+    """Every round's pass replays a dr.freeze recording (the first round's
+    list, as wide as the image, and the later rounds', padded to one width):
+    later renders record nothing new, and the image is the one traced in
+    Python without a recording, bit for bit (the padded entries are not
+    added)."""
+    import importlib
+    render_mod = importlib.import_module("tracer.render")    # (tracer.render is the function)
+    s, _ = thin_scene
+    s.__dict__.pop("_frozen_renders", None)
+    first = tracer.render(s, spp=16, pattern="adaptive", seed=3).numpy()
+    rec = [f.n_recordings for f in s._frozen_renders.values()]
+    again = tracer.render(s, spp=16, pattern="adaptive", seed=3).numpy()
+    third = tracer.render(s, spp=16, pattern="adaptive", seed=4).numpy()     # a new seed: opaque
+    assert [f.n_recordings for f in s._frozen_renders.values()] <= [max(rec)] * len(rec)
+    assert len(s._frozen_renders) == 1 and 1 <= max(rec) <= render_mod.RECORDINGS
+    monkeypatch.setattr(render_mod, "_grad_enabled", lambda state: True)   # no recording
+    plain = tracer.render(s, spp=16, pattern="adaptive", seed=3).numpy()
+    assert np.array_equal(first, plain) and np.array_equal(again, plain)
+    assert not np.array_equal(third, plain)

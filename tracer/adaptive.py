@@ -50,7 +50,9 @@ def samples_per_round(spp):
 def adaptive_sum(scene, feats, spp, seed, min_weight, pass_lanes, ks, bar, display):
     """Per-pixel (sum of samples : Array3f, sample count : numpy (n_pix,),
     per-pixel standard error : numpy (n_pix,)), row-major pixels.
-    display : the function from linear to display values (render._display)."""
+    display : (linear Array3f, exposure) -> display values (render._display
+    with the mode bound; the exposure is passed opaque, so a recording
+    follows a change of it)."""
     from .render import tile_order
     t = T()
     cam = scene.camera
@@ -66,10 +68,16 @@ def adaptive_sum(scene, feats, spp, seed, min_weight, pass_lanes, ks, bar, displ
     k = samples_per_round(spp)
     budget = (spp - k) * n_pix                  # samples left after the first pass
     rounds = ROUNDS
+    # The rounds after the first refine budget // (rounds left * k) pixels
+    # each, which differs by one pixel at most from round to round: their
+    # pixel lists are padded to one width (`pad`), so every round replays one
+    # recording (tracer.render.frozen_call; a list of another width made
+    # Dr.Jit record the pass again).
+    pad = min(n_pix, budget // (rounds * k) + 1)
     pixels, r = order_np, 0
     while len(pixels):
         S, D, Q = _trace(scene, feats, pixels, count[pixels], k, seed, min_weight, pass_lanes,
-                         S, D, Q, display, ks)
+                         S, D, Q, display, ks, width=n_pix if r == 0 else pad)
         count[pixels] += k
         if bar is not None:
             bar.update(len(pixels) * k)
@@ -115,32 +123,68 @@ def _pixel_error(D, Q, count):
     return np.asarray(dr.sqrt(dr.maximum(var, p * (1 - p)) / n).numpy(), dtype=np.float64)
 
 
-def _trace(scene, feats, pixels, first, k, seed, min_weight, pass_lanes, S, D, Q, display, ks):
+def _trace(scene, feats, pixels, first, k, seed, min_weight, pass_lanes, S, D, Q, display, ks,
+           width=None):
     """Samples first .. first + k - 1 (numpy, per pixel) of the pixels
     `pixels` (numpy uint32, unique): the pixel's own Sobol sequence
     (sampling.sobol_2d), so its samples stay stratified however many rounds
-    it gets; added into S, D, Q; in passes of at most pass_lanes lanes."""
+    it gets; added into S, D, Q; in passes of at most pass_lanes lanes.
+
+    display : (linear Array3f, exposure) -> display values. Each pass
+    replays one dr.freeze recording (render.frozen_call: a round costs its
+    kernel and a few ms, not the tracing of the Whitted kernel in Python)
+    unless the scene's values carry gradients; the same image bit for bit
+    either way. width : the pixel list is padded to this many entries (the
+    last pixel repeated; its padded lanes are traced but not added), so
+    that lists of nearly the same length replay one recording."""
+    from .render import _NoStats, _device_state, _grad_enabled, frozen_call
     t = T()
     cam = scene.camera
     seed_o = dr.opaque(t.UInt32, seed)
+    exposure_o = dr.opaque(t.Float, cam.exposure_h)
+    frozen = not _grad_enabled(_device_state(scene))
     step = max(1, pass_lanes // k)
+    n = len(pixels)
+    if width is not None and width > n and width <= step:
+        pixels = np.concatenate([pixels, np.full(width - n, pixels[-1], dtype=pixels.dtype)])
+        first = np.concatenate([first, np.full(width - n, first[-1], dtype=first.dtype)])
+    body = _pass_body(feats, k, min_weight, display)
     for p0 in range(0, len(pixels), step):
         pix = t.UInt32(np.ascontiguousarray(pixels[p0:p0 + step]))
         base = t.UInt32(np.ascontiguousarray(first[p0:p0 + step], dtype=np.uint32))
+        args = (pix, base, dr.opaque(t.UInt32, max(0, min(step, n - p0))), seed_o, exposure_o,
+                S, D, Q)
+        if frozen:
+            key = ("adaptive pass", feats, k, min_weight, display)
+            (S, D, Q), _ = frozen_call(scene, key, body, *args)
+        else:
+            S, D, Q = body(scene, *args)
+        dr.eval(S, D, Q)
+        ks.collect()
+    return S, D, Q
+
+
+def _pass_body(feats, k, min_weight, display):
+    """One pass of :func:`_trace`: (scene, pixels, first samples, how many
+    of the pixels count, seed, exposure, S, D, Q) -> S, D, Q with the pass's
+    sums added (on the device, nothing read back)."""
+    def body(sc, pix, base, n_valid, seed_o, exposure_o, S, D, Q):
+        t = T()
+        cam = sc.camera
         m = dr.width(pix)
         lane = dr.arange(t.UInt32, m * k)
         pixel = dr.gather(t.UInt32, pix, lane // k)
         sample = dr.gather(t.UInt32, base, lane // k) + lane % k
         u, v, lx, ly = camera_samples("adaptive", k, pixel, sample, seed_o, feats.lens,
-                                      scene.desc.sampling.pixel_jitter)
+                                      sc.desc.sampling.pixel_jitter)
         o, d = camera_rays(cam, feats, pixel % cam.width, pixel // cam.width, u, v, lx, ly)
-        L = radiance(scene, feats, o, d, min_weight=min_weight)
-        disp = display(L)
+        L = radiance(sc, feats, o, d, min_weight=min_weight)
+        disp = display(L, exposure_o)
         xs = (L, disp, disp * disp)
         dr.eval(xs)     # one kernel: block_sum of each channel alone re-ran the radiance kernel
         sums = [t.Array3f(*(dr.block_sum(x[c], k) for c in range(3))) for x in xs]
+        counted = dr.arange(t.UInt32, m) < n_valid          # padded entries are not added
         for acc, x in zip((S, D, Q), sums):
-            dr.scatter_reduce(dr.ReduceOp.Add, acc, x, pix)
-        dr.eval(S, D, Q)
-        ks.collect()
-    return S, D, Q
+            dr.scatter_reduce(dr.ReduceOp.Add, acc, x, pix, active=counted)
+        return S, D, Q
+    return body

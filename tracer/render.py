@@ -320,7 +320,11 @@ def _add_edge_term(scene, feats, integrator, seed, edge_samples, min_weight):
 
 # ---- frozen renders (dr.freeze) ---------------------------------------------
 
-FROZEN_PER_SCENE = 4     # recordings kept per scene (each holds its kernels)
+FROZEN_PER_SCENE = 8     # frozen functions kept per scene (each holds its recordings' kernels)
+# Recordings one frozen function keeps: inputs that change in kind make a
+# new one (an adaptive round over every pixel, whose pixel list is as wide as
+# the image, and the later rounds over fewer; Dr.Jit groups inputs by width)
+RECORDINGS = 6
 
 
 def _freeze_obstacle(scene, pattern, count_rays, progress, pass_lanes):
@@ -396,21 +400,22 @@ def _proxy(scene, state):
     return sc
 
 
-def _frozen_key(scene, feats, spp, pattern, integrator, min_weight, pass_lanes, state):
-    """Everything a recording bakes in: the kernel's features and sampling,
-    the scene's Python-side counts and flags the tracing reads (every int,
-    bool and str attribute), and, to be safe, the width of every input
-    array and the shape of every texture: any change records anew. (Float
+def _scene_key(scene, state):
+    """What a recording bakes in of the scene: the scene's Python-side counts
+    and flags the tracing reads (every int, bool and str attribute), the
+    image size, the variant and, to be safe, the width of every input array
+    and the shape of every texture: any change records anew. (Float
     attributes are host copies of values the kernel reads from arrays, such
-    as the camera's fov_h: a sweep over them must not record anew.)"""
+    as the camera's fov_h: a sweep over them must not record anew; the one
+    a body reads on the host, the camera's exposure, is passed in opaque.)"""
     cam = scene.camera
     shapes = tuple(tuple(a.tensor().shape) if isinstance(a, T().Texture2f) else dr.width(a)
                    for a in _leaves(state))
     names = tuple((part, tuple(state[part])) for part in ("scene", "camera"))
     scalars = tuple((k, v) for k, v in sorted(vars(scene).items())
                     if isinstance(v, (bool, int, str)))
-    return (T().name, feats, spp, pattern, integrator, min_weight, pass_lanes, cam.width,
-            cam.height, bool(scene.desc.sampling.pixel_jitter), scalars, names, shapes)
+    return (T().name, cam.width, cam.height, bool(scene.desc.sampling.pixel_jitter), scalars,
+            names, shapes)
 
 
 class _NoStats:
@@ -421,48 +426,66 @@ class _NoStats:
         pass
 
 
-def _make_frozen(scene, feats, spp, pattern, integrator, min_weight, pass_lanes):
-    def frame(state, seed_o):
-        sc = _proxy(scene, state)
-        acc, _, _, _ = _sample_sum(sc, feats, pattern, spp, seed_o, integrator, min_weight,
-                                   pass_lanes, _NoStats(), None)
-        return _to_image(sc.camera, acc * (1.0 / spp) if spp > 1 else acc)
-    return dr.freeze(frame, warn_after=FROZEN_PER_SCENE, limit=1)
+def frozen_call(scene, key, body, *args):
+    """body(sc, *args) run from a dr.freeze recording kept on `scene`.
+
+    The first call with a key records body's kernel launches; later calls
+    replay them without tracing Python, with these `args` and the scene's
+    current arrays (params.update() replaces them; `sc` is the scene seen
+    through the recording's inputs, :func:`_proxy`). key : what body bakes
+    in besides what :func:`_scene_key` takes from the scene: the features,
+    sample counts, pass layout and any Python number it turns into a literal.
+    args : Dr.Jit values that change between calls (opaque scalars, arrays
+    of any width). body must read nothing back to the host (test with
+    :func:`_freeze_obstacle` first) and must not use KernelStats (pass
+    _NoStats()). At most FROZEN_PER_SCENE recordings are kept per scene, the
+    least recently used dropped. Returns (body's outputs, whether this call
+    recorded)."""
+    state = _device_state(scene)
+    full = (key, _scene_key(scene, state))
+    cache = scene.__dict__.setdefault("_frozen_renders", collections.OrderedDict())
+    fn = cache.pop(full, None)
+    if fn is None:
+        def frame(st, a):
+            return body(_proxy(scene, st), *a)
+        fn = dr.freeze(frame, warn_after=2 * RECORDINGS, limit=RECORDINGS)
+    cache[full] = fn                                      # most recently used last
+    while len(cache) > FROZEN_PER_SCENE:
+        cache.popitem(last=False)
+    recorded = fn.n_recordings
+    # No garbage collection while the frozen function runs: a Dr.Jit
+    # array freed by the collector during a recording (one that wraps a
+    # numpy buffer releases it through a host callback) raised
+    # "RecordThreadState::enqueue_host_func(): this function cannot be
+    # recorded!" inside a destructor, and the process aborted (Dr.Jit
+    # 1.5; seen as a sweep recorded after other scenes became garbage).
+    gc_was_on = gc.isenabled()
+    gc.disable()
+    try:
+        out = fn(state, tuple(args))
+    finally:
+        if gc_was_on:
+            gc.enable()
+    return out, fn.n_recordings > recorded
 
 
 def _render_frozen(scene, feats, spp, seed, pattern, integrator, min_weight, pass_lanes):
     t = T()
     cam = scene.camera
+
+    def frame(sc, seed_o):
+        acc, _, _, _ = _sample_sum(sc, feats, pattern, spp, seed_o, integrator, min_weight,
+                                   pass_lanes, _NoStats(), None)
+        return _to_image(sc.camera, acc * (1.0 / spp) if spp > 1 else acc)
     with KernelStats() as ks:
-        state = _device_state(scene)
-        key = _frozen_key(scene, feats, spp, pattern, integrator, min_weight, pass_lanes, state)
-        cache = scene.__dict__.setdefault("_frozen_renders", collections.OrderedDict())
-        fn = cache.pop(key, None)
-        if fn is None:
-            fn = _make_frozen(scene, feats, spp, pattern, integrator, min_weight, pass_lanes)
-        cache[key] = fn                                   # most recently used last
-        while len(cache) > FROZEN_PER_SCENE:
-            cache.popitem(last=False)
-        recorded = fn.n_recordings
-        # No garbage collection while the frozen function runs: a Dr.Jit
-        # array freed by the collector during a recording (one that wraps a
-        # numpy buffer releases it through a host callback) raised
-        # "RecordThreadState::enqueue_host_func(): this function cannot be
-        # recorded!" inside a destructor, and the process aborted (Dr.Jit
-        # 1.5; seen as a sweep recorded after other scenes became garbage).
-        gc_was_on = gc.isenabled()
-        gc.disable()
-        try:
-            tensor = fn(state, dr.opaque(t.UInt32, seed))
-        finally:
-            if gc_was_on:
-                gc.enable()
+        key = ("render", feats, spp, pattern, integrator, min_weight, pass_lanes)
+        tensor, recorded = frozen_call(scene, key, frame, dr.opaque(t.UInt32, seed))
     chunk, k = plan_passes(cam.width * cam.height, spp, pass_lanes)
     stats = {"features": feats.names(), "mode": feats.mode, "integrator": integrator,
              "spp": spp, "pattern": pattern, "seed": seed, "width": cam.width,
              "height": cam.height, "passes": -(-spp // k), "samples_per_pass": k,
              "estimated_error": None, "rays": None, "frozen": True, "frozen_fallback": None,
-             "frozen_recorded": fn.n_recordings > recorded, **ks.as_dict()}
+             "frozen_recorded": recorded, **ks.as_dict()}
     img = Image(tensor, feats.mode, cam.exposure_h, stats)
     img.kernel_history = ks.history
     return img
@@ -480,7 +503,7 @@ def _render_adaptive(scene, feats, spp, seed, integrator, min_weight, pass_lanes
     with KernelStats() as ks:
         bar = _progress(progress, spp * cam.width * cam.height)
         S, count, err = adaptive_sum(scene, feats, spp, seed, min_weight, pass_lanes, ks, bar,
-                                     lambda x: _display(x, mode, exposure))
+                                     _DISPLAY[mode])
         if bar is not None:
             bar.close()
         inv_n = t.Float(np.ascontiguousarray(1.0 / count, dtype=np.float64 if t.double else np.float32))
@@ -573,11 +596,18 @@ def _to_image(cam, acc):
 
 
 def _display(x, mode, exposure):
-    """Display values (Image.display, SCENE_FORMAT.md "Display") of linear Array3f x."""
+    """Display values (Image.display, SCENE_FORMAT.md "Display") of linear
+    Array3f x; exposure : a Python float or an opaque Float."""
     if mode != "physical":
         return dr.clip(x, 0.0, 1.0)
     y = dr.clip(x * exposure, 0.0, 1.0)
     return dr.select(y <= 0.0031308, 12.92 * y, 1.055 * dr.power(y, 1 / 2.4) - 0.055)
+
+
+# _display with the mode bound, one function per mode (a frozen recording's
+# key holds it: the same object for every render)
+_DISPLAY = {m: (lambda x, exposure, m=m: _display(x, m, exposure))
+            for m in ("binary", "phong", "physical")}
 
 
 MAX_PROGRESSIVE_SPP = tol.DEFAULT_PROGRESSIVE_SPP     # max_spp when none is given
