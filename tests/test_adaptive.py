@@ -87,11 +87,9 @@ def test05_scene_file_adaptive_needs_four_samples():
 
 
 def test09_rounds_replay_one_recording_with_the_plain_image(thin_scene, monkeypatch):
-    """Every round's pass replays a dr.freeze recording (the first round's
-    list, as wide as the image, and the later rounds', padded to one width):
-    later renders record nothing new, and the image is the one traced in
-    Python without a recording, bit for bit (the padded entries are not
-    added)."""
+    """Every round's pass replays a dr.freeze recording: later renders
+    record nothing new, and the image is the one traced in Python without a
+    recording, bit for bit (the padded entries are not added)."""
     import importlib
     render_mod = importlib.import_module("tracer.render")    # (tracer.render is the function)
     s, _ = thin_scene
@@ -100,8 +98,11 @@ def test09_rounds_replay_one_recording_with_the_plain_image(thin_scene, monkeypa
     rec = [f.n_recordings for f in s._frozen_renders.values()]
     again = tracer.render(s, spp=16, pattern="adaptive", seed=3).numpy()
     third = tracer.render(s, spp=16, pattern="adaptive", seed=4).numpy()     # a new seed: opaque
-    assert [f.n_recordings for f in s._frozen_renders.values()] <= [max(rec)] * len(rec)
-    assert len(s._frozen_renders) == 1 and 1 <= max(rec) <= render_mod.RECORDINGS
+    # one recording for the first round (as wide as the image), one for the
+    # rest (padded to one width), none after (a numpy buffer's alignment in
+    # the key made rounds record anew at random)
+    assert rec == [1, 1]
+    assert [f.n_recordings for f in s._frozen_renders.values()] == [1, 1]
     monkeypatch.setattr(render_mod, "_grad_enabled", lambda state: True)   # no recording
     plain = tracer.render(s, spp=16, pattern="adaptive", seed=3).numpy()
     assert np.array_equal(first, plain) and np.array_equal(again, plain)

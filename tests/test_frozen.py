@@ -117,13 +117,16 @@ def test06_falls_back_where_a_recording_cannot_apply(showcase):
     s = showcase
     plain = tracer.render(s, spp=4, pattern="random").numpy()
     for kw, why in [({"count_rays": True}, "count_rays"), ({"progress": True}, "progress"),
-                    ({"pass_lanes": 1000}, "pass_lanes"),
-                    ({"spp": 16, "pattern": "adaptive"}, "adaptive"),
-                    ({"time_budget": 0.05}, "progressive")]:
+                    ({"pass_lanes": 1000}, "pass_lanes")]:
         img = tracer.render(s, frozen=True, **({"spp": 4, "pattern": "random"} | kw))
         assert not img.stats["frozen"] and why in img.stats["frozen_fallback"], kw
-        if "spp" not in kw and "time_budget" not in kw:
-            np.testing.assert_allclose(img.numpy(), plain, rtol=0, atol=1e-6)
+        np.testing.assert_allclose(img.numpy(), plain, rtol=0, atol=1e-6)
+    # the adaptive rounds and progressive batches replay recordings of their
+    # passes, frozen=True or not (tests/test_adaptive.py, test_progressive.py)
+    for kw in ({"spp": 16, "pattern": "adaptive"}, {"time_budget": 0.05}):
+        for frozen in (True, False):
+            img = tracer.render(s, frozen=frozen, **kw)
+            assert img.stats["frozen"] and img.stats["frozen_fallback"] is None, kw
 
 
 def test07_gradients_take_the_plain_path_and_flow():

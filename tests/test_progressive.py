@@ -102,3 +102,25 @@ def test06_rays_traced_are_counted():
     assert mirror >= tracer.render(m, count_rays=True, min_weight=0.9).stats["rays"] + hit.sum()
     with pytest.raises(ValueError, match="count_rays"):
         tracer.render(s, count_rays=True, integrator="singlepath")
+
+
+@pytest.mark.parametrize("pass_lanes", [None, 48 * 32 // 3])      # one pass; passes scattered
+def test07_batches_replay_a_recording_with_the_plain_image(showcase, monkeypatch, pass_lanes):
+    """Each batch replays a dr.freeze recording of its passes: a second
+    render records nothing, and its image is the one traced in Python
+    batch by batch without a recording, bit for bit."""
+    import importlib
+    render_mod = importlib.import_module("tracer.render")     # (tracer.render is the function)
+    kw = dict(spp=24, target_error=1e-9, seed=5, **({} if pass_lanes is None else
+                                                     {"pass_lanes": pass_lanes}))
+    showcase.__dict__.pop("_frozen_renders", None)
+    a = tracer.render(showcase, **kw)
+    rec = [f.n_recordings for f in showcase._frozen_renders.values()]
+    b = tracer.render(showcase, **kw)
+    assert a.stats["frozen"] and a.stats["batches"] == 6
+    assert [f.n_recordings for f in showcase._frozen_renders.values()] == rec
+    monkeypatch.setattr(render_mod, "_grad_enabled", lambda state: True)   # no recording
+    plain = tracer.render(showcase, **kw)
+    assert not plain.stats["frozen"] and plain.stats["frozen_fallback"]
+    assert np.array_equal(a.numpy(), plain.numpy()) and np.array_equal(b.numpy(), plain.numpy())
+    assert a.stats["estimated_error"] == plain.stats["estimated_error"]

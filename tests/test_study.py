@@ -115,6 +115,15 @@ def test05_knee_and_front(tmp_path):
     assert knee == 2                    # from (4, 0.25) on, halving costs 8x (to (64, 0.1) and beyond)
 
 
+def test05b_a_steep_front_segment_costs_infinity_not_an_overflow():
+    """Two front points of nearly the same error (wall times are noisy):
+    halving from the first extrapolates along a segment of slope ~1e15."""
+    rows = [{"label": "a", "wall_seconds": 1.0, "rmse": 0.1},
+            {"label": "b", "wall_seconds": 2.0, "rmse": 0.1 * (1 - 1e-15)}]
+    costs = study_mod.halving_costs(study_mod.pareto_front(rows))
+    assert costs[0] == float("inf") and costs[1] == float("inf")
+
+
 def test06_thin_grid_drops_the_most_expensive_first():
     grid = study_mod.make_grid(3, max_spp=64, patterns=["random", "stratified"])
     kept = study_mod.thin_grid(grid, budget_s=1.0, per_sample_s=0.01, overhead_s=0.01)

@@ -25,6 +25,7 @@ from . import tolerances as tol
 from .camera import camera_rays
 from .integrators.whitted import radiance
 from .sampling import camera_samples
+from .scene.upload import _owned
 from .types import T
 
 FIRST_SPP = tol.ADAPTIVE_FIRST_SPP   # the fewest samples a pixel gets (spp must be at least this)
@@ -111,7 +112,9 @@ def _pixel_error(D, Q, count):
     of the variance: sqrt(var / n) with the unbiased sample variance; on the
     device, one array back (numpy (n_pix,))."""
     t = T()
-    n = t.Float(np.ascontiguousarray(count, dtype=np.float64 if t.double else np.float32))
+    # (Dr.Jit's own copy: a wrapped numpy buffer compiled a second kernel
+    # when numpy's allocation was not aligned)
+    n = _owned(t.Float(np.ascontiguousarray(count, dtype=np.float64 if t.double else np.float32)))
     d, q = D / n, Q / n
     v = dr.maximum(q - d * d, 0.0)
     var = (v.x + v.y + v.z) * (1.0 / 3.0) * n / dr.maximum(n - 1, 1)
@@ -150,25 +153,36 @@ def _trace(scene, feats, pixels, first, k, seed, min_weight, pass_lanes, S, D, Q
         first = np.concatenate([first, np.full(width - n, first[-1], dtype=first.dtype)])
     body = _pass_body(feats, k, min_weight, display)
     for p0 in range(0, len(pixels), step):
-        pix = t.UInt32(np.ascontiguousarray(pixels[p0:p0 + step]))
-        base = t.UInt32(np.ascontiguousarray(first[p0:p0 + step], dtype=np.uint32))
-        args = (pix, base, dr.opaque(t.UInt32, max(0, min(step, n - p0))), seed_o, exposure_o,
-                S, D, Q)
+        # (in memory Dr.Jit allocated: a wrapped numpy buffer's alignment
+        # flag is part of a recording's key, and varied with where numpy
+        # allocated it: rounds recorded anew at random)
+        pix = _owned(t.UInt32(np.ascontiguousarray(pixels[p0:p0 + step])))
+        base = _owned(t.UInt32(np.ascontiguousarray(first[p0:p0 + step], dtype=np.uint32)))
+        args = (pix, base, seed_o, exposure_o)
         if frozen:
-            key = ("adaptive pass", feats, k, min_weight, display)
-            (S, D, Q), _ = frozen_call(scene, key, body, *args)
+            sums, _ = frozen_call(scene, ("adaptive pass", feats, k, min_weight, display), body,
+                                  *args)
         else:
-            S, D, Q = body(scene, *args)
+            sums = body(scene, *args)
+        # into the sums of the pixels counted (not the padding): the pixels
+        # are unique, so a gather, an add and a scatter give scatter_reduce's
+        # sums bit for bit (S[p] + x)
+        counted = dr.arange(t.UInt32, dr.width(pix)) < max(0, min(step, n - p0))
+        for acc, x in zip((S, D, Q), sums):
+            dr.scatter(acc, dr.gather(t.Array3f, acc, pix, counted) + x, pix, counted)
         dr.eval(S, D, Q)
         ks.collect()
     return S, D, Q
 
 
 def _pass_body(feats, k, min_weight, display):
-    """One pass of :func:`_trace`: (scene, pixels, first samples, how many
-    of the pixels count, seed, exposure, S, D, Q) -> S, D, Q with the pass's
-    sums added (on the device, nothing read back)."""
-    def body(sc, pix, base, n_valid, seed_o, exposure_o, S, D, Q):
+    """One pass of :func:`_trace`: (scene, pixels, first samples, seed,
+    exposure) -> the sums over each pixel's k samples of the linear values,
+    display values and their squares (three Array3f, one entry per pixel).
+    It reads nothing back, and carries no image-sized state: the running
+    sums outside it made Dr.Jit record it anew whenever they came from
+    another recording."""
+    def body(sc, pix, base, seed_o, exposure_o):
         t = T()
         cam = sc.camera
         m = dr.width(pix)
@@ -182,9 +196,5 @@ def _pass_body(feats, k, min_weight, display):
         disp = display(L, exposure_o)
         xs = (L, disp, disp * disp)
         dr.eval(xs)     # one kernel: block_sum of each channel alone re-ran the radiance kernel
-        sums = [t.Array3f(*(dr.block_sum(x[c], k) for c in range(3))) for x in xs]
-        counted = dr.arange(t.UInt32, m) < n_valid          # padded entries are not added
-        for acc, x in zip((S, D, Q), sums):
-            dr.scatter_reduce(dr.ReduceOp.Add, acc, x, pix, active=counted)
-        return S, D, Q
+        return tuple(t.Array3f(*(dr.block_sum(x[c], k) for c in range(3))) for x in xs)
     return body

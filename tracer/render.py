@@ -25,6 +25,7 @@ from . import tolerances as tol
 from .llvm import check_llvm
 from .sampling import camera_samples, pcg
 from .schema import INTEGRATORS  # noqa: F401  (re-exported)
+from .scene.upload import _owned
 from .types import T
 
 # Rays per pass (a few million lanes; DESIGN.md "Memory"). 8M rather than 4M:
@@ -187,9 +188,12 @@ def render(scene, spp=None, seed=None, pattern=None, features=None, progress=Fal
     render of a configuration records it; later ones with new parameter
     values or seed replay it (same image, bit for bit). Where a recording
     cannot apply (gradients enabled on scene values, count_rays, progress,
-    the adaptive pattern, time_budget/target_error, more pixels than
-    pass_lanes) the render is the plain one; ``stats["frozen"]`` says which ran and
-    ``stats["frozen_fallback"]`` why not.
+    more pixels than pass_lanes) the render is the plain one;
+    ``stats["frozen"]`` says which ran and ``stats["frozen_fallback"]`` why
+    not. The adaptive pattern's rounds and a progressive render's batches
+    (time_budget/target_error) always replay recordings of their passes,
+    frozen or not, where nothing is read back inside them (no gradients, no
+    count_rays): ``stats["frozen"]`` says so there too.
     edge_samples : with integrator "singlepath" and geometry or camera
     values carrying gradients (pinhole camera), the derivatives of the
     edges seen by the camera are added by edge sampling (:mod:`tracer.edges`):
@@ -212,8 +216,6 @@ def render(scene, spp=None, seed=None, pattern=None, features=None, progress=Fal
                                  progress=progress, pass_lanes=pass_lanes,
                                  integrator=integrator, min_weight=min_weight,
                                  count_rays=count_rays, edge_samples=edge_samples)
-        img.stats.update(frozen=False, frozen_fallback="a progressive render decides on the "
-                         "host after each batch" if frozen else None)
         return img
     check_llvm()
     spp, seed, pattern, feats = _resolve(scene, spp, seed, pattern, features)
@@ -228,10 +230,8 @@ def render(scene, spp=None, seed=None, pattern=None, features=None, progress=Fal
             return _render_frozen(scene, feats, spp, seed, pattern, integrator, min_weight,
                                   pass_lanes)
     if pattern == "adaptive":
-        img = _render_adaptive(scene, feats, spp, seed, integrator, min_weight, pass_lanes,
-                               count_rays, progress)
-        img.stats.update(frozen=False, frozen_fallback=fallback)
-        return img
+        return _render_adaptive(scene, feats, spp, seed, integrator, min_weight, pass_lanes,
+                                count_rays, progress)
     with KernelStats() as ks:
         bar = _progress(progress, spp * cam.width * cam.height)
         acc, n_passes, k, rays = _sample_sum(scene, feats, pattern, spp, seed, integrator,
@@ -442,7 +442,10 @@ def frozen_call(scene, key, body, *args):
     least recently used dropped. Returns (body's outputs, whether this call
     recorded)."""
     state = _device_state(scene)
-    full = (key, _scene_key(scene, state))
+    # (the widths of the arguments too: a recording replayed with inputs of
+    # another width infers its kernels' sizes by a heuristic that Dr.Jit
+    # warns can be wrong; each width gets its own recordings instead)
+    full = (key, tuple(dr.width(a) for a in _leaves(list(args))), _scene_key(scene, state))
     cache = scene.__dict__.setdefault("_frozen_renders", collections.OrderedDict())
     fn = cache.pop(full, None)
     if fn is None:
@@ -500,20 +503,25 @@ def _render_adaptive(scene, feats, spp, seed, integrator, min_weight, pass_lanes
         raise ValueError('pattern "adaptive" drives the Whitted integrator (without count_rays)')
     cam = scene.camera
     mode, exposure = feats.mode, cam.exposure_h
+    frozen = not _grad_enabled(_device_state(scene))          # as adaptive._trace decides
     with KernelStats() as ks:
         bar = _progress(progress, spp * cam.width * cam.height)
         S, count, err = adaptive_sum(scene, feats, spp, seed, min_weight, pass_lanes, ks, bar,
                                      _DISPLAY[mode])
         if bar is not None:
             bar.close()
-        inv_n = t.Float(np.ascontiguousarray(1.0 / count, dtype=np.float64 if t.double else np.float32))
+        inv_n = _owned(t.Float(np.ascontiguousarray(1.0 / count,
+                                                     dtype=np.float64 if t.double else np.float32)))
         img = S * inv_n
         tensor = t.TensorXf(dr.ravel(img), shape=(cam.height, cam.width, 3))
         dr.eval(tensor)
     stats = {"features": feats.names(), "mode": mode, "integrator": integrator,
              "spp": float(count.mean()), "max_spp": int(count.max()), "pattern": "adaptive",
              "seed": seed, "width": cam.width, "height": cam.height,
-             "estimated_error": float(np.sqrt(np.mean(err ** 2))), "rays": None, **ks.as_dict()}
+             "estimated_error": float(np.sqrt(np.mean(err ** 2))), "rays": None,
+             "frozen": frozen, "frozen_fallback": None if frozen else
+             "gradients are enabled on scene values (a frozen function cannot pass them on)",
+             **ks.as_dict()}
     out = Image(tensor, mode, exposure, stats)
     out.kernel_history = ks.history
     return out
@@ -661,6 +669,17 @@ def render_progressive(scene, time_budget=None, target_error=None, batch_spp=4, 
     cam = scene.camera
     n_pix = cam.width * cam.height
     mode, exposure = feats.mode, cam.exposure_h
+    # Each batch replays a dr.freeze recording (frozen_call: its kernels
+    # without tracing them again; the same image bit for bit) where nothing
+    # is read back inside it: no ray count, no gradients.
+    frozen = not count_rays and not _grad_enabled(_device_state(scene))
+    key = ("progressive batch", feats, batch_spp, pattern, integrator, min_weight, pass_lanes)
+    exposure_o = dr.opaque(t.Float, exposure)
+
+    def batch(sc, seed_o, exposure_o, total, dsum, sq):
+        acc, _, _, _ = _sample_sum(sc, feats, pattern, batch_spp, seed_o, integrator,
+                                   min_weight, pass_lanes, _NoStats(), None)
+        return _add_batch(acc, batch_spp, mode, exposure_o, total, dsum, sq)
     with KernelStats() as ks:
         total = dr.zeros(t.Array3f, n_pix)         # sum of batch means (linear)
         sq = dr.zeros(t.Array3f, n_pix)            # sum of squared display batch means
@@ -677,13 +696,18 @@ def render_progressive(scene, time_budget=None, target_error=None, batch_spp=4, 
             c0 = ks.compile_s
             # one seed per batch (a 32-bit mix of the seed and the batch index)
             seed_b = (seed * 0x9E3779B1 + (b + 1) * 0x85EBCA77) & 0xFFFFFFFF
-            acc, _, _, nr = _sample_sum(scene, feats, pattern, batch_spp, seed_b, integrator,
-                                        min_weight, pass_lanes, ks, bar)
-            rays = rays + nr if count_rays else None
-            mean_b = acc * (1.0 / batch_spp)
-            disp = _display(mean_b, mode, exposure)
-            total, dsum, sq = total + mean_b, dsum + disp, sq + disp * disp
+            if frozen:
+                (total, dsum, sq), _ = frozen_call(scene, key, batch, dr.opaque(t.UInt32, seed_b),
+                                                   exposure_o, total, dsum, sq)
+                if bar is not None:
+                    bar.update(batch_spp * n_pix)
+            else:
+                acc, _, _, nr = _sample_sum(scene, feats, pattern, batch_spp, seed_b, integrator,
+                                            min_weight, pass_lanes, ks, bar)
+                rays = rays + nr if count_rays else None
+                total, dsum, sq = _add_batch(acc, batch_spp, mode, exposure, total, dsum, sq)
             dr.eval(total, dsum, sq)
+            ks.collect()
             b += 1
             if b >= 2:
                 err = _estimated_error(dsum, sq, b)
@@ -702,10 +726,23 @@ def render_progressive(scene, time_budget=None, target_error=None, batch_spp=4, 
              "edges": edge_stats, "spp": b * batch_spp, "pattern": pattern, "seed": seed, "width": cam.width,
              "height": cam.height, "passes": b, "samples_per_pass": batch_spp, "batches": b,
              "estimated_error": err if b >= 2 else None, "time_budget": time_budget,
-             "target_error": target_error, "rays": rays, **ks.as_dict()}
+             "target_error": target_error, "rays": rays, "frozen": frozen,
+             "frozen_fallback": None if frozen else
+             ("count_rays reads the ray count back after each batch" if count_rays else
+              "gradients are enabled on scene values (a frozen function cannot pass them on)"),
+             **ks.as_dict()}
     img = Image(tensor, mode, exposure, stats)
     img.kernel_history = ks.history
     return img
+
+
+def _add_batch(acc, batch_spp, mode, exposure, total, dsum, sq):
+    """A batch's sample sum `acc` added into the progressive sums: the
+    linear batch mean into `total`, its display value and square into
+    `dsum` and `sq`."""
+    mean_b = acc * (1.0 / batch_spp)
+    disp = _display(mean_b, mode, exposure)
+    return total + mean_b, dsum + disp, sq + disp * disp
 
 
 def _estimated_error(dsum, sq, b):

@@ -214,7 +214,9 @@ def halving_costs(front, key="wall_seconds"):
             a, b = j - 1, j
         slope = (lt[b] - lt[a]) / (le[b] - le[a]) if le[b] != le[a] else float("inf")
         lt_half = lt[a] + slope * (target - le[a])
-        out.append(float(math.exp(lt_half - lt[i])))
+        # (two front points of nearly the same error make a steep segment:
+        # its cost can be past a float's range)
+        out.append(math.inf if lt_half - lt[i] > 700 else float(math.exp(lt_half - lt[i])))
     return out
 
 
