@@ -107,3 +107,13 @@ def test09_rounds_replay_one_recording_with_the_plain_image(thin_scene, monkeypa
     plain = tracer.render(s, spp=16, pattern="adaptive", seed=3).numpy()
     assert np.array_equal(first, plain) and np.array_equal(again, plain)
     assert not np.array_equal(third, plain)
+
+
+@pytest.mark.parametrize("shape", [(1, 1), (1, 6), (5, 1), (7, 3), (48, 32)])
+def test10_dilation_is_the_3x3_maximum_with_the_border_repeated(shape):
+    from tracer.adaptive import _dilate
+    w, h = shape
+    e = np.random.default_rng(w * 100 + h).random(w * h)
+    p = np.pad(e.reshape(h, w), 1, mode="edge")
+    brute = np.max([p[dy:dy + h, dx:dx + w] for dy in range(3) for dx in range(3)], axis=0)
+    assert np.array_equal(_dilate(e, w, h), brute.reshape(-1))

@@ -124,3 +124,30 @@ def test07_batches_replay_a_recording_with_the_plain_image(showcase, monkeypatch
     assert not plain.stats["frozen"] and plain.stats["frozen_fallback"]
     assert np.array_equal(a.numpy(), plain.numpy()) and np.array_equal(b.numpy(), plain.numpy())
     assert a.stats["estimated_error"] == plain.stats["estimated_error"]
+
+
+@pytest.fixture(scope="module")
+def thin():
+    """The binary thin-cylinder scene (edges everywhere) and a 2048-spp reference."""
+    s = tracer.load_scene(f"{SCENES}/16_thin_cylinders.json", width=64, height=48)
+    return s, tracer.render(s, spp=2048, pattern="stratified", seed=99).display()
+
+
+def test08_batches_of_one_sequence_stratify_like_one_render(thin):
+    """A time-budget render's batches continue each pixel's Sobol sequence:
+    16 batches of 4 samples are together as good as one stratified render
+    of 64 (measured 0.0078-0.0087 vs 0.0101-0.0103); batches each
+    stratified on their own, as before, or independent random batches gave
+    ~2.4x (0.025). With a target error two independent sequences run and
+    their difference estimates the error (within 1.5x of the true one)."""
+    s, ref = thin
+    rm = lambda im: float(np.sqrt(np.mean((im.display() - ref) ** 2)))
+    fixed = rm(tracer.render(s, spp=64, pattern="stratified", seed=1))
+    prog = tracer.render(s, spp=64, time_budget=60, seed=1)       # stops at spp = 64
+    rand = tracer.render(s, spp=64, time_budget=60, seed=1, pattern="random")
+    assert prog.stats["spp"] == 64 and prog.stats["chains"] == 1 and rand.stats["chains"] == 1
+    assert rm(prog) <= 1.1 * fixed and rm(rand) > 1.5 * rm(prog)
+    two = tracer.render(s, spp=64, target_error=1e-9, seed=1)
+    assert two.stats["chains"] == 2 and two.stats["spp"] == 64
+    assert 1 / 1.5 <= two.stats["estimated_error"] / rm(two) <= 1.5
+    assert rm(two) <= 1.3 * fixed       # two sequences of 32: a little worse than one of 64

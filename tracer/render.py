@@ -541,10 +541,13 @@ def _check_options(integrator, pass_lanes, min_weight, count_rays=False, edge_sa
         schema.check_arg("min_weight", min_weight)
 
 
-def _sample_sum(scene, feats, pattern, spp, seed, integrator, min_weight, pass_lanes, ks, bar):
+def _sample_sum(scene, feats, pattern, spp, seed, integrator, min_weight, pass_lanes, ks, bar,
+                sample_offset=None):
     """Sum of `spp` samples of every pixel, in tile order (Array3f), traced
     in passes of at most `pass_lanes` lanes. Returns (sum, passes, samples
-    per pass, rays traced or None: features.count_rays)."""
+    per pass, rays traced or None: features.count_rays). sample_offset :
+    an opaque UInt32 added to every sample index (a progressive render's
+    batch continuing a pixel's sequence), or None."""
     t = T()
     cam = scene.camera
     n_pix = cam.width * cam.height
@@ -564,6 +567,8 @@ def _sample_sum(scene, feats, pattern, spp, seed, integrator, min_weight, pass_l
         seq = lane // k + dr.opaque(t.UInt32, p0) if k > 1 else lane + dr.opaque(t.UInt32, p0)
         pixel = dr.gather(t.UInt32, order, seq)  # lanes walk the image in 4x4 tiles
         sample = (lane % k if k > 1 else dr.zeros(t.UInt32, m)) + dr.opaque(t.UInt32, s0)
+        if sample_offset is not None:
+            sample = sample + sample_offset
         u, v, lx, ly = camera_samples(pattern, spp, pixel, sample, seed_o, feats.lens,
                                       scene.desc.sampling.pixel_jitter)
         o, d = camera_rays(cam, feats, pixel % cam.width, pixel // cam.width, u, v, lx, ly)
@@ -631,15 +636,32 @@ def render_progressive(scene, time_budget=None, target_error=None, batch_spp=4, 
     of the displayed image falls below `target_error`, or `max_spp` samples
     (default tolerances.DEFAULT_PROGRESSIVE_SPP, 65536) are taken — whichever comes first.
 
-    Every batch runs the same kernel (its seed is opaque) with its own seed,
-    so batches are independent: the error estimate is the standard error of
-    each pixel's mean over batches (batch variance / number of batches) of
-    the display values, RMS over pixels and channels
-    (``image.stats["estimated_error"]``). At least MIN_BATCHES batches are
-    taken before the error can stop the render. A batch is started only if
-    the time spent so far plus the slowest batch yet fits the budget.
-    pattern : "stratified" (default; within each batch) or "random"; a
-    deterministic pattern ("center") has no variance to estimate.
+    pattern "stratified" (the default): the batches walk each pixel's Sobol
+    sequence (sampling.sobol_2d, shifted per pixel), batch b taking its
+    points b * batch_spp .., so however many batches run, their samples
+    together are stratified as one render of that many samples would be
+    (batches stratified each on their own, as before, gave 2.2x the error of
+    a 64-spp stratified render in the same time: thin cylinders at 320x240).
+    With target_error, two such sequences of independent shifts alternate
+    (CHAINS): the image is their mean, and its error is estimated from
+    their difference, RMS over pixels and channels of (A - B) / 2 on display
+    values (unbiased for independent A and B of equal sample counts). With a
+    time_budget alone one sequence runs (its error is that of one render of
+    all its samples); ``estimated_error`` is then the batch estimate below,
+    an upper estimate (the batches of one sequence are not independent:
+    together they stratify better than independent batches would).
+    pattern "random": every batch has its own seed (independent batches):
+    the estimate is the standard error of each pixel's mean over batches
+    (batch variance / number of batches) of the display values, RMS over
+    pixels and channels. A deterministic pattern ("center") has no variance
+    to estimate. ``image.stats["estimated_error"]``; "chains" says which.
+
+    Every batch runs the same kernel (its seed and sample offset are opaque)
+    and replays a dr.freeze recording where nothing is read back (no
+    count_rays, no gradients). At least MIN_BATCHES batches are taken before
+    the error can stop the render. A batch (with two chains, a pair) is
+    started only if the time spent so far plus the slowest yet fits the
+    budget.
     edge_samples : the edge terms of a single-path render with gradients,
     as in :func:`render` (added once, after the last batch).
     """
@@ -653,14 +675,16 @@ def render_progressive(scene, time_budget=None, target_error=None, batch_spp=4, 
             schema.check_arg(name, v)
     batch_spp = schema.check_arg("batch_spp", batch_spp)
     max_spp = MAX_PROGRESSIVE_SPP if max_spp is None else schema.check_arg("spp", max_spp)
-    if max_spp < batch_spp:
-        raise ValueError(f"spp (the most samples of a progressive render) must be at least "
-                         f"batch_spp = {batch_spp}, got {max_spp}")
     pattern = pattern or "stratified"
     if pattern == "center":
         raise ValueError('a progressive render needs random samples: pattern "center" gives '
                          'every batch the same image, so its error cannot be estimated; use '
                          '"stratified" or "random"')
+    chains = CHAINS if pattern != "random" and target_error is not None else 1
+    if max_spp < batch_spp * chains:
+        raise ValueError(f"spp (the most samples of a progressive render) must be at least "
+                         f"batch_spp = {batch_spp}" + (f" x {chains} (a pair of batches, one "
+                         "per chain: target_error)" if chains > 1 else "") + f", got {max_spp}")
     _, seed, pattern, feats = _resolve(scene, batch_spp, seed, pattern, features)
     _check_options(integrator, pass_lanes, min_weight, count_rays, edge_samples)
     gradients.check(scene, integrator)
@@ -669,24 +693,26 @@ def render_progressive(scene, time_budget=None, target_error=None, batch_spp=4, 
     cam = scene.camera
     n_pix = cam.width * cam.height
     mode, exposure = feats.mode, cam.exposure_h
+    # a pixel's Sobol sequence: the adaptive pattern's sampler (tracer.adaptive)
+    sampler = "random" if pattern == "random" else "adaptive"
     # Each batch replays a dr.freeze recording (frozen_call: its kernels
     # without tracing them again; the same image bit for bit) where nothing
     # is read back inside it: no ray count, no gradients.
     frozen = not count_rays and not _grad_enabled(_device_state(scene))
-    key = ("progressive batch", feats, batch_spp, pattern, integrator, min_weight, pass_lanes)
+    key = ("progressive batch", feats, batch_spp, sampler, integrator, min_weight, pass_lanes)
     exposure_o = dr.opaque(t.Float, exposure)
 
-    def batch(sc, seed_o, exposure_o, total, dsum, sq):
-        acc, _, _, _ = _sample_sum(sc, feats, pattern, batch_spp, seed_o, integrator,
-                                   min_weight, pass_lanes, _NoStats(), None)
+    def batch(sc, seed_o, offset_o, exposure_o, total, dsum, sq):
+        acc, _, _, _ = _sample_sum(sc, feats, sampler, batch_spp, seed_o, integrator,
+                                   min_weight, pass_lanes, _NoStats(), None, offset_o)
         return _add_batch(acc, batch_spp, mode, exposure_o, total, dsum, sq)
     with KernelStats() as ks:
-        total = dr.zeros(t.Array3f, n_pix)         # sum of batch means (linear)
-        sq = dr.zeros(t.Array3f, n_pix)            # sum of squared display batch means
-        dsum = dr.zeros(t.Array3f, n_pix)          # sum of display batch means
+        zeros = lambda: dr.zeros(t.Array3f, n_pix)
+        total = [zeros() for _ in range(chains)]   # per chain: sum of batch means (linear)
+        sq, dsum = zeros(), zeros()                # sums of (squared) display batch means
         bar = _progress(progress, max_spp * n_pix)
         b, slowest, err, t0 = 0, 0.0, float("inf"), time.perf_counter()
-        while (b + 1) * batch_spp <= max_spp:
+        while (b + chains) * batch_spp <= max_spp:
             spent = time.perf_counter() - t0 - ks.compile_s
             if time_budget is not None and b > 0 and spent + slowest > time_budget:
                 break
@@ -694,28 +720,39 @@ def render_progressive(scene, time_budget=None, target_error=None, batch_spp=4, 
                 break
             tb = time.perf_counter()
             c0 = ks.compile_s
-            # one seed per batch (a 32-bit mix of the seed and the batch index)
-            seed_b = (seed * 0x9E3779B1 + (b + 1) * 0x85EBCA77) & 0xFFFFFFFF
-            if frozen:
-                (total, dsum, sq), _ = frozen_call(scene, key, batch, dr.opaque(t.UInt32, seed_b),
-                                                   exposure_o, total, dsum, sq)
-                if bar is not None:
-                    bar.update(batch_spp * n_pix)
-            else:
-                acc, _, _, nr = _sample_sum(scene, feats, pattern, batch_spp, seed_b, integrator,
-                                            min_weight, pass_lanes, ks, bar)
-                rays = rays + nr if count_rays else None
-                total, dsum, sq = _add_batch(acc, batch_spp, mode, exposure, total, dsum, sq)
-            dr.eval(total, dsum, sq)
-            ks.collect()
-            b += 1
-            if b >= 2:
+            for c in range(chains):
+                if pattern == "random":
+                    # one seed per batch (a 32-bit mix of the seed and the batch index)
+                    seed_b, offset = (seed * 0x9E3779B1 + (b + 1) * 0x85EBCA77) & 0xFFFFFFFF, 0
+                else:
+                    # one seed per chain; the batch continues the chain's sequence
+                    seed_b = (seed * 0x9E3779B1 + (c + 1) * 0x85EBCA77) & 0xFFFFFFFF
+                    offset = (b // chains) * batch_spp
+                if frozen:
+                    (total[c], dsum, sq), _ = frozen_call(
+                        scene, key, batch, dr.opaque(t.UInt32, seed_b),
+                        dr.opaque(t.UInt32, offset), exposure_o, total[c], dsum, sq)
+                    if bar is not None:
+                        bar.update(batch_spp * n_pix)
+                else:
+                    acc, _, _, nr = _sample_sum(scene, feats, sampler, batch_spp, seed_b,
+                                                integrator, min_weight, pass_lanes, ks, bar,
+                                                dr.opaque(t.UInt32, offset))
+                    rays = rays + nr if count_rays else None
+                    total[c], dsum, sq = _add_batch(acc, batch_spp, mode, exposure, total[c],
+                                                    dsum, sq)
+                dr.eval(total[c], dsum, sq)
+                ks.collect()
+                b += 1
+            if chains == 2:
+                err = _chain_error(total, b // 2, mode, exposure_o)
+            elif b >= 2:
                 err = _estimated_error(dsum, sq, b)
             dr.sync_thread()
             slowest = max(slowest, time.perf_counter() - tb - (ks.compile_s - c0))
         if bar is not None:
             bar.close()
-        img_acc = total * dr.opaque(t.Float, 1.0 / b)
+        img_acc = (total[0] if chains == 1 else total[0] + total[1]) * dr.opaque(t.Float, 1.0 / b)
         # the edge terms, as a fixed-spp render adds them (they do not depend on spp)
         edge_stats = _add_edge_term(scene, feats, integrator, seed, edge_samples, min_weight)
         if edge_stats is not None:
@@ -725,6 +762,7 @@ def render_progressive(scene, time_budget=None, target_error=None, batch_spp=4, 
     stats = {"features": feats.names(), "mode": mode, "integrator": integrator,
              "edges": edge_stats, "spp": b * batch_spp, "pattern": pattern, "seed": seed, "width": cam.width,
              "height": cam.height, "passes": b, "samples_per_pass": batch_spp, "batches": b,
+             "chains": chains,
              "estimated_error": err if b >= 2 else None, "time_budget": time_budget,
              "target_error": target_error, "rays": rays, "frozen": frozen,
              "frozen_fallback": None if frozen else
@@ -734,6 +772,21 @@ def render_progressive(scene, time_budget=None, target_error=None, batch_spp=4, 
     img = Image(tensor, mode, exposure, stats)
     img.kernel_history = ks.history
     return img
+
+
+CHAINS = 2               # a progressive render to a target error: two independent sequences
+
+
+def _chain_error(total, n, mode, exposure):
+    """RMS over pixels and channels of (A - B) / 2, A and B the display
+    values of the two chains' means (each of n batches means summed in
+    `total`): the RMS error of the display value of their mean, for
+    independent chains of equal sample counts."""
+    t = T()
+    inv = dr.opaque(t.Float, 1.0 / n)
+    d = _display(total[0] * inv, mode, exposure) - _display(total[1] * inv, mode, exposure)
+    ms = dr.mean(d.x * d.x + d.y * d.y + d.z * d.z, axis=None) * (1.0 / 12.0)
+    return float(dr.sqrt(ms)[0])
 
 
 def _add_batch(acc, batch_spp, mode, exposure, total, dsum, sq):

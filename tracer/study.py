@@ -59,7 +59,7 @@ MIN_WEIGHTS = (1e-1, 1e-2, 1e-3, 1e-4, 1e-5, 1e-6)
 KNEE_COST = 4.0          # halving the error costs more than this factor in time: the knee
 REF_SEED = 0x5EED        # the reference's seed (the grid uses seed 0)
 REF_SETTINGS = {"precision": "float64", "pattern": "stratified", "seed": REF_SEED,
-                "batch_spp": 16, "version": 1}
+                "batch_spp": 16, "version": 2}   # 2: two Sobol chains (render_progressive)
 SHORT_RENDER_S = 0.25    # a setting is timed over this many seconds of calls (median kept)
 MAX_TIMED = 9            # .. and at most this many calls
 CLOCKS = {"wall": ("wall_seconds", "wall seconds of the call (warm: compile excluded)"),
