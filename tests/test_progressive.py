@@ -37,15 +37,18 @@ def test01_estimated_error_is_honest(showcase, reference, target):
 
 def test02_time_budget_is_kept_and_no_batch_recompiles(showcase):
     """A 1.5 s budget: the render stops within 1.25x the budget plus compile
-    time, and takes many batches with one kernel (the second render
-    compiles nothing; each batch reuses the first one's kernels)."""
+    time, and takes many batches on two kernels: the first batch of 4
+    samples, then (the budget affords 64 spp many times over) batches of
+    16; the second render compiles nothing."""
     tracer.render(showcase, time_budget=0.3)                  # compile
     im = tracer.render(showcase, time_budget=1.5)
     s = im.stats
     assert s["wall_seconds"] <= 1.25 * 1.5 + s["compile_seconds"], s
     assert s["kernels_compiled"] == 0 and s["batches"] >= 8
-    assert s["spp"] == 4 * s["batches"]
+    assert s["samples_per_pass"] == 16 and s["spp"] == 4 + 16 * (s["batches"] - 1)
     assert s["wall_seconds"] >= 0.5 * 1.5                     # it used the budget
+    fixed = tracer.render(showcase, time_budget=0.3, batch_spp=4).stats
+    assert fixed["samples_per_pass"] == 4 and fixed["spp"] == 4 * fixed["batches"]
 
 
 def test03_more_time_gives_less_error(showcase, reference):
@@ -151,3 +154,25 @@ def test08_batches_of_one_sequence_stratify_like_one_render(thin):
     assert two.stats["chains"] == 2 and two.stats["spp"] == 64
     assert 1 / 1.5 <= two.stats["estimated_error"] / rm(two) <= 1.5
     assert rm(two) <= 1.3 * fixed       # two sequences of 32: a little worse than one of 64
+
+
+def test09_adaptive_time_budget_adapts_only_where_it_pays(thin):
+    """pattern "adaptive" with a time budget: the first (uniform) batch
+    times the rate; a budget affording ADAPTIVE_MIN_SPP samples per pixel
+    goes to adaptive rounds (uneven sample counts, the time kept), a
+    smaller one goes on with uniform batches and says so: a budget of
+    1e-4 s is one batch, the uniform render's bit for bit."""
+    from tracer.adaptive import ADAPTIVE_MIN_SPP
+    s, ref = thin
+    tracer.render(s, time_budget=0.5, pattern="adaptive", seed=2)            # compile
+    big = tracer.render(s, time_budget=0.5, pattern="adaptive", seed=2).stats
+    assert big["adapted"] and big["adaptive_fallback"] is None
+    assert big["affordable_spp"] >= ADAPTIVE_MIN_SPP and big["max_spp"] > 2 * big["spp"]
+    assert big["wall_seconds"] <= 1.25 * 0.5 + big["compile_seconds"] and big["spp"] > 16
+    tiny = tracer.render(s, time_budget=1e-4, pattern="adaptive", seed=2)
+    assert tiny.stats["adapted"] is False and "affords about" in tiny.stats["adaptive_fallback"]
+    uniform = tracer.render(s, time_budget=1e-4, pattern="stratified", seed=2)
+    assert tiny.stats["spp"] == uniform.stats["spp"] == 4
+    assert np.array_equal(tiny.numpy(), uniform.numpy())
+    te = tracer.render(s, target_error=0.05, pattern="adaptive", seed=2).stats
+    assert te["chains"] == 2 and "target error" in te["adaptive_fallback"]

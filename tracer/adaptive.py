@@ -18,6 +18,8 @@ estimates (from within-pixel spread, so it ranks pixels well but is only a
 guide to the image's error; render_progressive's batch estimate is the
 calibrated one).
 """
+import time
+
 import drjit as dr
 import numpy as np
 
@@ -54,51 +56,134 @@ def adaptive_sum(scene, feats, spp, seed, min_weight, pass_lanes, ks, bar, displ
     display : (linear Array3f, exposure) -> display values (render._display
     with the mode bound; the exposure is passed opaque, so a recording
     follows a change of it)."""
-    from .render import tile_order
-    t = T()
-    cam = scene.camera
-    n_pix = cam.width * cam.height
-    order, _ = tile_order(cam)
-    order_np = np.asarray(order.numpy(), dtype=np.uint32)
-    rank = np.empty(n_pix, dtype=np.int64)
-    rank[order_np] = np.arange(n_pix)           # position of each pixel in tile order
-    S = dr.zeros(t.Array3f, n_pix)              # sum of linear samples
-    D = dr.zeros(t.Array3f, n_pix)              # sum of display values
-    Q = dr.zeros(t.Array3f, n_pix)              # sum of squared display values
-    count = np.zeros(n_pix, dtype=np.int64)
+    st = _State(scene)
     k = samples_per_round(spp)
-    budget = (spp - k) * n_pix                  # samples left after the first pass
-    rounds = ROUNDS
-    # The rounds after the first refine budget // (rounds left * k) pixels
-    # each, which differs by one pixel at most from round to round: their
-    # pixel lists are padded to one width (`pad`), so every round replays one
-    # recording (tracer.render.frozen_call; a list of another width made
-    # Dr.Jit record the pass again).
-    pad = min(n_pix, budget // (rounds * k) + 1)
-    pixels, r = order_np, 0
-    while len(pixels):
-        S, D, Q = _trace(scene, feats, pixels, count[pixels], k, seed, min_weight, pass_lanes,
-                         S, D, Q, display, ks, width=n_pix if r == 0 else pad)
-        count[pixels] += k
+    st.trace(feats, st.order_np, k, seed, min_weight, pass_lanes, display, ks, bar)
+    st.refine(feats, k, (spp - k) * st.n_pix, ROUNDS, seed, min_weight, pass_lanes, display,
+              ks, bar)
+    return st.S, st.count, _pixel_error(st.D, st.Q, st.count)
+
+
+# A time-budget render with pattern "adaptive" adapts only where the budget
+# affords at least this many samples per pixel (at the rate of its first
+# uniform batch): below it, uniform samples (each pixel's Sobol sequence
+# continued: render_progressive) gave the smaller error in the same wall
+# time (examples/bench_adaptive.py, 320x240 and 640x480, paired: thin
+# cylinders adaptive 16 spp 0.0089 in 0.067 s vs stratified 32 spp 0.0078
+# in 0.060 s; refraction 0.0016 in 0.103 s vs 0.0011 in 0.105 s; from 64 spp
+# adaptive was ahead or level on the thin cylinders, the refraction scene
+# and the showcase).
+ADAPTIVE_MIN_SPP = tol.ADAPTIVE_MIN_SPP
+
+
+def budget_sum(scene, feats, time_budget, spp, max_spp, seed, min_weight, pass_lanes, ks, bar,
+               display):
+    """pattern "adaptive" to a time budget: :func:`adaptive_sum` planned for
+    `spp` samples per pixel (what the budget affords at the uniform rate,
+    render_progressive measures it), whose rounds run while the slowest
+    round yet still fits the budget (compile time excluded), and go on
+    refining past the plan while time is left (at most max_spp samples in
+    a pixel). Returns (S, count, per-pixel error)."""
+    st = _State(scene)
+    t0, c0 = time.perf_counter(), ks.compile_s
+    deadline = (t0, time_budget, c0)
+    k = samples_per_round(spp)
+    st.trace(feats, st.order_np, k, seed, min_weight, pass_lanes, display, ks, bar)
+    dr.sync_thread()
+    first = time.perf_counter() - t0 - (ks.compile_s - c0)
+    budget = max(spp - k, k) * st.n_pix
+    # a round's time, until one is measured: the first pass's, for its share of pixels
+    guess = first * min(1.0, budget / (ROUNDS * k) / st.n_pix)
+    st.refine(feats, k, budget, ROUNDS, seed, min_weight, pass_lanes, display, ks, bar,
+              deadline=deadline, slowest=guess, max_spp=max_spp)
+    return st.S, st.count, _pixel_error(st.D, st.Q, st.count)
+
+
+class _State:
+    """The running sums of an adaptive render: S (linear), D (display) and
+    Q (squared display) per pixel (Array3f, row-major), the sample counts
+    (numpy) and the tile order."""
+
+    def __init__(self, scene):
+        from .render import tile_order
+        t = T()
+        self.scene = scene
+        cam = scene.camera
+        self.width, self.height = cam.width, cam.height
+        self.n_pix = n_pix = cam.width * cam.height
+        order, _ = tile_order(cam)
+        self.order_np = np.asarray(order.numpy(), dtype=np.uint32)
+        self.rank = np.empty(n_pix, dtype=np.int64)
+        self.rank[self.order_np] = np.arange(n_pix)   # position of each pixel in tile order
+        self.S = dr.zeros(t.Array3f, n_pix)              # sum of linear samples
+        self.D = dr.zeros(t.Array3f, n_pix)              # sum of display values
+        self.Q = dr.zeros(t.Array3f, n_pix)              # sum of squared display values
+        self.count = np.zeros(n_pix, dtype=np.int64)
+
+    def trace(self, feats, pixels, k, seed, min_weight, pass_lanes, display, ks, bar, width=None):
+        """k more samples of `pixels` (tile order) into the sums."""
+        self.S, self.D, self.Q = _trace(self.scene, feats, pixels, self.count[pixels], k, seed,
+                                        min_weight, pass_lanes, self.S, self.D, self.Q, display,
+                                        ks, width=width or len(pixels))
+        self.count[pixels] += k
         if bar is not None:
             bar.update(len(pixels) * k)
-        r += 1
-        m = min(n_pix, budget // (max(rounds - r + 1, 1) * k))
-        if r > rounds or m <= 0:
-            break
-        # Whitted's criterion: neighbouring samples disagree. A pixel's own
-        # spread misses a thin object that none of its samples hit, so each
-        # pixel takes the largest estimate of its 3x3 neighbourhood.
-        err = _dilate(_pixel_error(D, Q, count), cam.width, cam.height)
-        sel = np.argpartition(-err, min(m, n_pix) - 1)[:m] if m < n_pix else np.arange(n_pix)
-        # in tile order (coherent lanes): the selection marked at each
-        # pixel's tile-order position, read back in that order (an argsort
-        # of the ranks gave the same list in 7x the time)
-        chosen = np.zeros(n_pix, dtype=bool)
-        chosen[rank[sel]] = True
-        pixels = order_np[np.flatnonzero(chosen)]
-        budget -= len(pixels) * k
-    return S, count, _pixel_error(D, Q, count)
+
+    def refine(self, feats, k, budget, rounds, seed, min_weight, pass_lanes, display, ks, bar,
+               deadline=None, slowest=0.0, max_spp=None):
+        """Rounds of k more samples to the pixels of largest estimated error,
+        `budget` samples in all over `rounds` rounds (each refines budget //
+        (rounds left * k) pixels); with a deadline (t0, seconds, compile
+        seconds at t0) a round starts only if the slowest round yet still
+        fits (:func:`_fits`), and rounds of the same size go on after the
+        planned ones while one fits (no pixel past max_spp samples)."""
+        # The rounds refine budget // (rounds left * k) pixels each, which
+        # differs by one pixel at most from round to round: their pixel
+        # lists are padded to one width (`pad`), so every round replays one
+        # recording (tracer.render.frozen_call; a list of another width
+        # made Dr.Jit record the pass again).
+        n_pix = self.n_pix
+        pad = min(n_pix, budget // (rounds * k) + 1)
+        r = 0
+        while True:
+            r += 1
+            if r <= rounds:
+                m = min(n_pix, budget // (max(rounds - r + 1, 1) * k))
+            elif deadline is None:
+                break
+            else:                          # past the plan, while time is left
+                m = pad - 1
+            if m <= 0 or (deadline is not None and not _fits(deadline, slowest, ks)):
+                break
+            if max_spp is not None and np.count_nonzero(self.count + k <= max_spp) < m:
+                break                      # fewer than m pixels may take k more samples
+            # Whitted's criterion: neighbouring samples disagree. A pixel's own
+            # spread misses a thin object that none of its samples hit, so each
+            # pixel takes the largest estimate of its 3x3 neighbourhood.
+            tb, cb = time.perf_counter(), ks.compile_s
+            err = _dilate(_pixel_error(self.D, self.Q, self.count), self.width, self.height)
+            if max_spp is not None:
+                err[self.count + k > max_spp] = -1.0       # full: never chosen
+            sel = np.argpartition(-err, m - 1)[:m] if m < n_pix else np.arange(n_pix)
+            # in tile order (coherent lanes): the selection marked at each
+            # pixel's tile-order position, read back in that order (an argsort
+            # of the ranks gave the same list in 7x the time)
+            chosen = np.zeros(n_pix, dtype=bool)
+            chosen[self.rank[sel]] = True
+            pixels = self.order_np[np.flatnonzero(chosen)]
+            budget -= len(pixels) * k
+            self.trace(feats, pixels, k, seed, min_weight, pass_lanes, display, ks, bar, pad)
+            if deadline is not None:
+                dr.sync_thread()
+                slowest = max(slowest, time.perf_counter() - tb - (ks.compile_s - cb))
+
+
+def _fits(deadline, slowest, ks):
+    """Whether one more round of `slowest` seconds fits the deadline
+    (t0, budget, compile seconds at t0): the compile time since t0 is not
+    counted."""
+    t0, budget, c0 = deadline
+    return time.perf_counter() - t0 - (ks.compile_s - c0) + slowest <= budget
 
 
 def _dilate(err, width, height):

@@ -153,7 +153,7 @@ def plan_passes(n_pix, spp, pass_lanes=PASS_LANES):
 
 def render(scene, spp=None, seed=None, pattern=None, features=None, progress=False,
            pass_lanes=PASS_LANES, integrator="whitted", min_weight=None,
-           time_budget=None, target_error=None, batch_spp=4, count_rays=False, frozen=False,
+           time_budget=None, target_error=None, batch_spp=None, count_rays=False, frozen=False,
            edge_samples=None):
     """Render `scene` to an :class:`Image`.
 
@@ -174,10 +174,12 @@ def render(scene, spp=None, seed=None, pattern=None, features=None, progress=Fal
     this are not traced (default tolerances.MIN_RAY_WEIGHT; opaque: a sweep
     over it compiles nothing).
     time_budget, target_error : render progressively (see
-    :func:`render_progressive`): batches of `batch_spp` samples until the
-    time (seconds, compile time excluded) is spent or the estimated RMS
-    error of the displayed image is below target_error; `spp` is then the
-    most samples taken (default tolerances.DEFAULT_PROGRESSIVE_SPP, 65536).
+    :func:`render_progressive`): batches of `batch_spp` samples (default
+    4; a time budget that affords 64 spp or more goes on in batches of 16)
+    until the time (seconds, compile time excluded) is spent or the
+    estimated RMS error of the displayed image is below target_error; `spp`
+    is then the most samples taken (default
+    tolerances.DEFAULT_PROGRESSIVE_SPP, 65536).
     count_rays : count the rays traced (camera, reflected, refracted, shadow;
     ``stats["rays"]``; Whitted integrator only; compiles a counting kernel).
     features : a Features record to compile instead of the scene's own (tests
@@ -495,19 +497,29 @@ def _render_frozen(scene, feats, spp, seed, pattern, integrator, min_weight, pas
 
 
 def _render_adaptive(scene, feats, spp, seed, integrator, min_weight, pass_lanes, count_rays,
-                     progress):
-    """pattern="adaptive" (tracer.adaptive): spp is the average budget per pixel."""
-    from .adaptive import adaptive_sum
+                     progress, time_budget=None, planned_spp=None):
+    """pattern="adaptive" (tracer.adaptive): spp is the average budget per
+    pixel; with a time_budget (render_progressive decides), spp is the most
+    samples a pixel may get, the rounds are planned for planned_spp and run
+    while the time lasts (adaptive.budget_sum)."""
+    from .adaptive import FIRST_SPP, adaptive_sum, budget_sum
     t = T()
     if integrator != "whitted" or count_rays:
         raise ValueError('pattern "adaptive" drives the Whitted integrator (without count_rays)')
     cam = scene.camera
     mode, exposure = feats.mode, cam.exposure_h
     frozen = not _grad_enabled(_device_state(scene))          # as adaptive._trace decides
+    info = {}
     with KernelStats() as ks:
         bar = _progress(progress, spp * cam.width * cam.height)
-        S, count, err = adaptive_sum(scene, feats, spp, seed, min_weight, pass_lanes, ks, bar,
-                                     _DISPLAY[mode])
+        if time_budget is None:
+            S, count, err = adaptive_sum(scene, feats, spp, seed, min_weight, pass_lanes, ks,
+                                         bar, _DISPLAY[mode])
+        else:
+            S, count, err = budget_sum(scene, feats, time_budget, max(planned_spp, FIRST_SPP),
+                                       spp, seed, min_weight, pass_lanes, ks, bar,
+                                       _DISPLAY[mode])
+            info = {"time_budget": time_budget, "adapted": True, "adaptive_fallback": None}
         if bar is not None:
             bar.close()
         inv_n = _owned(t.Float(np.ascontiguousarray(1.0 / count,
@@ -521,7 +533,7 @@ def _render_adaptive(scene, feats, spp, seed, integrator, min_weight, pass_lanes
              "estimated_error": float(np.sqrt(np.mean(err ** 2))), "rays": None,
              "frozen": frozen, "frozen_fallback": None if frozen else
              "gradients are enabled on scene values (a frozen function cannot pass them on)",
-             **ks.as_dict()}
+             **info, **ks.as_dict()}
     out = Image(tensor, mode, exposure, stats)
     out.kernel_history = ks.history
     return out
@@ -627,11 +639,16 @@ MAX_PROGRESSIVE_SPP = tol.DEFAULT_PROGRESSIVE_SPP     # max_spp when none is giv
 MIN_BATCHES = 4          # below this the batch variance is too noisy to stop on
 
 
-def render_progressive(scene, time_budget=None, target_error=None, batch_spp=4, max_spp=None,
+def render_progressive(scene, time_budget=None, target_error=None, batch_spp=None, max_spp=None,
                        seed=None, pattern=None, features=None, progress=False,
                        pass_lanes=PASS_LANES, integrator="whitted", min_weight=None,
                        count_rays=False, edge_samples=None):
-    """Render in batches of `batch_spp` samples until `time_budget` seconds
+    """Render in batches of `batch_spp` samples (None: BATCH_SPP, and a
+    time-budget render of one chain that affords GROW_SPP samples per pixel
+    at its first batch's rate goes on in batches of GROW_BATCH_SPP: less
+    overhead a sample; thin cylinders 320x240 in the time of 64 stratified
+    spp: RMSE 0.0050 in batches of 4, 0.0041 of 16, the fixed render
+    0.0045) until `time_budget` seconds
     of rendering (compile time excluded) are spent, the estimated RMS error
     of the displayed image falls below `target_error`, or `max_spp` samples
     (default tolerances.DEFAULT_PROGRESSIVE_SPP, 65536) are taken — whichever comes first.
@@ -660,8 +677,14 @@ def render_progressive(scene, time_budget=None, target_error=None, batch_spp=4, 
     and replays a dr.freeze recording where nothing is read back (no
     count_rays, no gradients). At least MIN_BATCHES batches are taken before
     the error can stop the render. A batch (with two chains, a pair) is
-    started only if the time spent so far plus the slowest yet fits the
-    budget.
+    started only if the time spent so far plus the median batch yet fits
+    the budget (the slowest yet, as before, stopped renders on a shared
+    machine at half the samples the budget held: one slow batch ruled).
+    pattern "adaptive" (time_budget only): the first batch times the rate;
+    where the budget affords tracer.adaptive.ADAPTIVE_MIN_SPP samples per
+    pixel or more, the rest of it goes to adaptive rounds
+    (adaptive.budget_sum: stats["adapted"]), otherwise the batches go on
+    (stats["adaptive_fallback"] says why).
     edge_samples : the edge terms of a single-path render with gradients,
     as in :func:`render` (added once, after the last batch).
     """
@@ -673,14 +696,32 @@ def render_progressive(scene, time_budget=None, target_error=None, batch_spp=4, 
     for name, v in (("time_budget", time_budget), ("target_error", target_error)):
         if v is not None:
             schema.check_arg(name, v)
-    batch_spp = schema.check_arg("batch_spp", batch_spp)
     max_spp = MAX_PROGRESSIVE_SPP if max_spp is None else schema.check_arg("spp", max_spp)
     pattern = pattern or "stratified"
+    pattern_asked = pattern
     if pattern == "center":
         raise ValueError('a progressive render needs random samples: pattern "center" gives '
                          'every batch the same image, so its error cannot be estimated; use '
                          '"stratified" or "random"')
+    # pattern "adaptive": the first batch (uniform, as "stratified") times
+    # the rate; where the budget affords ADAPTIVE_MIN_SPP samples per pixel
+    # the rest of it goes to adaptive rounds, otherwise the batches go on
+    adaptive_fallback, want_adaptive = None, pattern == "adaptive"
+    if want_adaptive:
+        pattern = "stratified"
+        if target_error is not None:
+            adaptive_fallback = ("a target error needs an estimate that holds: two Sobol chains "
+                                 "of uniform samples (the adaptive rounds' is only a guide)")
+        elif integrator != "whitted" or count_rays:
+            adaptive_fallback = ('pattern "adaptive" drives the Whitted integrator (without '
+                                 'count_rays): uniform samples')
+        want_adaptive = adaptive_fallback is None
     chains = CHAINS if pattern != "random" and target_error is not None else 1
+    # batch_spp None: batches of BATCH_SPP; a time-budget render of one chain
+    # that affords GROW_SPP samples per pixel or more at the first batch's
+    # rate goes on in batches of GROW_BATCH_SPP (a second kernel, once)
+    grow = batch_spp is None and chains == 1 and pattern != "random" and time_budget is not None
+    batch_spp = BATCH_SPP if batch_spp is None else schema.check_arg("batch_spp", batch_spp)
     if max_spp < batch_spp * chains:
         raise ValueError(f"spp (the most samples of a progressive render) must be at least "
                          f"batch_spp = {batch_spp}" + (f" x {chains} (a pair of batches, one "
@@ -699,60 +740,94 @@ def render_progressive(scene, time_budget=None, target_error=None, batch_spp=4, 
     # without tracing them again; the same image bit for bit) where nothing
     # is read back inside it: no ray count, no gradients.
     frozen = not count_rays and not _grad_enabled(_device_state(scene))
-    key = ("progressive batch", feats, batch_spp, sampler, integrator, min_weight, pass_lanes)
     exposure_o = dr.opaque(t.Float, exposure)
 
-    def batch(sc, seed_o, offset_o, exposure_o, total, dsum, sq):
-        acc, _, _, _ = _sample_sum(sc, feats, sampler, batch_spp, seed_o, integrator,
-                                   min_weight, pass_lanes, _NoStats(), None, offset_o)
-        return _add_batch(acc, batch_spp, mode, exposure_o, total, dsum, sq)
+    def batch(k):
+        def body(sc, seed_o, offset_o, exposure_o, total, dsum, sq):
+            acc, _, _, _ = _sample_sum(sc, feats, sampler, k, seed_o, integrator,
+                                       min_weight, pass_lanes, _NoStats(), None, offset_o)
+            return _add_batch(acc, k, mode, exposure_o, total, dsum, sq)
+        return body
     with KernelStats() as ks:
         zeros = lambda: dr.zeros(t.Array3f, n_pix)
-        total = [zeros() for _ in range(chains)]   # per chain: sum of batch means (linear)
+        total = [zeros() for _ in range(chains)]   # per chain: sum of the samples (linear)
+        taken = [0] * chains                       # per chain: samples per pixel
         sq, dsum = zeros(), zeros()                # sums of (squared) display batch means
+        b, b_est, k = 0, 0, batch_spp              # batches; of them in dsum, sq; batch size
         bar = _progress(progress, max_spp * n_pix)
-        b, slowest, err, t0 = 0, 0.0, float("inf"), time.perf_counter()
-        while (b + chains) * batch_spp <= max_spp:
+        times, err, t0 = [], float("inf"), time.perf_counter()
+        while sum(taken) + chains * k <= max_spp or \
+                (k > batch_spp and sum(taken) + chains * batch_spp <= max_spp):
+            if sum(taken) + chains * k > max_spp:
+                k = batch_spp              # the last samples to max_spp in the first size
             spent = time.perf_counter() - t0 - ks.compile_s
-            if time_budget is not None and b > 0 and spent + slowest > time_budget:
+            if time_budget is not None and b > 0 and spent + float(np.median(times)) > time_budget:
                 break
             if target_error is not None and b >= MIN_BATCHES and err <= target_error:
                 break
             tb = time.perf_counter()
             c0 = ks.compile_s
+            key = ("progressive batch", feats, k, sampler, integrator, min_weight, pass_lanes)
             for c in range(chains):
                 if pattern == "random":
                     # one seed per batch (a 32-bit mix of the seed and the batch index)
-                    seed_b, offset = (seed * 0x9E3779B1 + (b + 1) * 0x85EBCA77) & 0xFFFFFFFF, 0
+                    seed_b = (seed * 0x9E3779B1 + (b + 1) * 0x85EBCA77) & 0xFFFFFFFF
+                    offset = 0
                 else:
                     # one seed per chain; the batch continues the chain's sequence
                     seed_b = (seed * 0x9E3779B1 + (c + 1) * 0x85EBCA77) & 0xFFFFFFFF
-                    offset = (b // chains) * batch_spp
+                    offset = taken[c]
                 if frozen:
                     (total[c], dsum, sq), _ = frozen_call(
-                        scene, key, batch, dr.opaque(t.UInt32, seed_b),
+                        scene, key, batch(k), dr.opaque(t.UInt32, seed_b),
                         dr.opaque(t.UInt32, offset), exposure_o, total[c], dsum, sq)
                     if bar is not None:
-                        bar.update(batch_spp * n_pix)
+                        bar.update(k * n_pix)
                 else:
-                    acc, _, _, nr = _sample_sum(scene, feats, sampler, batch_spp, seed_b,
+                    acc, _, _, nr = _sample_sum(scene, feats, sampler, k, seed_b,
                                                 integrator, min_weight, pass_lanes, ks, bar,
                                                 dr.opaque(t.UInt32, offset))
                     rays = rays + nr if count_rays else None
-                    total[c], dsum, sq = _add_batch(acc, batch_spp, mode, exposure, total[c],
-                                                    dsum, sq)
+                    total[c], dsum, sq = _add_batch(acc, k, mode, exposure, total[c], dsum, sq)
                 dr.eval(total[c], dsum, sq)
                 ks.collect()
+                taken[c] += k
                 b += 1
-            if chains == 2:
-                err = _chain_error(total, b // 2, mode, exposure_o)
-            elif b >= 2:
-                err = _estimated_error(dsum, sq, b)
+                b_est += 1
+            if target_error is not None:           # (else once, after the last batch)
+                err = _progressive_error(total, taken, dsum, sq, b_est, mode, exposure_o)
             dr.sync_thread()
-            slowest = max(slowest, time.perf_counter() - tb - (ks.compile_s - c0))
+            times.append(time.perf_counter() - tb - (ks.compile_s - c0))
+            if b == chains and (want_adaptive or grow):
+                from .adaptive import ADAPTIVE_MIN_SPP
+                afford = k * time_budget / max(times[0], 1e-9)
+                if want_adaptive and afford >= ADAPTIVE_MIN_SPP:
+                    if bar is not None:
+                        bar.close()
+                    left = time_budget - (time.perf_counter() - t0 - ks.compile_s)
+                    img = _render_adaptive(scene, feats, max_spp, seed, integrator, min_weight,
+                                           pass_lanes, count_rays, progress,
+                                           time_budget=max(left, 0.0),
+                                           planned_spp=int(k * left / times[0]))
+                    img.stats.update(first_batch_seconds=times[0], affordable_spp=afford)
+                    return img
+                if want_adaptive:
+                    adaptive_fallback = (f"the budget affords about {afford:.0f} samples per "
+                                         f"pixel; adaptive sampling pays from {ADAPTIVE_MIN_SPP} "
+                                         f"on (tracer.adaptive.ADAPTIVE_MIN_SPP): uniform "
+                                         f"samples (each pixel's Sobol sequence continued)")
+                if grow and afford >= GROW_SPP:
+                    # larger batches: less overhead per sample; the batch
+                    # estimate restarts with them (batches of one size)
+                    k, times, b_est = GROW_BATCH_SPP, [times[0] * GROW_BATCH_SPP / k], 0
+                    dsum, sq = zeros(), zeros()
+                want_adaptive = False
         if bar is not None:
             bar.close()
-        img_acc = (total[0] if chains == 1 else total[0] + total[1]) * dr.opaque(t.Float, 1.0 / b)
+        if target_error is None:
+            err = _progressive_error(total, taken, dsum, sq, b_est, mode, exposure_o)
+        img_acc = (total[0] if chains == 1 else total[0] + total[1]) * \
+            dr.opaque(t.Float, 1.0 / sum(taken))
         # the edge terms, as a fixed-spp render adds them (they do not depend on spp)
         edge_stats = _add_edge_term(scene, feats, integrator, seed, edge_samples, min_weight)
         if edge_stats is not None:
@@ -760,10 +835,12 @@ def render_progressive(scene, time_budget=None, target_error=None, batch_spp=4, 
             img_acc = dr.replace_grad(img_acc, img_acc + edge_stats.pop("term"))
         tensor = _to_image(cam, img_acc)
     stats = {"features": feats.names(), "mode": mode, "integrator": integrator,
-             "edges": edge_stats, "spp": b * batch_spp, "pattern": pattern, "seed": seed, "width": cam.width,
-             "height": cam.height, "passes": b, "samples_per_pass": batch_spp, "batches": b,
-             "chains": chains,
-             "estimated_error": err if b >= 2 else None, "time_budget": time_budget,
+             "edges": edge_stats, "spp": sum(taken), "pattern": pattern_asked, "seed": seed,
+             "width": cam.width,
+             "height": cam.height, "passes": b, "samples_per_pass": k, "batches": b,
+             "chains": chains, "adaptive_fallback": adaptive_fallback,
+             "adapted": False if pattern_asked == "adaptive" else None,
+             "estimated_error": err if math.isfinite(err) else None, "time_budget": time_budget,
              "target_error": target_error, "rays": rays, "frozen": frozen,
              "frozen_fallback": None if frozen else
              ("count_rays reads the ray count back after each batch" if count_rays else
@@ -777,25 +854,37 @@ def render_progressive(scene, time_budget=None, target_error=None, batch_spp=4, 
 CHAINS = 2               # a progressive render to a target error: two independent sequences
 
 
-def _chain_error(total, n, mode, exposure):
+BATCH_SPP = 4            # a progressive render's batches (batch_spp=None)
+GROW_SPP = tol.PROGRESSIVE_GROW_SPP     # a time budget affording this many spp ..
+GROW_BATCH_SPP = 16      # .. goes on in batches of this many (one chain: see render_progressive)
+
+
+def _progressive_error(total, taken, dsum, sq, b_est, mode, exposure):
+    """The estimated error (see render_progressive): with two chains their
+    difference, with one the batch estimate over the b_est batches of one
+    size in dsum, sq (inf before 2 of them)."""
+    if len(total) == 2:
+        return _chain_error(total, taken, mode, exposure)
+    return _estimated_error(dsum, sq, b_est) if b_est >= 2 else float("inf")
+
+
+def _chain_error(total, taken, mode, exposure):
     """RMS over pixels and channels of (A - B) / 2, A and B the display
-    values of the two chains' means (each of n batches means summed in
-    `total`): the RMS error of the display value of their mean, for
+    values of the two chains' means (sample sums `total` of `taken` samples
+    each): the RMS error of the display value of their mean, for
     independent chains of equal sample counts."""
     t = T()
-    inv = dr.opaque(t.Float, 1.0 / n)
-    d = _display(total[0] * inv, mode, exposure) - _display(total[1] * inv, mode, exposure)
+    mean = [x * dr.opaque(t.Float, 1.0 / n) for x, n in zip(total, taken)]
+    d = _display(mean[0], mode, exposure) - _display(mean[1], mode, exposure)
     ms = dr.mean(d.x * d.x + d.y * d.y + d.z * d.z, axis=None) * (1.0 / 12.0)
     return float(dr.sqrt(ms)[0])
 
 
 def _add_batch(acc, batch_spp, mode, exposure, total, dsum, sq):
-    """A batch's sample sum `acc` added into the progressive sums: the
-    linear batch mean into `total`, its display value and square into
-    `dsum` and `sq`."""
-    mean_b = acc * (1.0 / batch_spp)
-    disp = _display(mean_b, mode, exposure)
-    return total + mean_b, dsum + disp, sq + disp * disp
+    """A batch's sample sum `acc` added into the progressive sums: into
+    `total`, and its mean's display value and square into `dsum` and `sq`."""
+    disp = _display(acc * (1.0 / batch_spp), mode, exposure)
+    return total + acc, dsum + disp, sq + disp * disp
 
 
 def _estimated_error(dsum, sq, b):
