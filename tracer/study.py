@@ -581,7 +581,10 @@ def write_report(path, rows, front, knee, costs, info):
          f"(target {ref['target']:.3g}; a tenth of the smallest RMSE of the grid is "
          f"{ref['needed']:.3g}: {'met' if ref['met'] else 'NOT met'}"
          + ("; the spp cap was hit" if ref["capped"] else "")
-         + ("" if ref["met"] or ref["capped"] else "; stopped by the time budget") + ")."
+         + ("" if ref["met"] or ref["capped"] else
+            "; with a budget the reference is rendered once, to a target guessed from the "
+            "grid, and not refined (a study without --budget refines it)"
+            if info["budget"] is not None else "") + ")."
          + (" Loaded from the cache." if ref["cached"] else "")
          + f" The reference's own noise adds about {_ref_share(ref, rows):.1%} to the smallest "
            "RMSE of the grid (measured RMSE^2 = true^2 + reference^2).",
