@@ -1,4 +1,8 @@
 """BVH build and traversal against the brute-force oracle."""
+import os
+import subprocess
+import sys
+
 import numpy as np
 import pytest
 
@@ -305,3 +309,30 @@ def test04_single_primitive_and_identical_centroids():
     assert sorted(b.prim_order.tolist()) == list(range(100))
     nu = b.node_u.reshape(-1, 4)
     assert max(c for i in range(b.n_nodes) for c in (nu[i, 1], nu[i, 3])) <= 4
+
+
+@pytest.mark.parametrize("n", [2, 3, 5, 6])
+def test04b_a_handful_of_primitives_is_built_without_the_compiled_builder(rng, n):
+    """At most 2 * MAX_LEAF primitives: a root of two leaves split at the
+    median centroid of the widest axis, and the numba builder is neither
+    imported nor loaded (0.4 s of a CLI run)."""
+    lo = rng.uniform(-1, 1, (n, 3))
+    hi = lo + rng.uniform(0, 0.1, (n, 3))
+    b = build_bvh(lo, hi)
+    check_tree(b, lo, hi, rng)
+    assert b.n_nodes == 1 and b.n_leaves == 2
+    nu = b.node_u.reshape(-1, 4)
+    assert (nu[0, 1], nu[0, 3]) == (n // 2, n - n // 2)
+    c = 0.5 * (lo + hi)
+    axis = np.argmax(c.max(0) - c.min(0))
+    left, right = b.prim_order[:n // 2], b.prim_order[n // 2:]
+    assert c[left, axis].max() <= c[right, axis].min()
+
+
+def test04c_a_small_scene_renders_without_importing_numba():
+    code = ("import sys, tracer; tracer.render(tracer.load_scene('scenes/02_sphere.json', "
+            "width=8)); print('numba' in sys.modules)")
+    root = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+    out = subprocess.run([sys.executable, "-c", code], cwd=root, capture_output=True, text=True,
+                         check=True).stdout.split()
+    assert out[-1] == "False"
