@@ -36,7 +36,7 @@ fi
 stamp=.venv/.tracer-installed
 if [ ! -f "$stamp" ] || [ pyproject.toml -nt "$stamp" ]; then
     .venv/bin/python -m pip install -q --upgrade pip
-    .venv/bin/python -m pip install -q -e ".[test,dask]"
+    .venv/bin/python -m pip install -q -e ".[test,dask,docs]"
     touch "$stamp"
 fi
 # The BVH builder is numba code: fill numba's on-disk cache once here (~7 s

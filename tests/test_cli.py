@@ -98,6 +98,16 @@ def test07_sweep_bad_setting_exits_2_naming_the_key(tmp_path, setting, message):
     r = run("sweep", os.path.join(SCENES, "06_reflection.json"), "-o", str(tmp_path),
             "--set", setting, "--width", "8", "--height", "6", "-q")
     assert r.returncode == 2 and message in r.stderr, r.stderr
+
+
+def test07b_sweep_lists_of_two_lengths_name_the_flag(tmp_path):
+    """Two --set of different lengths: the error names --grid (the API's
+    message said grid=True)."""
+    r = run("sweep", os.path.join(SCENES, "06_reflection.json"), "-o", str(tmp_path),
+            "--set", "scene.shapes[0].material.reflectivity=0.2,0.5,0.8",
+            "--set", "scene.lightsources[0].intensity=[1,1,1],[1,0.5,0.5]",
+            "--width", "8", "--height", "6", "-q")
+    assert r.returncode == 2 and "--grid" in r.stderr and "grid=True" not in r.stderr, r.stderr
     assert "Traceback" not in r.stderr and not (tmp_path / "sheet.png").exists()
 
 

@@ -228,7 +228,7 @@ PLACED_MESH = CLOCK      # (not the chair: its boxes cut through each other)
 def placed_scene_data():
     """The project's clock rotated and scaled, a tilted cylinder and a floor
     below both (where shapes cut through each other, the curve of the cut
-    is a discontinuity no edge sampling here covers: README, "What is
+    is a discontinuity no edge sampling here covers: docs/derivatives.md, "What is
     differentiable")."""
     return scene_dict(
         [{"type": "trianglemesh", "file": PLACED_MESH,

@@ -4,7 +4,7 @@ shape's interior here; tests/test_edges.py checks the silhouette part, and
 tests/test_chain_edges.py test06 the thin lens's aperture and focus distance,
 whose derivatives on smooth shading are second order: they blur edges)
 agree with central differences, forward
-and reverse; every "no" is an error that says what to use; the README's
+and reverse; every "no" is an error that says what to use; docs/derivatives.md's
 table is the table in the code."""
 import os
 import re
@@ -274,9 +274,9 @@ def test03_values_without_derivatives_are_refused(key, value):
     p.update()
 
 
-def test04_readme_table_is_the_code_table():
-    text = open(os.path.join(ROOT, "README.md"), encoding="utf-8").read()
-    start = text.index("### What is differentiable")
+def test04_docs_table_is_the_code_table():
+    text = open(os.path.join(ROOT, "docs", "derivatives.md"), encoding="utf-8").read()
+    start = text.index("## What is differentiable")
     rows = {}
     for line in text[start:].splitlines()[1:]:
         if line.startswith("### ") or line.startswith("## "):

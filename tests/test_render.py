@@ -314,3 +314,22 @@ def test15_prime_spp_of_a_coursework_scene_finishes():
     img = tracer.render(sc, spp=65537, pattern="stratified")
     assert img.stats["passes"] == 2
     assert np.isfinite(img.numpy()).all() and img.numpy().max() > 0
+
+
+def test16_render_takes_a_path_or_a_dict_and_refuses_other_things():
+    """tracer.render("file.json") ended in "AttributeError: 'str' object has
+    no attribute 'check_variant'"; a path or a scene dict is loaded first
+    (the same image as the loaded scene's), anything else is a TypeError
+    that says what render takes."""
+    import json
+    path = os.path.join(SCENES, "02_sphere.json")
+    ref = tracer.render(tracer.load_scene(path)).numpy()
+    assert np.array_equal(tracer.render(path).numpy(), ref)
+    with open(path) as f:
+        assert np.array_equal(tracer.render(json.load(f)).numpy(), ref)
+    img = tracer.render(path)
+    assert (img.height, img.width) == ref.shape[:2]
+    with pytest.raises(TypeError, match="expected a scene .*got int"):
+        tracer.render(42)
+    with pytest.raises(tracer.SceneError, match="nope.json"):
+        tracer.render(os.path.join(SCENES, "nope.json"))

@@ -155,6 +155,9 @@ def _sweep(args):
     try:
         sw = tracer.sweep(scene, changes, spp=args.spp, seed=args.seed, grid=args.grid,
                           client=client, progress=not args.quiet)
+    except ValueError as e:
+        # the API's words for its options are the command line's flags here
+        raise ValueError(str(e).replace("grid=True", "--grid")) from None
     finally:
         if client is not None:
             client.close()

@@ -69,7 +69,7 @@ from .scene.build import camera_frame
 from .scene.upload import _float, _uint
 from .types import T
 
-DEFAULT_EDGE_SAMPLES = 32.0  # samples per pixel of silhouette length on the screen (README: noise)
+DEFAULT_EDGE_SAMPLES = 32.0  # samples per pixel of silhouette length on the screen (docs/derivatives.md: noise)
 MAX_EDGE_SAMPLES = 1 << 21   # at most this many per render (2 rays each)
 EPS_PX = 1e-3                # L± are taken this far (pixels) on either side of the edge
 SPHERE_CHORDS = 64           # chords of a sphere's silhouette circle (the sampling measure)

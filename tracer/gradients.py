@@ -2,7 +2,7 @@
 that refuse the wrong ones.
 
 ``SUPPORT`` is the one statement of it: render() raises for every "no"
-before tracing, the README's table is checked against it, and
+before tracing, the table of docs/derivatives.md is checked against it, and
 tests/test_gradient_matrix.py checks every "yes" and "interior" entry
 against central differences (forward and reverse mode) and every "no"
 for its error. Entries:
@@ -147,21 +147,21 @@ def check(scene, integrator):
             msg = ("derivatives w.r.t. geometry and the camera are those of the shading inside "
                    "surfaces, of the edges seen directly (silhouettes, edge sampling), in mirrors "
                    "and through glass (line sampling) and of the shadow boundaries they cast or "
-                   "receive (README, 'What is differentiable'; with edge_samples=0 the shading "
+                   "receive (docs/derivatives.md, 'What is differentiable'; with edge_samples=0 the shading "
                    "only)")
         elif w == "refractiveindex" and single:
             msg = ("derivatives w.r.t. refractiveindex are those of the shading inside surfaces "
                    "and of the edges and shadow boundaries seen through glass (line sampling; "
-                   "README, 'What is differentiable')")
+                   "docs/derivatives.md, 'What is differentiable')")
         elif w == "light positions" and single:
             msg = ("derivatives w.r.t. light positions are those of the shading inside surfaces "
                    "and of the shadow boundaries seen directly (edge sampling) and in mirrors and "
                    "through glass (line sampling); shadows on cylinders seen in mirrors, "
-                   "through glass or a thin lens are not (README, 'What is differentiable')")
+                   "through glass or a thin lens are not (docs/derivatives.md, 'What is differentiable')")
         else:
             msg = (f"derivatives w.r.t. {w} are those of the shading inside surfaces: "
                    f"silhouettes, shadow boundaries and edges seen through glass or in "
-                   f"mirrors are not differentiated (README, 'What is differentiable')")
+                   f"mirrors are not differentiated (docs/derivatives.md, 'What is differentiable')")
         if msg not in _warned:
             _warned.add(msg)
             warnings.warn(msg, stacklevel=3)

@@ -146,7 +146,16 @@ class Image:
 
     @property
     def shape(self):
+        """(height, width, 3)."""
         return tuple(self.tensor.shape)
+
+    @property
+    def height(self):
+        return self.shape[0]
+
+    @property
+    def width(self):
+        return self.shape[1]
 
     def _pixels(self):
         """The cached (H, W, 3) float32 values; never handed out (numpy() copies)."""

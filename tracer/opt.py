@@ -1,4 +1,4 @@
-"""Gradient-descent optimizers over ``tracer.traverse()`` keys, used as ``mi.ad.Adam`` is.
+"""Gradient-descent optimizers over ``tracer.traverse()`` keys, used as ``mi.ad.Adam`` is::
 
     opt = tracer.opt.Adam(lr=0.02)
     opt[key] = params[key]               # plain numbers/lists or Dr.Jit values

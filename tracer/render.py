@@ -155,7 +155,8 @@ def render(scene, spp=None, seed=None, pattern=None, features=None, progress=Fal
            pass_lanes=PASS_LANES, integrator="whitted", min_weight=None,
            time_budget=None, target_error=None, batch_spp=None, count_rays=False, frozen=False,
            edge_samples=None):
-    """Render `scene` to an :class:`Image`.
+    """Render `scene` (a Scene, or a scene file's path or dict, loaded first) to an
+    :class:`Image`.
 
     spp, seed, pattern override the scene's "sampling" block (default: one
     sample at the pixel centre). The pixel is the mean of its samples (box
@@ -211,7 +212,7 @@ def render(scene, spp=None, seed=None, pattern=None, features=None, progress=Fal
     direction across each pixel near such an edge). The image is bit for
     bit the same either way.
     """
-    scene.check_variant("tracer.render")
+    scene = as_scene(scene, "tracer.render")
     if time_budget is not None or target_error is not None:
         img = render_progressive(scene, time_budget, target_error, batch_spp=batch_spp,
                                  max_spp=spp, seed=seed, pattern=pattern, features=features,
@@ -255,6 +256,23 @@ def render(scene, spp=None, seed=None, pattern=None, features=None, progress=Fal
     img = Image(tensor, feats.mode, cam.exposure_h, stats)
     img.kernel_history = ks.history     # Dr.Jit's records (with IR) of this render's kernels
     return img
+
+
+def as_scene(scene, where):
+    """`scene` as a loaded Scene of the current variant: a Scene, a scene
+    file's path (tracer.load_scene) or its dict (tracer.scene_from_dict);
+    anything else is a TypeError naming `where` and what it got."""
+    import os
+    from .scene import Scene, load_scene, scene_from_dict
+    if isinstance(scene, (str, os.PathLike)):
+        scene = load_scene(scene)
+    elif isinstance(scene, dict):
+        scene = scene_from_dict(scene)
+    elif not isinstance(scene, Scene):
+        raise TypeError(f"{where}: expected a scene (tracer.load_scene(path)), a scene file's "
+                        f"path or its dict, got {type(scene).__name__}")
+    scene.check_variant(where)
+    return scene
 
 
 def _add_edge_term(scene, feats, integrator, seed, edge_samples, min_weight):
@@ -688,7 +706,7 @@ def render_progressive(scene, time_budget=None, target_error=None, batch_spp=Non
     edge_samples : the edge terms of a single-path render with gradients,
     as in :func:`render` (added once, after the last batch).
     """
-    scene.check_variant("tracer.render_progressive")
+    scene = as_scene(scene, "tracer.render_progressive")
     check_llvm()
     t = T()
     if time_budget is None and target_error is None:
@@ -918,7 +936,7 @@ def _centre_rays(scene):
 def primary_rays(scene):
     """The rays render_aov traces (one per pixel centre, pinhole, row-major):
     (o, d) as (H*W, 3) float32 numpy arrays."""
-    scene.check_variant("tracer.primary_rays")
+    scene = as_scene(scene, "tracer.primary_rays")
     o, d = _centre_rays(scene)
     dr.eval(o, d)
     o_w = np.stack([np.asarray(c.numpy(), dtype=np.float64) for c in o], axis=1) + scene.origin
@@ -931,7 +949,7 @@ def render_aov(scene, name, features=None):
 
     One ray per pixel centre. depth and shape have C = 1, the others C = 3.
     """
-    scene.check_variant("tracer.render_aov")
+    scene = as_scene(scene, "tracer.render_aov")
     check_llvm()
     cam = scene.camera
     o, d = _centre_rays(scene)

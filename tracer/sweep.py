@@ -159,7 +159,7 @@ def sweep(scene, changes, *, spp=None, seed=None, grid=False, client=None, progr
     progress : a progress bar over the frames.
     frozen : render frames with ``render(frozen=True)`` (dr.freeze: a
     recorded frame replays without tracing Python again, the same image bit
-    for bit; README "Frame overhead"); False traces every frame.
+    for bit; docs/sweeps.md "Frame overhead"); False traces every frame.
 
     Raises SceneError naming the key, the frame and the value before any
     frame renders if a key is unknown or a value invalid. Values are plain

@@ -12,7 +12,7 @@ def load_scene(path, camera_relative=True, **overrides):
     overrides : width, height (camera), rendermode, nbounces, validated like
     the file's own values (e.g. ``load_scene(p, width=64, height=48)``).
     camera_relative : store positions relative to the camera (the default;
-    False keeps world coordinates, to measure what it buys: README,
+    False keeps world coordinates, to measure what it buys: docs/design.md,
     "Numerical robustness").
     """
     from ..llvm import check_llvm

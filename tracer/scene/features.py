@@ -31,7 +31,7 @@ class Features:
         "shading_normals": False,  # interpolated per-vertex normals (meshes that have them)
         "lens": False,         # thin lens with aperture > 0
         "jitter": False,       # samples not at the pixel centre
-        # Robustness techniques that cost time (issue 9; README "Numerical
+        # Robustness techniques that cost time (issue 9; docs/design.md "Numerical
         # robustness"): on by default, switchable to measure what they buy.
         "precise_quadrics": True,  # sphere/cylinder tests and hit points in float64
         "edge_fallback": True,     # triangle edge functions that are 0 redone in float64

@@ -133,7 +133,7 @@ class Camera:
                                                 self.tan_half, self.aperture, self.focus_distance))
 
 
-NODE_WIDTH = 4    # the BVH layout scenes trace with (Scene.use_node_width): 4-wide, see README "Performance"
+NODE_WIDTH = 4    # the BVH layout scenes trace with (Scene.use_node_width): 4-wide, see docs/performance.md
 
 
 class Scene:

@@ -1,0 +1,55 @@
+"""The manual (docs/) and the README: the site builds without a warning,
+every page the README links exists, and the README stays a front door."""
+import os
+import re
+import subprocess
+import sys
+
+import pytest
+
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+
+
+def test01_the_manual_builds_without_warnings(tmp_path):
+    """sphinx-build -W: a broken cross-reference, an autodoc import error
+    or a malformed docstring of the API reference fails it."""
+    pytest.importorskip("sphinx")
+    pytest.importorskip("myst_parser")
+    r = subprocess.run([sys.executable, "-m", "sphinx", "-W", "-q", "-b", "html",
+                        os.path.join(ROOT, "docs"), str(tmp_path)], capture_output=True,
+                       text=True, timeout=300)
+    assert r.returncode == 0, r.stderr[-3000:]
+    api = (tmp_path / "api.html").read_text(encoding="utf-8")
+    for name in ("tracer.load_scene", "tracer.render", "tracer.traverse", "tracer.sweep"):
+        assert name in api                         # the docstrings made it in
+
+
+def test02_readme_is_short_and_its_links_resolve():
+    text = open(os.path.join(ROOT, "README.md"), encoding="utf-8").read()
+    assert len(text.splitlines()) <= 200
+    links = re.findall(r"\]\(([^)#]+)\)", text)
+    local = [l for l in links if not l.startswith("http")]
+    assert any(l.startswith("docs/") for l in local)
+    for l in local:
+        assert os.path.exists(os.path.join(ROOT, l)), l
+    # the two commands a fresh machine runs come first
+    assert text.splitlines()[3].startswith("bash .ci/setup.sh && .venv/bin/tracer render")
+    assert text.splitlines()[4] == "bash .ci/setup.sh && .venv/bin/python -m pytest"
+    assert "../shared" not in text.split("## Tests")[0]      # a clone has no ../shared
+
+
+def test03_the_readme_tour_runs_as_written(tmp_path, monkeypatch):
+    """The README's Python blocks, in order, pasted into one session (an
+    earlier README's optimiser snippet named variables it never defined)."""
+    text = open(os.path.join(ROOT, "README.md"), encoding="utf-8").read()
+    blocks = re.findall(r"```python\n(.*?)```", text, flags=re.S)
+    assert len(blocks) >= 3
+    monkeypatch.chdir(ROOT)
+    code = "\n".join(blocks).replace('"out/', '"' + str(tmp_path) + "/")
+    ns = {}
+    exec(compile(code, "README.md", "exec"), ns)
+    import drjit as dr
+    import numpy as np
+    assert os.path.exists(tmp_path / "showcase.png")
+    g = np.asarray(dr.grad(ns["c"]).numpy()).reshape(-1)
+    assert np.all(np.isfinite(g)) and np.any(g != 0)       # the colour's derivative flowed
