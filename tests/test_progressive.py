@@ -37,15 +37,18 @@ def test01_estimated_error_is_honest(showcase, reference, target):
 
 def test02_time_budget_is_kept_and_no_batch_recompiles(showcase):
     """A 1.5 s budget: the render stops within 1.25x the budget plus compile
-    time, and takes many batches on two kernels: the first batch of 4
-    samples, then (the budget affords 64 spp many times over) batches of
-    16; the second render compiles nothing."""
-    tracer.render(showcase, time_budget=0.3)                  # compile
+    time, and takes many batches on two kernels: a first render takes a
+    batch of 4 samples, then (the budget affords 32 spp many times over)
+    batches of 16; a later one knows the rate and takes 16 from the start;
+    it compiles nothing."""
+    showcase.__dict__.pop("_batch_seconds", None)             # no rate known yet
+    first = tracer.render(showcase, time_budget=0.3).stats      # compiles
+    assert first["samples_per_pass"] == 16 and first["spp"] == 4 + 16 * (first["batches"] - 1)
     im = tracer.render(showcase, time_budget=1.5)
     s = im.stats
     assert s["wall_seconds"] <= 1.25 * 1.5 + s["compile_seconds"], s
     assert s["kernels_compiled"] == 0 and s["batches"] >= 8
-    assert s["samples_per_pass"] == 16 and s["spp"] == 4 + 16 * (s["batches"] - 1)
+    assert s["samples_per_pass"] == 16 and s["spp"] == 16 * s["batches"]
     assert s["wall_seconds"] >= 0.5 * 1.5                     # it used the budget
     fixed = tracer.render(showcase, time_budget=0.3, batch_spp=4).stats
     assert fixed["samples_per_pass"] == 4 and fixed["spp"] == 4 * fixed["batches"]

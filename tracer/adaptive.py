@@ -70,9 +70,12 @@ def adaptive_sum(scene, feats, spp, seed, min_weight, pass_lanes, ks, bar, displ
 # continued: render_progressive) gave the smaller error in the same wall
 # time (examples/bench_adaptive.py, 320x240 and 640x480, paired: thin
 # cylinders adaptive 16 spp 0.0089 in 0.067 s vs stratified 32 spp 0.0078
-# in 0.060 s; refraction 0.0016 in 0.103 s vs 0.0011 in 0.105 s; from 64 spp
-# adaptive was ahead or level on the thin cylinders, the refraction scene
-# and the showcase).
+# in 0.060 s; refraction 0.0016 in 0.103 s vs 0.0011 in 0.105 s; at 64 spp
+# adaptive was ahead on the thin cylinders and the showcase but level on the
+# refraction scene, where a time-budget render that adapted from 64
+# affordable spp got 27.5 spp in the time (RMSE 0.0011 against 0.0007
+# uniform): its rounds cost twice the uniform batches a sample there; from
+# 128 on it was ahead on all three).
 ADAPTIVE_MIN_SPP = tol.ADAPTIVE_MIN_SPP
 
 

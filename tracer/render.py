@@ -176,7 +176,7 @@ def render(scene, spp=None, seed=None, pattern=None, features=None, progress=Fal
     over it compiles nothing).
     time_budget, target_error : render progressively (see
     :func:`render_progressive`): batches of `batch_spp` samples (default
-    4; a time budget that affords 64 spp or more goes on in batches of 16)
+    4; a time budget that affords 32 spp or more takes batches of 16)
     until the time (seconds, compile time excluded) is spent or the
     estimated RMS error of the displayed image is below target_error; `spp`
     is then the most samples taken (default
@@ -774,6 +774,33 @@ def render_progressive(scene, time_budget=None, target_error=None, batch_spp=Non
         b, b_est, k = 0, 0, batch_spp              # batches; of them in dsum, sq; batch size
         bar = _progress(progress, max_spp * n_pix)
         times, err, t0 = [], float("inf"), time.perf_counter()
+        grown_times, first_times = [], []          # of the batches of each size
+        # A batch's time from an earlier time-budget render of this scene
+        # (the same kernel and size) decides at once what the first batch
+        # would: where the budget affords GROW_SPP, batches of
+        # GROW_BATCH_SPP from the start (a first batch of 4 was less
+        # efficient: 8 spp of the refraction scene in the time of 16 stratified
+        # spp), and pattern "adaptive" goes to the rounds with no batch spent.
+        rates = scene.__dict__.setdefault("_batch_seconds", {})
+        rate_key = (feats, sampler, integrator, min_weight, pass_lanes, n_pix)
+        known = [(kk, rates[(rate_key, kk)]) for kk in (GROW_BATCH_SPP, batch_spp)
+                 if (rate_key, kk) in rates] if (grow or want_adaptive) else []
+        if known:
+            from .adaptive import ADAPTIVE_MIN_SPP
+            afford = known[0][0] * time_budget / max(known[0][1], 1e-9)
+            if want_adaptive and afford >= ADAPTIVE_MIN_SPP:
+                if bar is not None:
+                    bar.close()
+                img = _render_adaptive(scene, feats, max_spp, seed, integrator, min_weight,
+                                       pass_lanes, count_rays, progress, time_budget=time_budget,
+                                       planned_spp=int(afford))
+                img.stats.update(affordable_spp=afford)
+                return img
+            if want_adaptive:
+                adaptive_fallback = _no_adapting(afford, ADAPTIVE_MIN_SPP)
+            if grow and afford >= GROW_SPP and max_spp >= GROW_BATCH_SPP:
+                k = GROW_BATCH_SPP
+            grow = want_adaptive = False
         while sum(taken) + chains * k <= max_spp or \
                 (k > batch_spp and sum(taken) + chains * batch_spp <= max_spp):
             if sum(taken) + chains * k > max_spp:
@@ -816,6 +843,8 @@ def render_progressive(scene, time_budget=None, target_error=None, batch_spp=Non
                 err = _progressive_error(total, taken, dsum, sq, b_est, mode, exposure_o)
             dr.sync_thread()
             times.append(time.perf_counter() - tb - (ks.compile_s - c0))
+            if chains == 1 and time_budget is not None:
+                (grown_times if k == GROW_BATCH_SPP else first_times).append(times[-1])
             if b == chains and (want_adaptive or grow):
                 from .adaptive import ADAPTIVE_MIN_SPP
                 afford = k * time_budget / max(times[0], 1e-9)
@@ -830,18 +859,19 @@ def render_progressive(scene, time_budget=None, target_error=None, batch_spp=Non
                     img.stats.update(first_batch_seconds=times[0], affordable_spp=afford)
                     return img
                 if want_adaptive:
-                    adaptive_fallback = (f"the budget affords about {afford:.0f} samples per "
-                                         f"pixel; adaptive sampling pays from {ADAPTIVE_MIN_SPP} "
-                                         f"on (tracer.adaptive.ADAPTIVE_MIN_SPP): uniform "
-                                         f"samples (each pixel's Sobol sequence continued)")
+                    adaptive_fallback = _no_adapting(afford, ADAPTIVE_MIN_SPP)
                 if grow and afford >= GROW_SPP:
                     # larger batches: less overhead per sample; the batch
                     # estimate restarts with them (batches of one size)
                     k, times, b_est = GROW_BATCH_SPP, [times[0] * GROW_BATCH_SPP / k], 0
                     dsum, sq = zeros(), zeros()
-                want_adaptive = False
+                want_adaptive = grow = False
         if bar is not None:
             bar.close()
+        if grown_times:
+            rates[(rate_key, GROW_BATCH_SPP)] = float(np.median(grown_times))
+        if first_times:
+            rates[(rate_key, batch_spp)] = float(np.median(first_times))
         if target_error is None:
             err = _progressive_error(total, taken, dsum, sq, b_est, mode, exposure_o)
         img_acc = (total[0] if chains == 1 else total[0] + total[1]) * \
@@ -870,6 +900,12 @@ def render_progressive(scene, time_budget=None, target_error=None, batch_spp=Non
 
 
 CHAINS = 2               # a progressive render to a target error: two independent sequences
+
+
+def _no_adapting(afford, least):
+    return (f"the budget affords about {afford:.0f} samples per pixel; adaptive sampling "
+            f"pays from {least} on (tracer.adaptive.ADAPTIVE_MIN_SPP): uniform samples (each "
+            f"pixel's Sobol sequence continued)")
 
 
 BATCH_SPP = 4            # a progressive render's batches (batch_spp=None)
