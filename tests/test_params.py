@@ -193,3 +193,25 @@ def test06_geometry_and_materials_are_not_half_applied(bad):
     assert p["shapes.ball.center"] == (0.0, 0.0, 0.0)
     assert sc.desc.shapes[1].material.diffusecolor == (0.8, 0.8, 0.8)
     np.testing.assert_array_equal(tracer.render(sc).numpy(), img0)
+
+
+def test09_aliases_in_update_keys_and_the_optimiser():
+    """A named shape's or light's alias is a key in params.update({...})
+    (it was a KeyError), in params.keys(names=True), and in tracer.opt
+    (it said no scene file value is called "center")."""
+    sc = named_scene()
+    p = tracer.traverse(sc)
+    p.update({"lights.key.intensity": [0.3, 0.2, 0.1]})
+    assert p["scene.lightsources[0].intensity"] == (0.3, 0.2, 0.1)
+    names = p.keys(names=True)
+    assert len(names) == len(p.keys()) and "shapes.ball.center" in names
+    assert "lights.key.intensity" in names and "scene.shapes[2].center" in names   # unnamed
+    assert "scene.shapes[0].center" not in names
+    assert [p[k] for k in names] == [p[k] for k in p.keys()]
+    opt = tracer.opt.Adam(lr=0.1)
+    opt["shapes.ball.center"] = (0.1, 0.2, 0.3)
+    p.update(opt)
+    held = p["scene.shapes[0].center"]                    # the optimiser's Dr.Jit value
+    assert dr.is_array_v(held) and np.allclose(np.ravel(np.array(held)), (0.1, 0.2, 0.3))
+    with pytest.raises(KeyError, match="the shapes' names: ball, floor"):
+        p.update({"shapes.bal.center": [0, 0, 0]})

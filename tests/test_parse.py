@@ -90,7 +90,8 @@ CASES = [
      "scene.shapes[0].material.isreflective", "true or false"),
     ("typo in material key", setp("scene/shapes/0/material/diffusecolour", [1, 0, 0]),
      "scene.shapes[0].material.diffusecolour", "unknown key"),
-    ("missing material", setp("scene/shapes/0/material", DELETE), "scene.shapes[0].material", "missing"),
+    ("material not an object", setp("scene/shapes/0/material", 3), "scene.shapes[0].material",
+     "object"),
     ("negative colour", setp("scene/shapes/0/material/diffusecolor", [1, -1, 0]),
      "scene.shapes[0].material.diffusecolor[1]", ">= 0"),
     ("negative intensity", setp("scene/lightsources/0/intensity", [1, 1, -1]),
@@ -324,3 +325,14 @@ def test14_parameters_are_checked_against_the_loaders_limits():
         p[key] = value
         with pytest.raises(tracer.SceneError, match=f"float32 {what}"):
             p.update()
+
+
+def test_a_shape_without_a_material_takes_the_defaults():
+    """The documented material defaults apply to a shape that has no
+    "material" at all, as to one with "material": {} (it was an error)."""
+    from conftest import scene_dict
+    without = scene_dict([{"type": "sphere", "center": [0, 0, 0], "radius": 0.8}])
+    empty = scene_dict([{"type": "sphere", "center": [0, 0, 0], "radius": 0.8, "material": {}}])
+    a, b = tracer.scene_from_dict(without), tracer.scene_from_dict(empty)
+    assert a.desc.shapes[0].material == b.desc.shapes[0].material
+    assert np.array_equal(tracer.render(a).numpy(), tracer.render(b).numpy())

@@ -128,9 +128,10 @@ def test04_the_test_rejects_a_wrong_image():
     assert ok.mean() < PASS_RATE
 
 
-def test05_compare_writes_images_and_reports(tmp_path):
+def test05_compare_writes_images_and_reports(tmp_path, capsys):
     s = tracer.load_scene(os.path.join(REF_DIR, "scenes", "textured_sphere.json"))
-    res = reference.compare(s, spp=32, batches=4, out_dir=str(tmp_path), quiet=True)
+    res = reference.compare(s, spp=32, batches=4, out_dir=str(tmp_path))
+    assert capsys.readouterr().out == ""              # the API is silent by default
     for f in ("ours.png", "mitsuba.png", "ours.exr", "mitsuba.exr", "diff.png", "side_by_side.png"):
         assert (tmp_path / f).exists(), f
     assert 0 <= res["mean_abs_error"] < 0.01 and res["pass_rate"] > 0.9
@@ -207,3 +208,14 @@ def test08_meshes_are_welded_and_render_as_the_soup(name):
     for f in (lambda si: si.uv, lambda si: si.sh_frame.n):
         va, vb = (np.stack([c.numpy() for c in f(si)], axis=1)[hit] for si in hits)
         assert np.abs(va - vb).max() <= 1e-5, np.abs(va - vb).max()
+
+
+def test_reference_is_reachable_and_quiet_after_import_tracer(capsys):
+    """tracer.reference after a plain `import tracer` (it was unreachable),
+    and its compare() prints nothing unless asked (the API is silent)."""
+    import subprocess
+    import sys
+    r = subprocess.run([sys.executable, "-c", "import sys, tracer; tracer.reference.compare; "
+                        "print('mitsuba' in sys.modules)"], capture_output=True, text=True,
+                       check=True)
+    assert r.stdout.split()[-1] == "False"          # Mitsuba itself is imported on first use

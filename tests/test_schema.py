@@ -7,6 +7,7 @@ checks values keeps a limit of its own (they are named in tracer.tolerances).
 """
 import ast
 import copy
+import re
 import os
 
 import pytest
@@ -115,7 +116,11 @@ def _render_error(**kw):
 
 
 def _explanation(e):
+    """The file's explanation as render() words it: the same rule, with a
+    rejected value quoted as Python writes it (True, None: JSON's true, null)."""
     d = e.detail
+    d = re.sub(r"got (null|true|false)$",
+               lambda m: "got " + {"null": "None", "true": "True", "false": "False"}[m[1]], d)
     return d[len("expected "):] if d.startswith("expected ") else d
 
 
@@ -301,3 +306,14 @@ def test09_the_schema_takes_every_limit_from_tolerances():
                  and getattr(n.targets[0], "id", "") == "RULES")
     # counts (a vector's length, v0..v3) and the definitional bounds only
     assert {v for v, _ in _constants(table)} <= {0, 1, 2, 3, 4}
+
+
+def test09_a_python_argument_is_quoted_as_python_writes_it():
+    """integrator=None was reported as "got null" (JSON's word)."""
+    s = tracer.scene_from_dict(base())
+    with pytest.raises(ValueError, match="integrator must be one of .*, got None$"):
+        tracer.render(s, integrator=None)
+    d = copy.deepcopy(base())
+    d["scene"]["shapes"][0]["material"]["isrefractive"] = 2
+    with pytest.raises(SceneError, match=r"expected true or false \(or 0 or 1\), got 2"):
+        tracer.scene_from_dict(d)

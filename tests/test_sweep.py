@@ -197,7 +197,7 @@ def test08_save_writes_frames_sheet_gif_and_csv(scene, tmp_path):
     sheet = PILImage.open(tmp_path / "sheet.png")
     assert sheet.size[0] >= 2 * 160 and sheet.size[1] >= 2 * 160 * H // W   # 2x2 cells
     assert sw.varying == [KD]                                   # fov does not vary: no label
-    assert sw.labels(2) == ["frame 2", "shapes[1].kd = 0.9"]
+    assert sw.labels(2) == ["frame 2", "shapes[1].material.kd = 0.9"]
     rows = list(csv.DictReader(open(tmp_path / "sweep.csv")))
     assert [float(r[KD]) for r in rows] == [0.1, 0.5, 0.9]
     assert all(int(r["kernels_compiled"]) >= 0 and float(r["wall_seconds"]) > 0 for r in rows)
@@ -290,6 +290,9 @@ def test13_named_shapes_and_lights_sweep_by_their_alias_keys():
     sw = tracer.sweep(sc, {"shapes.ball.material.kd": [0.2, 0.8],
                            "lights.key.intensity": [[1, 1, 1], [1, 0, 0]]})
     assert sw.varying == ["scene.shapes[0].material.kd", "scene.lightsources[0].intensity"]
+    # the contact sheet's labels say the keys as they were given
+    assert sw.labels(1) == ["frame 1", "shapes.ball.material.kd = 0.8",
+                            "lights.key.intensity = [1, 0, 0]"]
     a, b = (f.numpy() for f in sw.frames)
     assert b[4, 6, 1] < a[4, 6, 1] - 0.05 < b[4, 6, 0]      # the second frame's light is red
     with pytest.raises(tracer.SceneError, match="names the same parameter as"):

@@ -47,5 +47,6 @@ from .sweep import Sweep, sweep
 __all__ += ["Sweep", "sweep"]
 
 from . import opt
+from . import reference         # Mitsuba 3 as the reference (mitsuba is imported on first use)
 
-__all__ += ["opt"]
+__all__ += ["opt", "reference"]

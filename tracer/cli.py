@@ -95,7 +95,8 @@ def _compare(args):
         print(f"note: the background {list(scene.desc.background)} is not black; Mitsuba gets it as "
               f"a constant emitter, which also lights diffuse surfaces (Whitted shading does not), "
               f"so the images differ by design; compare with a black background")
-    res = reference.compare(scene, spp=actual, batches=args.batches, out_dir=args.output)
+    res = reference.compare(scene, spp=actual, batches=args.batches, out_dir=args.output,
+                            quiet=False)
     print(f"wrote ours.png/.exr, mitsuba.png/.exr, diff.png, side_by_side.png to {args.output}")
     return res
 

@@ -67,7 +67,9 @@ def bounds(key, double=False):
         return _inward(0.0, lim.max_radiometric, double) + ("texture",)
     name = schema.rule_name(key)
     rule = schema.RULES.get(name)
-    if rule is None or not key.startswith(("scene.", "camera.")):
+    # (shapes.<name>. / lights.<name>.: a named shape's or light's alias,
+    # which params.update(opt) resolves)
+    if rule is None or not key.startswith(("scene.", "camera.", "shapes.", "lights.")):
         raise KeyError(f"{key!r}: not a scene parameter (no scene file value is called {name!r})")
     if key in ("camera.exposure", "camera.aperture", "camera.focusdistance"):
         from .gradients import EXPOSURE, LENS

@@ -80,9 +80,23 @@ class SceneParameters:
 
     # --- the mapping ---
 
-    def keys(self):
-        """The canonical keys (``scene.shapes[i]...``), in a fixed order."""
-        return list(self._keys)
+    def keys(self, names=False):
+        """The canonical keys (``scene.shapes[i]...``), in a fixed order;
+        names=True gives a named shape's or light's keys by its alias
+        (``shapes.floor.material.kd``), the same values in the same order."""
+        if not names:
+            return list(self._keys)
+        by = {("shapes", i): n for n, i in self._names["shapes"].items()}
+        by.update({("lights", i): n for n, i in self._names["lights"].items()})
+
+        def alias(k):
+            m = re.fullmatch(r"scene\.(shapes|lightsources)\[(\d+)\]\.(.+)", k)
+            if not m:
+                return k
+            kind = "shapes" if m.group(1) == "shapes" else "lights"
+            n = by.get((kind, int(m.group(2))))
+            return k if n is None else f"{kind}.{n}.{m.group(3)}"
+        return [alias(k) for k in self._keys]
 
     def values(self):
         return [self[k] for k in self._keys]
@@ -272,7 +286,7 @@ class SceneParameters:
         ``last_update`` says which was done and how long it took)."""
         values = dict((values or {}).items())
         for k in values:
-            self._check_key(k)
+            self.canonical(k)             # (an alias is a key too: "lights.key.intensity")
         for k, v in values.items():
             self[k] = v
         sc = self.scene

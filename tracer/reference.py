@@ -317,7 +317,7 @@ def check_batches(spp, batches):
     return per, per * batches
 
 
-def compare(scene, spp=64, batches=8, out_dir=None, seed=0, quiet=False):
+def compare(scene, spp=64, batches=8, out_dir=None, seed=0, quiet=True):
     """Render `scene` (physical mode) with tracer and Mitsuba; report errors.
 
     Each renderer takes `batches` independent batches of spp // batches
@@ -330,7 +330,8 @@ def compare(scene, spp=64, batches=8, out_dir=None, seed=0, quiet=False):
     ours_seconds, mitsuba_seconds (wall time of each renderer's batches,
     compilation included); with out_dir, writes ours.png/exr,
     mitsuba.png/exr, diff.png (signed: red = ours brighter, blue = Mitsuba
-    brighter) and side_by_side.png.
+    brighter) and side_by_side.png. quiet=False prints the errors and
+    times (as ``tracer compare`` does); the API is silent by default.
     """
     import time
     per, actual = check_batches(spp, batches)

@@ -235,7 +235,7 @@ class Reader:
             return bool(v)
         if isinstance(v, int) and v in (0, 1):
             return bool(v)
-        self.fail(path, f"expected true or false, got {show(v)}")
+        self.fail(path, f"expected true or false (or 0 or 1), got {show(v)}")
 
     def choice(self, v, path, choices):
         if not isinstance(v, str) or v not in choices:
@@ -275,6 +275,10 @@ class ArgReader(Reader):
         super().__init__("<arguments>", double)
 
     def fail(self, path, msg):
+        # (a Python argument is quoted as Python writes it: None, not JSON's null)
+        msg = re.sub(r"got (null|true|false)$",
+                     lambda m: "got " + {"null": "None", "true": "True", "false": "False"}[m[1]],
+                     msg)
         if msg.startswith("expected "):
             raise ValueError(f"{path} must be {msg[len('expected '):]}")
         raise ValueError(f"{path}: {msg}")

@@ -94,9 +94,10 @@ class Sweep:
     seconds : wall time of the whole sweep (validation, loads, renders).
     """
 
-    def __init__(self, frames, table, columns, varying, seconds):
+    def __init__(self, frames, table, columns, varying, seconds, given=None):
         self.frames, self.table, self.columns = frames, table, columns
         self.varying, self.seconds = varying, seconds
+        self.given = given or {}        # canonical key -> the key as the caller wrote it
 
     def __len__(self):
         return len(self.frames)
@@ -108,7 +109,8 @@ class Sweep:
         """Lines labelling frame i: its index, then 'key = value' for each varying key."""
         keys = self.varying or [c for c in self.columns if c in self.table[i] and
                                 c not in ("frame", "group", "worker") + STAT_COLUMNS]
-        return [f"frame {i}"] + [f"{_short(k)} = {_fmt(self.table[i][k])}" for k in keys]
+        return [f"frame {i}"] + [f"{_short(self.given.get(k, k))} = {_fmt(self.table[i][k])}"
+                                 for k in keys]
 
     def sheet(self):
         """A labelled contact sheet of the frames (a PIL image)."""
@@ -184,7 +186,7 @@ def sweep(scene, changes, *, spp=None, seed=None, grid=False, client=None, progr
     columns = ["frame", *plan.keys, "group", "worker", *STAT_COLUMNS]
     varying = [k for k in plan.keys
                if any(not _same(plan.shown[i][k], plan.shown[0][k]) for i in range(plan.n))]
-    return Sweep(frames, table, columns, varying, time.perf_counter() - t0)
+    return Sweep(frames, table, columns, varying, time.perf_counter() - t0, plan.given)
 
 
 # --- what to render -------------------------------------------------------------------
@@ -304,6 +306,7 @@ class _Plan:
                 raise SceneError(file, k, f"names the same parameter as {other!r} ({c}); "
                                           f"give its values once")
         raw = [{canon.get(k, k): v for k, v in f.items()} for f in raw]
+        self.given = {canon.get(k, k): k for k in self.keys}     # labels: the keys as given
         self.keys = [canon.get(k, k) for k in self.keys]
         pkeys = [canon[k] for k in pkeys]
         # textures by what they were set from (a path, an array, None), so that
@@ -563,8 +566,9 @@ def _bar(progress, n):
 # --- output ---------------------------------------------------------------------------
 
 def _short(key):
-    """A label-sized key: 'scene.shapes[0].material.kd' -> 'shapes[0].kd'."""
-    return key.replace("scene.", "", 1).replace(".material.", ".")
+    """A label-sized key: 'scene.shapes[0].material.kd' -> 'shapes[0].material.kd'
+    (an alias, 'shapes.floor.material.kd', as it is)."""
+    return key[len("scene."):] if key.startswith("scene.") else key
 
 
 def _fmt(v):

@@ -146,7 +146,9 @@ def _shape(r, s, path, scene_dir):
            "plane": ("v0", "v1", "v2", "v3"),
            "trianglemesh": ("file",)}[typ]
     optional = {"triangle": ("uv0", "uv1", "uv2"), "trianglemesh": ("transform",)}.get(typ, ())
-    r.keys(s, path, ("type", "name", "material") + geo + optional, required=geo + ("material",))
+    # (a shape without "material" takes every material default, as one with
+    # "material": {} does)
+    r.keys(s, path, ("type", "name", "material") + geo + optional, required=geo)
     p = {k: _check(r, s, path, k) for k in geo if k != "file"}
     if typ in ("triangle", "plane"):
         tris = [("v0", "v1", "v2")] if typ == "triangle" else [("v0", "v1", "v2"), ("v0", "v2", "v3")]
@@ -176,7 +178,7 @@ def _shape(r, s, path, scene_dir):
             _not_found(r, f"{path}.file", "mesh", tried)
         p["file"] = found
         p["transform"] = _transform(r, s.get("transform", {}), f"{path}.transform")
-    mat = _material(r, s["material"], f"{path}.material", scene_dir)
+    mat = _material(r, s.get("material", {}), f"{path}.material", scene_dir)
     name = _check(r, s, path, "name") if "name" in s else None
     return ShapeDesc(type=typ, params=p, material=mat, path=path, name=name)
 
