@@ -91,7 +91,7 @@ def test09_rounds_replay_one_recording_with_the_plain_image(thin_scene, monkeypa
     record nothing new, and the image is the one traced in Python without a
     recording, bit for bit (the padded entries are not added)."""
     import importlib
-    render_mod = importlib.import_module("tracer.render")    # (tracer.render is the function)
+    launch = importlib.import_module("tracer.launch")
     s, _ = thin_scene
     s.__dict__.pop("_frozen_renders", None)
     first = tracer.render(s, spp=16, pattern="adaptive", seed=3).numpy()
@@ -103,7 +103,7 @@ def test09_rounds_replay_one_recording_with_the_plain_image(thin_scene, monkeypa
     # the key made rounds record anew at random)
     assert rec == [1, 1]
     assert [f.n_recordings for f in s._frozen_renders.values()] == [1, 1]
-    monkeypatch.setattr(render_mod, "_grad_enabled", lambda state: True)   # no recording
+    monkeypatch.setattr(launch, "grad_enabled", lambda state: True)   # no recording
     plain = tracer.render(s, spp=16, pattern="adaptive", seed=3).numpy()
     assert np.array_equal(first, plain) and np.array_equal(again, plain)
     assert not np.array_equal(third, plain)

@@ -159,12 +159,12 @@ def test04_sphere_edge_term_is_the_projected_area_derivative():
     from tracer import edges
     scene = sphere_scene(ka=1.0, kd=0.0)
     colour = float(tracer.render(scene, spp=1).numpy()[32, 32].sum())
-    view = edges._View(scene.camera)
+    view = edges.View(scene.camera)
     c0, r0 = np.array(scene.host.sph_c[0], float), float(scene.host.sph_r[0])
 
     def area(c, r):
-        circ = edges._sphere_circle(view, c, r)
-        x = view.project(edges._circle_points(circ, np.linspace(0, 2 * np.pi, 20001)))
+        circ = edges.sphere_circle(view, c, r)
+        x = view.project(edges.circle_points(circ, np.linspace(0, 2 * np.pi, 20001)))
         return 0.5 * abs(np.sum(x[:-1, 0] * x[1:, 1] - x[1:, 0] * x[:-1, 1]))
 
     h = 1e-4

@@ -116,7 +116,7 @@ def test07_batches_replay_a_recording_with_the_plain_image(showcase, monkeypatch
     render records nothing, and its image is the one traced in Python
     batch by batch without a recording, bit for bit."""
     import importlib
-    render_mod = importlib.import_module("tracer.render")     # (tracer.render is the function)
+    launch = importlib.import_module("tracer.launch")
     kw = dict(spp=24, target_error=1e-9, seed=5, **({} if pass_lanes is None else
                                                      {"pass_lanes": pass_lanes}))
     showcase.__dict__.pop("_frozen_renders", None)
@@ -125,7 +125,7 @@ def test07_batches_replay_a_recording_with_the_plain_image(showcase, monkeypatch
     b = tracer.render(showcase, **kw)
     assert a.stats["frozen"] and a.stats["batches"] == 6
     assert [f.n_recordings for f in showcase._frozen_renders.values()] == rec
-    monkeypatch.setattr(render_mod, "_grad_enabled", lambda state: True)   # no recording
+    monkeypatch.setattr(launch, "grad_enabled", lambda state: True)   # no recording
     plain = tracer.render(showcase, **kw)
     assert not plain.stats["frozen"] and plain.stats["frozen_fallback"]
     assert np.array_equal(a.numpy(), plain.numpy()) and np.array_equal(b.numpy(), plain.numpy())

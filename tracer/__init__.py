@@ -29,8 +29,8 @@ from .scene import Features, Scene, load_scene, scene_from_dict
 __all__ = ["SceneError", "TracerSetupError", "VariantError", "T", "set_variant", "variant", "Features", "Scene",
            "load_scene", "scene_from_dict"]
 
-from .image import Image, load_image, save_aov
-from .render import primary_rays, render, render_aov
+from .image import Image, load_image
+from .render import primary_rays, render, render_aov, save_aov
 
 __all__ += ["Image", "load_image", "save_aov", "primary_rays", "render", "render_aov"]
 

@@ -23,11 +23,12 @@ import time
 import drjit as dr
 import numpy as np
 
+from . import launch
 from . import tolerances as tol
 from .camera import camera_rays
 from .integrators.whitted import radiance
 from .sampling import camera_samples
-from .scene.upload import _owned
+from .scene.upload import owned
 from .types import T
 
 FIRST_SPP = tol.ADAPTIVE_FIRST_SPP   # the fewest samples a pixel gets (spp must be at least this)
@@ -108,13 +109,12 @@ class _State:
     (numpy) and the tile order."""
 
     def __init__(self, scene):
-        from .render import tile_order
         t = T()
         self.scene = scene
         cam = scene.camera
         self.width, self.height = cam.width, cam.height
         self.n_pix = n_pix = cam.width * cam.height
-        order, _ = tile_order(cam)
+        order, _ = launch.tile_order(cam)
         self.order_np = np.asarray(order.numpy(), dtype=np.uint32)
         self.rank = np.empty(n_pix, dtype=np.int64)
         self.rank[self.order_np] = np.arange(n_pix)   # position of each pixel in tile order
@@ -143,7 +143,7 @@ class _State:
         # The rounds refine budget // (rounds left * k) pixels each, which
         # differs by one pixel at most from round to round: their pixel
         # lists are padded to one width (`pad`), so every round replays one
-        # recording (tracer.render.frozen_call; a list of another width
+        # recording (tracer.launch.frozen_call; a list of another width
         # made Dr.Jit record the pass again).
         n_pix = self.n_pix
         pad = min(n_pix, budget // (rounds * k) + 1)
@@ -211,7 +211,7 @@ def _pixel_error(D, Q, count):
     t = T()
     # (Dr.Jit's own copy: a wrapped numpy buffer compiled a second kernel
     # when numpy's allocation was not aligned)
-    n = _owned(t.Float(np.ascontiguousarray(count, dtype=np.float64 if t.double else np.float32)))
+    n = owned(t.Float(np.ascontiguousarray(count, dtype=np.float64 if t.double else np.float32)))
     d, q = D / n, Q / n
     v = dr.maximum(q - d * d, 0.0)
     var = (v.x + v.y + v.z) * (1.0 / 3.0) * n / dr.maximum(n - 1, 1)
@@ -231,18 +231,17 @@ def _trace(scene, feats, pixels, first, k, seed, min_weight, pass_lanes, S, D, Q
     it gets; added into S, D, Q; in passes of at most pass_lanes lanes.
 
     display : (linear Array3f, exposure) -> display values. Each pass
-    replays one dr.freeze recording (render.frozen_call: a round costs its
+    replays one dr.freeze recording (launch.frozen_call: a round costs its
     kernel and a few ms, not the tracing of the Whitted kernel in Python)
     unless the scene's values carry gradients; the same image bit for bit
     either way. width : the pixel list is padded to this many entries (the
     last pixel repeated; its padded lanes are traced but not added), so
     that lists of nearly the same length replay one recording."""
-    from .render import _NoStats, _device_state, _grad_enabled, frozen_call
     t = T()
     cam = scene.camera
     seed_o = dr.opaque(t.UInt32, seed)
     exposure_o = dr.opaque(t.Float, cam.exposure_h)
-    frozen = not _grad_enabled(_device_state(scene))
+    frozen = not launch.grad_enabled(launch.device_state(scene))
     step = max(1, pass_lanes // k)
     n = len(pixels)
     if width is not None and width > n and width <= step:
@@ -253,12 +252,12 @@ def _trace(scene, feats, pixels, first, k, seed, min_weight, pass_lanes, S, D, Q
         # (in memory Dr.Jit allocated: a wrapped numpy buffer's alignment
         # flag is part of a recording's key, and varied with where numpy
         # allocated it: rounds recorded anew at random)
-        pix = _owned(t.UInt32(np.ascontiguousarray(pixels[p0:p0 + step])))
-        base = _owned(t.UInt32(np.ascontiguousarray(first[p0:p0 + step], dtype=np.uint32)))
+        pix = owned(t.UInt32(np.ascontiguousarray(pixels[p0:p0 + step])))
+        base = owned(t.UInt32(np.ascontiguousarray(first[p0:p0 + step], dtype=np.uint32)))
         args = (pix, base, seed_o, exposure_o)
         if frozen:
-            sums, _ = frozen_call(scene, ("adaptive pass", feats, k, min_weight, display), body,
-                                  *args)
+            sums, _ = launch.frozen_call(scene, ("adaptive pass", feats, k, min_weight, display),
+                                         body, *args)
         else:
             sums = body(scene, *args)
         # into the sums of the pixels counted (not the padding): the pixels

@@ -71,7 +71,8 @@ import drjit as dr
 import numpy as np
 
 from .camera import camera_rays
-from .edges import _f, _u, concat, splat
+from .edges import concat, splat
+from .scene.upload import float_array, uint_array
 from .sampling import concentric_disk
 from .accel.traverse import PrelimHit, closest_hit
 from .geometry import CYLINDER, INDEX_MASK, SPHERE, TRIANGLE, TYPE_SHIFT, cylinder, sphere, \
@@ -364,7 +365,7 @@ class _Lines:
         """The thin-lens points (Floats) of lines `line`, (None, None) without a lens."""
         if self.lens is None:
             return None, None
-        return _f(self.lens[0][line]), _f(self.lens[1][line])
+        return float_array(self.lens[0][line]), float_array(self.lens[1][line])
 
     def points(self, line, s):
         """Image positions (host float64) of parameter s along lines `line`."""
@@ -393,12 +394,12 @@ def _search(scene, f, mw, L, rng, n_lights, k_min):
     if f.lens:
         # one lens point per line (uniform on the disk, as the renderer's):
         # the line integrates the image over the pixel at that lens point
-        lx, ly = concentric_disk(_f(rng.random(L.n)), _f(rng.random(L.n)))
+        lx, ly = concentric_disk(float_array(rng.random(L.n)), float_array(rng.random(L.n)))
         L.lens = (np.asarray(lx.numpy(), np.float64), np.asarray(ly.numpy(), np.float64))
     bits_np = np.zeros(L.n, np.uint32)
     q_np = [np.zeros(L.n) for _ in range(nb)]
     for c in _chunks(L.n, 1):
-        mid = _walk(scene, f, _f(X[c]), _f(Y[c]), None, None, mw, U=[_f(u[c]) for u in U],
+        mid = _walk(scene, f, float_array(X[c]), float_array(Y[c]), None, None, mw, U=[float_array(u[c]) for u in U],
                     n_lights=n_lights, lens=L.lens_of(c))
         bits_np[c] = mid.bits.numpy()
         for q, qc in zip(q_np, mid.q_r):
@@ -406,7 +407,7 @@ def _search(scene, f, mw, L, rng, n_lights, k_min):
 
     def walk_at(line, s, keep=False):
         X, Y = L.points(line, s)
-        return _walk(scene, f, _f(X), _f(Y), _u(bits_np[line]), [_f(q[line]) for q in q_np],
+        return _walk(scene, f, float_array(X), float_array(Y), uint_array(bits_np[line]), [float_array(q[line]) for q in q_np],
                      mw, keep=keep, n_lights=n_lights, lens=L.lens_of(line))
 
     P = K_POINTS + 1
@@ -531,23 +532,23 @@ def chain_edge_term(scene, feats, seed, lines=None, min_weight=None,
     if not ok.any():
         return None, None
     sel = np.flatnonzero(ok)
-    kd = _u(kk[sel])
-    idx = _u(sel)
+    kd = uint_array(kk[sel])
+    idx = uint_array(sel)
     g = lambda v: dr.gather(type(v), v, idx)
     hits = [PrelimHit(*(g(getattr(h, a)) for a in ("t", "prim_ref", "b1", "b2")))
             for h in wa.hits]
-    bits = _u(bits_np[line[sel]])
+    bits = uint_array(bits_np[line[sel]])
     Wk = _pick([g(w) for w in wa.W], kd)
-    own = _u(own_ref[sel].astype(np.uint32))
+    own = uint_array(own_ref[sel].astype(np.uint32))
     # the owner's hit record b1 (a cylinder's part)
     part = np.where(own_a, host(wa.hits, "b1")[kk, cols], host(wb.hits, "b1")[kk, cols])
     if n_lights:
         sh_rec = lambda w: np.stack([host(hs, "b1") for hs in w.shadow])
         part = np.where(shadow, np.where(own_a, sh_rec(wa)[kk, light, cols],
                                          sh_rec(wb)[kk, light, cols]), part)
-    part = _f(part[sel])
-    is_shadow = t.Bool(_u(shadow[sel].astype(np.uint32)) > 0)
-    li = _u(light[sel])
+    part = float_array(part[sel])
+    is_shadow = t.Bool(uint_array(shadow[sel].astype(np.uint32)) > 0)
+    li = uint_array(light[sel])
     # --- the jump: the tree from vertex k on either side ---
     m = len(sel)
     with dr.suspend_grad():
@@ -582,8 +583,8 @@ def chain_edge_term(scene, feats, seed, lines=None, min_weight=None,
     xc, yc = L.points(line[sel], s_c)
     with dr.suspend_grad():
         h = H_GRAD
-        g4 = edge_g(_f(np.concatenate([xc + h, xc - h, xc, xc])),
-                    _f(np.concatenate([yc, yc, yc + h, yc - h])),
+        g4 = edge_g(float_array(np.concatenate([xc + h, xc - h, xc, xc])),
+                    float_array(np.concatenate([yc, yc, yc + h, yc - h])),
                     dr.arange(t.UInt32, 4 * m) % dr.opaque(t.UInt32, m))
         dr.eval(g4)
         g4 = np.stack([np.asarray(g.numpy(), np.float64).reshape(4, m) for g in g4])  # (C, 4, m)
@@ -598,12 +599,12 @@ def chain_edge_term(scene, feats, seed, lines=None, min_weight=None,
     fine = np.isfinite(den) & (den > 0) & np.isfinite(along) & (pick >= 0)
     wgt = np.where(fine, np.sign(along) / np.where(fine, den, 1.0), 0.0) / L.lines
     stats["chain_dropped"] = int((~fine).sum())
-    cand_g = edge_g(_f(xc), _f(yc), dr.arange(t.UInt32, m))
-    pk = _u(np.maximum(pick, 0))
+    cand_g = edge_g(float_array(xc), float_array(yc), dr.arange(t.UInt32, m))
+    pk = uint_array(np.maximum(pick, 0))
     gc = dr.select(pk == 0, cand_g[0], dr.select(pk == 1, cand_g[1], cand_g[2]))
     move = -(gc - dr.detach(gc))
     move = dr.select(dr.isfinite(move), move, 0.0)
-    term = jump * (move * _f(wgt))
+    term = jump * (move * float_array(wgt))
     pos = np.stack([L.px[line[sel]] + 0.5, L.py[line[sel]] + 0.5], 1)
     out = splat(term, pos, W, H, tile_inverse)
     stats["chain_samples"] = m

@@ -66,7 +66,7 @@ from .geometry.interaction import surface_interaction
 from .integrators.shading import shade_hit
 from .integrators.whitted import radiance
 from .scene.build import camera_frame
-from .scene.upload import _float, _uint
+from .scene.upload import float_array, uint_array
 from .types import T
 
 DEFAULT_EDGE_SAMPLES = 32.0  # samples per pixel of silhouette length on the screen (docs/derivatives.md: noise)
@@ -104,7 +104,7 @@ def _warn(msg):
         warnings.warn(msg, stacklevel=4)
 
 
-class _View:
+class View:
     """The camera's projection on the host (float64) and on the device."""
 
     def __init__(self, cam):
@@ -318,7 +318,7 @@ def sample_edges(scene, feats, density=DEFAULT_EDGE_SAMPLES, seed=0, shapes=None
     """The host part: candidate edges -> samples. Returns a dict of numpy
     arrays, or None when no edge is on the screen."""
     h = scene.host
-    view = _View(scene.camera)
+    view = View(scene.camera)
     W, H = view.W, view.H
     pieces = []     # (kind, records..., length)
     # --- triangle edges ---
@@ -348,7 +348,7 @@ def sample_edges(scene, feats, density=DEFAULT_EDGE_SAMPLES, seed=0, shapes=None
         ks = np.arange(len(h.sph_r)) if shapes is None else \
             np.flatnonzero(np.isin(h.sph_shape, list(shapes)))
         for k in ks:
-            circ = _sphere_circle(view, np.asarray(h.sph_c[k], np.float64), abs(float(h.sph_r[k])))
+            circ = sphere_circle(view, np.asarray(h.sph_c[k], np.float64), abs(float(h.sph_r[k])))
             if circ is None:
                 continue
             front = view.depth(circ["points"]) > Z_NEAR
@@ -357,7 +357,7 @@ def sample_edges(scene, feats, density=DEFAULT_EDGE_SAMPLES, seed=0, shapes=None
                 # finer chords, and only those wholly in front (the cut ones
                 # project far outside the image)
                 circ["phi"] = np.linspace(0.0, 2 * math.pi, SPHERE_CHORDS * CUT_REFINE + 1)
-                circ["points"] = _circle_points(circ, circ["phi"])
+                circ["points"] = circle_points(circ, circ["phi"])
                 front = view.depth(circ["points"]) > Z_NEAR
             P, phi = circ["points"], circ["phi"]
             with np.errstate(divide="ignore", invalid="ignore"):
@@ -371,7 +371,7 @@ def sample_edges(scene, feats, density=DEFAULT_EDGE_SAMPLES, seed=0, shapes=None
                 j = np.flatnonzero(keep)
                 pieces.append(("sph", dict(
                     p0=phi[j], dp=phi[j + 1] - phi[j], t0=t0[j], t1=t1[j], chord=chord[j],
-                    point=lambda e, q, circ=circ: _circle_points(circ, q),
+                    point=lambda e, q, circ=circ: circle_points(circ, q),
                     fields=lambda e, q, k=k, circ=circ: dict(
                         sphere=np.full(len(e), k), phi=q, a=np.repeat(circ["a"][None], len(e), 0))),
                     L[j]))
@@ -478,7 +478,7 @@ def _cylinder_piece(view, pc):
                 point=lambda e, q: point(sub(e), q), fields=lambda e, q: fields(sub(e), q))
 
 
-def _sphere_circle(view, c, r):
+def sphere_circle(view, c, r):
     """The silhouette circle of sphere (c, r) from the camera, None if the
     camera is inside it."""
     q = c - view.o
@@ -493,23 +493,13 @@ def _sphere_circle(view, c, r):
     e2 = np.cross(w, e1)
     circ = dict(cs=c - (r * r / d) * w, rho=r * math.sqrt(1 - (r / d) ** 2), e1=e1, e2=e2, a=a)
     circ["phi"] = np.linspace(0.0, 2 * math.pi, SPHERE_CHORDS + 1)
-    circ["points"] = _circle_points(circ, circ["phi"])
+    circ["points"] = circle_points(circ, circ["phi"])
     return circ
 
 
-def _circle_points(circ, phi):
+def circle_points(circ, phi):
     return circ["cs"] + circ["rho"] * (np.cos(phi)[:, None] * circ["e1"] +
                                        np.sin(phi)[:, None] * circ["e2"])
-
-
-def _f(a):
-    # Dr.Jit-allocated copies (scene.upload): a numpy-backed array's
-    # alignment varied, and with it the kernel's hash (a recompile per render)
-    return _float(a)
-
-
-def _u(a):
-    return _uint(a)
 
 
 def edge_points(scene, rec, eye):
@@ -521,32 +511,32 @@ def edge_points(scene, rec, eye):
     scene.sph_f / scene.cyl_f so that they carry the tables' gradients."""
     t = T()
     if "cyl" in rec:          # a body's tangent line follows the eye too
-        c, a, r, hh, _ = cylinder.gather(scene, _u(rec["cyl"]))
+        c, a, r, hh, _ = cylinder.gather(scene, uint_array(rec["cyl"]))
         if rec["kind"] == "rim":
             # c + cap h a + r (cos phi u + sin phi v), the host's frame u kept
             # perpendicular to a moving axis
-            u0 = t.Array3f(*[_f(rec["u0"][:, k]) for k in range(3)])
+            u0 = t.Array3f(*[float_array(rec["u0"][:, k]) for k in range(3)])
             u = dr.normalize(u0 - dr.dot(u0, a) * a)
             v = dr.cross(a, u)
-            phi = _f(rec["phi"])
-            return c + _f(rec["cap"]) * hh * a + r * (dr.cos(phi) * u + dr.sin(phi) * v)
-        return cylinder.body_line(c, a, r, eye, _f(rec["sign"]), _f(rec["z"]), xp=dr)
+            phi = float_array(rec["phi"])
+            return c + float_array(rec["cap"]) * hh * a + r * (dr.cos(phi) * u + dr.sin(phi) * v)
+        return cylinder.body_line(c, a, r, eye, float_array(rec["sign"]), float_array(rec["z"]), xp=dr)
     if "rows" in rec:
-        g = lambda base: t.Array3f(*[dr.gather(t.Float, scene.tri_f, _u(base + c))
+        g = lambda base: t.Array3f(*[dr.gather(t.Float, scene.tri_f, uint_array(base + c))
                                      for c in range(3)])
         A = g(rec["rows"].astype(np.int64) * triangle.STRIDE + 3 * rec["sa"])
         B = g(rec["rows"].astype(np.int64) * triangle.STRIDE + 3 * rec["sb"])
-        return A + _f(rec["s"]) * (B - A)
+        return A + float_array(rec["s"]) * (B - A)
     k = rec["sphere"].astype(np.int64) * sphere.WORDS
-    c = t.Array3f(*[dr.gather(t.Float, scene.sph_f, _u(k + i)) for i in range(3)])
-    r = dr.abs(dr.gather(t.Float, scene.sph_f, _u(k + 3)))
+    c = t.Array3f(*[dr.gather(t.Float, scene.sph_f, uint_array(k + i)) for i in range(3)])
+    r = dr.abs(dr.gather(t.Float, scene.sph_f, uint_array(k + 3)))
     q = c - eye
     d = dr.norm(q)
     w = q / d
-    a = t.Array3f(_f(rec["a"][:, 0]), _f(rec["a"][:, 1]), _f(rec["a"][:, 2]))
+    a = t.Array3f(float_array(rec["a"][:, 0]), float_array(rec["a"][:, 1]), float_array(rec["a"][:, 2]))
     e1 = dr.normalize(a - dr.dot(a, w) * w)
     e2 = dr.cross(w, e1)
-    phi = _f(rec["phi"])
+    phi = float_array(rec["phi"])
     return c - (r * r / d) * w + r * dr.sqrt(1 - dr.square(r / d)) * \
         (dr.cos(phi) * e1 + dr.sin(phi) * e2)
 
@@ -561,7 +551,7 @@ def jump_across(scene, feats, x, nrm, min_weight):
     xs = np.concatenate([x + EPS_PX * nrm, x - EPS_PX * nrm])
     with dr.suspend_grad():
         zero = dr.zeros(t.UInt32, 2 * m)
-        o, d = pinhole_rays(scene.camera, zero, zero, _f(xs[:, 0]), _f(xs[:, 1]))
+        o, d = pinhole_rays(scene.camera, zero, zero, float_array(xs[:, 0]), float_array(xs[:, 1]))
         Lr = radiance(scene, feats.replace(count_rays=False), o, d, min_weight=min_weight)
         dr.eval(Lr)     # once: each gather below would otherwise trace it again per channel
         idx = dr.arange(t.UInt32, m)
@@ -572,9 +562,9 @@ def jump_across(scene, feats, x, nrm, min_weight):
     return jump
 
 
-def _ray_dirs(view, x):
+def ray_dirs(view, x):
     """Unnormalised device-frame directions of the camera rays through the
-    pixel positions x (n, 2) (the inverse of _View.project)."""
+    pixel positions x (n, 2) (the inverse of View.project)."""
     a = (x[:, 0] - view.W / 2) / view.sx
     b = (view.H / 2 - x[:, 1]) / view.sy
     return view.f + a[:, None] * view.r + b[:, None] * view.u
@@ -604,7 +594,7 @@ def face_sides(scene, view, rec):
     nrm = np.stack([-tan[:, 1], tan[:, 0]], axis=1)
     plane = np.cross(A - view.o, B - view.o)     # normal of the plane through camera and edge
     dot = lambda a, b: np.einsum("ij,ij->i", a, b)
-    screen_side = np.sign(dot(plane, _ray_dirs(view, x + nrm)))
+    screen_side = np.sign(dot(plane, ray_dirs(view, x + nrm)))
     mates = []
     for j in range(rec["mrows"].shape[1]):
         row, opp = rec["mrows"][:, j], rec["mopp"][:, j]
@@ -617,7 +607,7 @@ def face_sides(scene, view, rec):
         mates.append((row, opp, slot_a, slot_b, N, np.sign(dot(plane, C - view.o)) * screen_side))
     out = []
     for side in (1.0, -1.0):
-        d = _ray_dirs(view, x + side * 1e-3 * nrm)
+        d = ray_dirs(view, x + side * 1e-3 * nrm)
         best_t = np.full(k, np.inf)
         best = [np.full(k, -1)] + [np.zeros(k, np.int64)] * 3
         for row, opp, slot_a, slot_b, N, where in mates:
@@ -673,7 +663,7 @@ def face_jump(scene, feats, s, nrm, min_weight):
     silhouette (issue 21: a silhouette counted twice or three times).
     nrm : (m, 2) the samples' screen normals."""
     t = T()
-    view = _View(scene.camera)
+    view = View(scene.camera)
     h = scene.host
     m = len(s["rows"])
     V = np.asarray(h.tri_v[s["rows"]], np.float64)
@@ -683,29 +673,29 @@ def face_jump(scene, feats, s, nrm, min_weight):
     pos, neg = s["pos"], s["neg"]
     past = PAST_EDGE[t.double]
     step = FAR_SIDE[t.double] * view.sy          # FAR_SIDE radians, in pixels
-    far = _ray_dirs(view, np.concatenate([s["x"] + step * nrm, s["x"] - step * nrm]))
+    far = ray_dirs(view, np.concatenate([s["x"] + step * nrm, s["x"] - step * nrm]))
     far /= np.linalg.norm(far, axis=1)[:, None]
     rows = np.concatenate([pos[0], neg[0]])
     mw = dr.opaque(t.Float, tol.MIN_RAY_WEIGHT if min_weight is None else float(min_weight))
     f = feats.replace(count_rays=False)
     with dr.suspend_grad():
         P2 = np.concatenate([P, P])
-        Pd = t.Array3f(*[_f(P2[:, c]) for c in range(3)])
+        Pd = t.Array3f(*[float_array(P2[:, c]) for c in range(3)])
         o = scene.camera.origin + dr.zeros(t.Array3f, 2 * m)
         q = Pd - o
         tP = dr.norm(q)
         d = q / tP
-        has = _u(rows >= 0) > 0
+        has = uint_array(rows >= 0) > 0
         # --- is P in view? (one shadow-like ray per sample) ---
         idx = dr.arange(t.UInt32, m)
         o1, d1, t1 = dr.gather(t.Array3f, o, idx), dr.gather(t.Array3f, d, idx), \
             dr.gather(t.Float, tP, idx)
         hidden = any_hit(scene, f, o1, d1, t1 * (1.0 - past))
         # --- each side's own triangle, shaded at P ---
-        ref = dr.select(has, _u(pack_ref(TRIANGLE, 0) + np.maximum(rows, 0)), INVALID_REF)
+        ref = dr.select(has, uint_array(pack_ref(TRIANGLE, 0) + np.maximum(rows, 0)), INVALID_REF)
         (b1p, b2p), (b1n, b2n) = _barycentrics(h, pos, s["s"]), _barycentrics(h, neg, s["s"])
         hit = PrelimHit(dr.select(has, tP, dr.inf), ref,
-                        _f(np.concatenate([b1p, b1n])), _f(np.concatenate([b2p, b2n])))
+                        float_array(np.concatenate([b1p, b1n])), float_array(np.concatenate([b2p, b2n])))
         si = surface_interaction(scene, f, o, d, hit)
         sh = shade_hit(scene, f, si, d, has)
         kids = (f.reflection or f.refraction) and f.nbounces > 0
@@ -720,7 +710,7 @@ def face_jump(scene, feats, s, nrm, min_weight):
         # far side, where the edge's own triangles do not reach (it started
         # at (1 + PAST_EDGE) |P| before, and skipped a bumpy mesh's surface
         # right behind its silhouettes: a bunny's derivative 60% off at 1e-3)
-        dfar = t.Array3f(*[_f(c) for c in far.T])
+        dfar = t.Array3f(*[float_array(c) for c in far.T])
         rd = dr.gather(t.Array3f, dfar, j)
         ro = scene.camera.origin + dr.zeros(t.Array3f, groups * 2 * m)
         act = ~dr.gather(t.Bool, has, j)
@@ -767,7 +757,7 @@ def splat(term, x, W, H, tile_inverse=None):
     if tile_inverse is not None:
         pix = np.asarray(tile_inverse)[pix]
     out = dr.zeros(t.Array3f, W * H)
-    dr.scatter_add(out, term, _u(pix))
+    dr.scatter_add(out, term, uint_array(pix))
     return out
 
 
@@ -795,7 +785,7 @@ def primary_edge_term(scene, feats, seed, density=DEFAULT_EDGE_SAMPLES, min_weig
     smp = sample_edges(scene, feats, density, seed, shapes)
     if smp is None:
         return None, None
-    view = _View(scene.camera)
+    view = View(scene.camera)
     W, H = view.W, view.H
     parts, kinds = [], []
     for kind in ("tri", "sph", "cyl", "rim"):
@@ -809,7 +799,7 @@ def primary_edge_term(scene, feats, seed, density=DEFAULT_EDGE_SAMPLES, min_weig
         x = s["x"]
         P = edge_points(scene, s, scene.camera.origin)
         px, py = view.project_ad(P, scene.camera)
-        vn = (px - dr.detach(px)) * _f(nrm[:, 0]) + (py - dr.detach(py)) * _f(nrm[:, 1])
+        vn = (px - dr.detach(px)) * float_array(nrm[:, 0]) + (py - dr.detach(py)) * float_array(nrm[:, 1])
         parts.append((m, x, nrm, s["w"], vn))
     if not parts:
         return None, None
@@ -828,7 +818,7 @@ def primary_edge_term(scene, feats, seed, density=DEFAULT_EDGE_SAMPLES, min_weig
                                                         for c in range(3)])
     vn = concat([p[4] for p in parts])
     wts = np.concatenate([p[3] for p in parts])
-    out = splat(jump * (vn * _f(wts)), x, W, H, tile_inverse)
+    out = splat(jump * (vn * float_array(wts)), x, W, H, tile_inverse)
     stats = {"edge_samples": m, "edge_length_px": smp["total_length"],
              "edge_density": density}
     return out, stats

@@ -282,12 +282,9 @@ AOV_EXTENSIONS = {"depth": (".exr",), "position": (".exr",), "normal": (".png", 
                   "uv": (".png", ".exr"), "shape": (".png", ".exr")}
 
 
-def save_aov(name_or_array, path, scene=None, name=None):
-    """Write an AOV of tracer.render_aov to `path`.
-
-    name_or_array : an AOV name ("depth", "normal", "uv", "position",
-    "shape"), rendered from `scene`; or an array render_aov returned,
-    (H, W, 1) or (H, W, 3), with its AOV `name`.
+def write_aov(a, path, name):
+    """Write AOV array `a` (what tracer.render_aov returned for AOV `name`:
+    (H, W, 1) or (H, W, 3)) to `path`; tracer.save_aov renders and writes.
 
     .exr (every AOV): the float values as computed, channel Z for depth
     (inf on a miss) and shape ids (-1 on a miss), RGB for the others.
@@ -297,28 +294,16 @@ def save_aov(name_or_array, path, scene=None, name=None):
     a range). ValueError for a wrong AOV, array shape or extension.
     Returns the path."""
     path = os.fspath(path)
-    if isinstance(name_or_array, str):
-        if name is not None and name != name_or_array:
-            raise ValueError(f"name {name!r} contradicts the AOV {name_or_array!r} to render")
-        name = name_or_array
-        if name not in AOV_EXTENSIONS:
-            raise ValueError(f"unknown AOV {name!r}; valid: {', '.join(AOV_EXTENSIONS)}")
-        if scene is None:
-            raise ValueError(f"save_aov({name!r}, ...) renders the AOV and needs scene=")
-        check_output_path(path, AOV_EXTENSIONS[name], f"{name} AOV")
-        from .render import render_aov
-        a = render_aov(scene, name)
-    else:
-        if name not in AOV_EXTENSIONS:
-            raise ValueError(f"name must be the AOV of the array, one of "
-                             f"{', '.join(AOV_EXTENSIONS)}; got {name!r}")
-        a = np.asarray(name_or_array)
-        want = 1 if name in ("depth", "shape") else 3
-        if a.ndim == 2 and want == 1:
-            a = a[..., None]
-        if a.ndim != 3 or a.shape[2] != want or not np.issubdtype(a.dtype, np.number):
-            raise ValueError(f"a {name} AOV is an (H, W, {want}) array of numbers, got "
-                             f"{a.dtype} of shape {a.shape}")
+    if name not in AOV_EXTENSIONS:
+        raise ValueError(f"name must be the AOV of the array, one of "
+                         f"{', '.join(AOV_EXTENSIONS)}; got {name!r}")
+    a = np.asarray(a)
+    want = 1 if name in ("depth", "shape") else 3
+    if a.ndim == 2 and want == 1:
+        a = a[..., None]
+    if a.ndim != 3 or a.shape[2] != want or not np.issubdtype(a.dtype, np.number):
+        raise ValueError(f"a {name} AOV is an (H, W, {want}) array of numbers, got "
+                         f"{a.dtype} of shape {a.shape}")
     ext = check_output_path(path, AOV_EXTENSIONS[name], f"{name} AOV")
     os.makedirs(os.path.dirname(os.path.abspath(path)), exist_ok=True)
     a = np.asarray(a, dtype=np.float64)

@@ -39,7 +39,7 @@ from .errors import SceneError
 from . import gradients
 from .scene import geoparams
 from .scene.build import MATERIAL_COLORS, MATERIAL_FLAGS, MATERIAL_SCALARS
-from .scene.upload import _float, _vec3
+from .scene.upload import float_array, vec3_array
 from .types import T
 
 
@@ -364,7 +364,7 @@ class SceneParameters:
                     sc.background = T().Array3f(v)
                 else:
                     d = dataclasses.replace(d, background=v)
-                    sc.background = _vec3([v])
+                    sc.background = vec3_array([v])
                 continue
             m = re.fullmatch(r"scene\.lightsources\[(\d+)\]\.(\w+)", k)
             if m:
@@ -404,12 +404,12 @@ class SceneParameters:
         Dr.Jit values of its entries into it (keeping their gradients)."""
         sc, h, t = self.scene, self.scene.host, T()
         if field in ("light_p", "light_i"):
-            arr = _vec3(getattr(h, field))
+            arr = vec3_array(getattr(h, field))
             name = "position" if field == "light_p" else "intensity"
             pat = re.compile(r"scene\.lightsources\[(\d+)\]\." + name + "$")
         else:
             vec = field in MATERIAL_COLORS
-            arr = _vec3(h.materials[field]) if vec else _float(h.materials[field])
+            arr = vec3_array(h.materials[field]) if vec else float_array(h.materials[field])
             pat = re.compile(r"scene\.shapes\[(\d+)\]\.material\." + field + "$")
         for k, v in self._dr.items():
             m = pat.match(k)
@@ -417,7 +417,7 @@ class SceneParameters:
                 typ = type(arr)
                 v = typ(v)
                 if field == "light_p":     # world -> camera-relative (in float64 for the origin)
-                    v = v - _vec3([h.origin])
+                    v = v - vec3_array([h.origin])
                 dr.scatter(arr, v, t.UInt32(int(m.group(1))))
         if field in ("light_p", "light_i"):
             setattr(sc, field, arr)

@@ -24,8 +24,11 @@ from . import schema
 from . import tolerances as tol
 from .llvm import check_llvm
 from .sampling import camera_samples, pcg
+from . import launch
+from .adaptive import ADAPTIVE_MIN_SPP, FIRST_SPP, adaptive_sum, budget_sum
+from .launch import NoStats, frozen_call, tile_inverse_np, tile_order
 from .schema import INTEGRATORS  # noqa: F401  (re-exported)
-from .scene.upload import _owned
+from .scene.upload import owned
 from .types import T
 
 # Rays per pass (a few million lanes; DESIGN.md "Memory"). 8M rather than 4M:
@@ -98,38 +101,6 @@ def _resolve(scene, spp, seed, pattern, features):
     seed = s.seed if seed is None else schema.check_arg("seed", seed)
     feats = features or scene.features.replace(jitter=pattern != "center")
     return spp, seed, pattern, feats
-
-
-TILE = 4      # lanes trace 4x4 pixel tiles: 16 lanes (one AVX-512 packet) see nearby rays
-
-
-@functools.lru_cache(maxsize=8)
-def _tile_order_np(width, height):
-    y, x = np.divmod(np.arange(width * height), width)
-    key = np.lexsort((x % TILE, y % TILE, x // TILE, y // TILE))
-    return key.astype(np.uint32)
-
-
-def tile_order(camera):
-    """(order, inverse) as UInt32: order[q] is the pixel traced by sequence
-    position q (4x4 tiles, row-major within and between tiles); inverse maps
-    back. Neighbouring lanes then trace neighbouring pixels, which keeps SIMD
-    packets coherent: measured on the dragon, 16-lane efficiency 0.73 -> 0.81
-    and closest-hit throughput +13% over row-major lanes.
-
-    Kept on the camera: arrays made anew from numpy on every render gave the
-    final kernel a different hash on the first render than on later ones."""
-    key = (camera.width, camera.height, T().name)
-    cached = getattr(camera, "_tile_order", None)
-    if cached is None or cached[0] != key:
-        t = T()
-        o = _tile_order_np(camera.width, camera.height)
-        inv = np.argsort(o).astype(np.uint32)
-        # Dr.Jit wraps numpy buffers without copying: keep them referenced too.
-        order, inverse = t.UInt32(o), t.UInt32(inv)
-        dr.make_opaque(order, inverse)
-        camera._tile_order = cached = (key, order, inverse, o, inv)
-    return cached[1], cached[2]
 
 
 def plan_passes(n_pix, spp, pass_lanes=PASS_LANES):
@@ -289,7 +260,7 @@ def _add_edge_term(scene, feats, integrator, seed, edge_samples, min_weight):
     # (binary mode too: its image is 1 on every shape, so its derivative is
     # all silhouette; without this term it had none, and backward() raised)
     if feats.mode == "binary" and integrator == "singlepath" and not density > 0 and \
-            _grad_enabled(_device_state(scene)):
+            launch.grad_enabled(launch.device_state(scene)):
         raise ValueError("in binary mode the image is 1 on every shape, so its derivative is "
                          "all in the silhouettes: edge_samples=0 leaves none (use "
                          "edge_samples > 0, the default)")
@@ -312,12 +283,12 @@ def _add_edge_term(scene, feats, integrator, seed, edge_samples, min_weight):
     # edges seen directly too: these two project through a pinhole)
     if geometry and not feats.lens:
         term, st = edges.primary_edge_term(scene, feats, seed, density, min_weight,
-                                           tile_inverse=cam._tile_order[4])
+                                           tile_inverse=tile_inverse_np(cam))
     # shadow boundaries of point lights on the surfaces seen directly
     # (tracer.shadow_edges): they move with the lights and the occluders
     if not feats.lens:
         s_term, s_st = shadow_edges.shadow_edge_term(scene, feats, seed, density, min_weight,
-                                                     tile_inverse=cam._tile_order[4])
+                                                     tile_inverse=tile_inverse_np(cam))
         if s_term is not None:
             term = s_term if term is None else term + s_term
             st = dict(st or {}, **s_st)
@@ -327,7 +298,7 @@ def _add_edge_term(scene, feats, integrator, seed, edge_samples, min_weight):
     lines = max(1, math.ceil(density * chain_edges.DEFAULT_LINES /
                              edges.DEFAULT_EDGE_SAMPLES))
     c_term, c_st = chain_edges.chain_edge_term(scene, feats, seed, lines, min_weight,
-                                               tile_inverse=cam._tile_order[4])
+                                               tile_inverse=tile_inverse_np(cam))
     if c_term is not None:
         term = c_term if term is None else term + c_term
         st = dict(st or {}, **c_st)
@@ -340,13 +311,6 @@ def _add_edge_term(scene, feats, integrator, seed, edge_samples, min_weight):
 
 # ---- frozen renders (dr.freeze) ---------------------------------------------
 
-FROZEN_PER_SCENE = 8     # frozen functions kept per scene (each holds its recordings' kernels)
-# Recordings one frozen function keeps: inputs that change in kind make a
-# new one (an adaptive round over every pixel, whose pixel list is as wide as
-# the image, and the later rounds over fewer; Dr.Jit groups inputs by width)
-RECORDINGS = 6
-
-
 def _freeze_obstacle(scene, pattern, count_rays, progress, pass_lanes):
     """Why a frozen render cannot replace the plain one (None: it can)."""
     cam = scene.camera
@@ -358,138 +322,9 @@ def _freeze_obstacle(scene, pattern, count_rays, progress, pass_lanes):
         return "a progress bar updates on the host after each pass"
     if cam.width * cam.height > pass_lanes:
         return "more pixels than pass_lanes: passes are scattered into the image"
-    if _grad_enabled(_device_state(scene)):
+    if launch.grad_enabled(launch.device_state(scene)):
         return "gradients are enabled on scene values (a frozen function cannot pass them on)"
     return None
-
-
-def _leaves(x):
-    """The Dr.Jit arrays and textures of a PyTree of dicts, lists and tuples."""
-    if isinstance(x, dict):
-        return [y for v in x.values() for y in _leaves(v)]
-    if isinstance(x, (list, tuple)):
-        return [y for v in x for y in _leaves(v)]
-    return [x]
-
-
-def _is_device(v):
-    """A Dr.Jit array or texture, or a non-empty dict/list/tuple of them."""
-    if isinstance(v, dict):
-        v = list(v.values())
-    if isinstance(v, (list, tuple)):
-        return bool(v) and all(_is_device(x) for x in v)
-    return dr.is_array_v(v) or isinstance(v, T().Texture2f)
-
-
-def _grad_enabled(state):
-    return any(dr.grad_enabled(a.tensor() if isinstance(a, T().Texture2f) else a)
-               for a in _leaves(state))
-
-
-def _device_state(scene):
-    """Every Dr.Jit value a render of `scene` reads, as a PyTree of dicts and
-    lists: the inputs of its frozen function (each attribute of the scene and
-    its camera that holds Dr.Jit arrays or textures, and the tile order). A
-    frozen function must not read arrays it was not given (Dr.Jit raises
-    "was created before recording was started, but it was not specified as
-    an input variable"); params.update() replaces these arrays, and a replay
-    reads the ones passed in."""
-    cam = scene.camera
-    order, inverse = tile_order(cam)
-    return {"scene": {k: v for k, v in vars(scene).items() if _is_device(v)},
-            "camera": {k: v for k, v in vars(cam).items() if _is_device(v)},
-            "order": order, "inverse": inverse}
-
-
-def _copy_tree(v):
-    return {k: _copy_tree(x) for k, x in v.items()} if isinstance(v, dict) else \
-        [_copy_tree(x) for x in v] if isinstance(v, list) else v
-
-
-def _proxy(scene, state):
-    """A shallow copy of `scene` whose device values are those of `state`
-    (inside the frozen function: the recording's inputs)."""
-    sc = copy.copy(scene)
-    for k, v in state["scene"].items():
-        setattr(sc, k, _copy_tree(v))
-    cam = copy.copy(scene.camera)
-    for k, v in state["camera"].items():
-        setattr(cam, k, _copy_tree(v))
-    cam._tile_order = (scene.camera._tile_order[0], state["order"], state["inverse"], None, None)
-    sc.camera = cam
-    return sc
-
-
-def _scene_key(scene, state):
-    """What a recording bakes in of the scene: the scene's Python-side counts
-    and flags the tracing reads (every int, bool and str attribute), the
-    image size, the variant and, to be safe, the width of every input array
-    and the shape of every texture: any change records anew. (Float
-    attributes are host copies of values the kernel reads from arrays, such
-    as the camera's fov_h: a sweep over them must not record anew; the one
-    a body reads on the host, the camera's exposure, is passed in opaque.)"""
-    cam = scene.camera
-    shapes = tuple(tuple(a.tensor().shape) if isinstance(a, T().Texture2f) else dr.width(a)
-                   for a in _leaves(state))
-    names = tuple((part, tuple(state[part])) for part in ("scene", "camera"))
-    scalars = tuple((k, v) for k, v in sorted(vars(scene).items())
-                    if isinstance(v, (bool, int, str)))
-    return (T().name, cam.width, cam.height, bool(scene.desc.sampling.pixel_jitter), scalars,
-            names, shapes)
-
-
-class _NoStats:
-    """KernelStats stand-in inside a frozen function (the host reads the
-    history outside it)."""
-
-    def collect(self):
-        pass
-
-
-def frozen_call(scene, key, body, *args):
-    """body(sc, *args) run from a dr.freeze recording kept on `scene`.
-
-    The first call with a key records body's kernel launches; later calls
-    replay them without tracing Python, with these `args` and the scene's
-    current arrays (params.update() replaces them; `sc` is the scene seen
-    through the recording's inputs, :func:`_proxy`). key : what body bakes
-    in besides what :func:`_scene_key` takes from the scene: the features,
-    sample counts, pass layout and any Python number it turns into a literal.
-    args : Dr.Jit values that change between calls (opaque scalars, arrays
-    of any width). body must read nothing back to the host (test with
-    :func:`_freeze_obstacle` first) and must not use KernelStats (pass
-    _NoStats()). At most FROZEN_PER_SCENE recordings are kept per scene, the
-    least recently used dropped. Returns (body's outputs, whether this call
-    recorded)."""
-    state = _device_state(scene)
-    # (the widths of the arguments too: a recording replayed with inputs of
-    # another width infers its kernels' sizes by a heuristic that Dr.Jit
-    # warns can be wrong; each width gets its own recordings instead)
-    full = (key, tuple(dr.width(a) for a in _leaves(list(args))), _scene_key(scene, state))
-    cache = scene.__dict__.setdefault("_frozen_renders", collections.OrderedDict())
-    fn = cache.pop(full, None)
-    if fn is None:
-        def frame(st, a):
-            return body(_proxy(scene, st), *a)
-        fn = dr.freeze(frame, warn_after=2 * RECORDINGS, limit=RECORDINGS)
-    cache[full] = fn                                      # most recently used last
-    while len(cache) > FROZEN_PER_SCENE:
-        cache.popitem(last=False)
-    recorded = fn.n_recordings
-    # No garbage collection while the frozen function runs: a Dr.Jit
-    # array freed by the collector during a recording (one that wraps a
-    # numpy buffer releases it through a host callback) raised
-    # "RecordThreadState::enqueue_host_func(): this function cannot be
-    # recorded!" inside a destructor, and the process aborted (Dr.Jit
-    # 1.5; seen as a sweep recorded after other scenes became garbage).
-    gc_was_on = gc.isenabled()
-    gc.disable()
-    try:
-        out = fn(state, tuple(args))
-    finally:
-        if gc_was_on:
-            gc.enable()
-    return out, fn.n_recordings > recorded
 
 
 def _render_frozen(scene, feats, spp, seed, pattern, integrator, min_weight, pass_lanes):
@@ -498,7 +333,7 @@ def _render_frozen(scene, feats, spp, seed, pattern, integrator, min_weight, pas
 
     def frame(sc, seed_o):
         acc, _, _, _ = _sample_sum(sc, feats, pattern, spp, seed_o, integrator, min_weight,
-                                   pass_lanes, _NoStats(), None)
+                                   pass_lanes, NoStats(), None)
         return _to_image(sc.camera, acc * (1.0 / spp) if spp > 1 else acc)
     with KernelStats() as ks:
         key = ("render", feats, spp, pattern, integrator, min_weight, pass_lanes)
@@ -520,13 +355,12 @@ def _render_adaptive(scene, feats, spp, seed, integrator, min_weight, pass_lanes
     pixel; with a time_budget (render_progressive decides), spp is the most
     samples a pixel may get, the rounds are planned for planned_spp and run
     while the time lasts (adaptive.budget_sum)."""
-    from .adaptive import FIRST_SPP, adaptive_sum, budget_sum
     t = T()
     if integrator != "whitted" or count_rays:
         raise ValueError('pattern "adaptive" drives the Whitted integrator (without count_rays)')
     cam = scene.camera
     mode, exposure = feats.mode, cam.exposure_h
-    frozen = not _grad_enabled(_device_state(scene))          # as adaptive._trace decides
+    frozen = not launch.grad_enabled(launch.device_state(scene))          # as adaptive._trace decides
     info = {}
     with KernelStats() as ks:
         bar = _progress(progress, spp * cam.width * cam.height)
@@ -540,7 +374,7 @@ def _render_adaptive(scene, feats, spp, seed, integrator, min_weight, pass_lanes
             info = {"time_budget": time_budget, "adapted": True, "adaptive_fallback": None}
         if bar is not None:
             bar.close()
-        inv_n = _owned(t.Float(np.ascontiguousarray(1.0 / count,
+        inv_n = owned(t.Float(np.ascontiguousarray(1.0 / count,
                                                      dtype=np.float64 if t.double else np.float32)))
         img = S * inv_n
         tensor = t.TensorXf(dr.ravel(img), shape=(cam.height, cam.width, 3))
@@ -757,13 +591,13 @@ def render_progressive(scene, time_budget=None, target_error=None, batch_spp=Non
     # Each batch replays a dr.freeze recording (frozen_call: its kernels
     # without tracing them again; the same image bit for bit) where nothing
     # is read back inside it: no ray count, no gradients.
-    frozen = not count_rays and not _grad_enabled(_device_state(scene))
+    frozen = not count_rays and not launch.grad_enabled(launch.device_state(scene))
     exposure_o = dr.opaque(t.Float, exposure)
 
     def batch(k):
         def body(sc, seed_o, offset_o, exposure_o, total, dsum, sq):
             acc, _, _, _ = _sample_sum(sc, feats, sampler, k, seed_o, integrator,
-                                       min_weight, pass_lanes, _NoStats(), None, offset_o)
+                                       min_weight, pass_lanes, NoStats(), None, offset_o)
             return _add_batch(acc, k, mode, exposure_o, total, dsum, sq)
         return body
     with KernelStats() as ks:
@@ -786,7 +620,6 @@ def render_progressive(scene, time_budget=None, target_error=None, batch_spp=Non
         known = [(kk, rates[(rate_key, kk)]) for kk in (GROW_BATCH_SPP, batch_spp)
                  if (rate_key, kk) in rates] if (grow or want_adaptive) else []
         if known:
-            from .adaptive import ADAPTIVE_MIN_SPP
             afford = known[0][0] * time_budget / max(known[0][1], 1e-9)
             if want_adaptive and afford >= ADAPTIVE_MIN_SPP:
                 if bar is not None:
@@ -846,7 +679,6 @@ def render_progressive(scene, time_budget=None, target_error=None, batch_spp=Non
             if chains == 1 and time_budget is not None:
                 (grown_times if k == GROW_BATCH_SPP else first_times).append(times[-1])
             if b == chains and (want_adaptive or grow):
-                from .adaptive import ADAPTIVE_MIN_SPP
                 afford = k * time_budget / max(times[0], 1e-9)
                 if want_adaptive and afford >= ADAPTIVE_MIN_SPP:
                     if bar is not None:
@@ -978,6 +810,28 @@ def primary_rays(scene):
     o_w = np.stack([np.asarray(c.numpy(), dtype=np.float64) for c in o], axis=1) + scene.origin
     return (o_w.astype(np.float32),
             np.stack([np.asarray(c.numpy()) for c in d], axis=1).astype(np.float32))
+
+
+def save_aov(name_or_array, path, scene=None, name=None):
+    """Write an AOV to `path` (tracer.image.write_aov says how each is written).
+
+    name_or_array : an AOV name ("depth", "normal", "uv", "position",
+    "shape"), rendered from `scene` by :func:`render_aov`; or an array
+    render_aov returned, (H, W, 1) or (H, W, 3), with its AOV `name`.
+    ValueError for a wrong AOV, array shape or extension (checked before
+    rendering). Returns the path."""
+    from .image import AOV_EXTENSIONS, check_output_path, write_aov
+    if not isinstance(name_or_array, str):
+        return write_aov(name_or_array, path, name)
+    if name is not None and name != name_or_array:
+        raise ValueError(f"name {name!r} contradicts the AOV {name_or_array!r} to render")
+    name = name_or_array
+    if name not in AOV_EXTENSIONS:
+        raise ValueError(f"unknown AOV {name!r}; valid: {', '.join(AOV_EXTENSIONS)}")
+    if scene is None:
+        raise ValueError(f"save_aov({name!r}, ...) renders the AOV and needs scene=")
+    check_output_path(path, AOV_EXTENSIONS[name], f"{name} AOV")
+    return write_aov(render_aov(scene, name), path, name)
 
 
 def render_aov(scene, name, features=None):

@@ -61,8 +61,9 @@ import drjit as dr
 import numpy as np
 
 from .accel.traverse import PrelimHit, any_hit, closest_hit
-from .edges import (FAR_SIDE, PAST_EDGE, _View, _circle_points, _f, _ray_dirs, _sphere_circle, _u,
-                    concat, edge_points, light_positions, splat, triangle_edges)
+from .edges import (FAR_SIDE, PAST_EDGE, View, circle_points, ray_dirs, sphere_circle, concat,
+                    edge_points, light_positions, splat, triangle_edges)
+from .scene.upload import float_array, uint_array
 from .geometry.interaction import surface_interaction
 from .integrators.shading import shade_hit, trace
 from .geometry import CYLINDER, INDEX_MASK, SPHERE, TRIANGLE, TYPE_SHIFT, cylinder, sphere, \
@@ -109,7 +110,7 @@ def _pieces(scene):
                                 A=A[k], B=B[k], C=C[k], len=ln[k]))
         for k in range(len(h.sph_r)):
             c, r = np.asarray(h.sph_c[k], np.float64), abs(float(h.sph_r[k]))
-            circ = _sphere_circle(lv, c, r)
+            circ = sphere_circle(lv, c, r)
             if circ is None:
                 continue
             phi = np.linspace(0.0, 2 * math.pi, SPHERE_ARCS + 1)
@@ -156,7 +157,7 @@ def _draw(pieces, p, n, rng):
             circ = pc["circ"]
             phi = pc["phi0"][e] + f * pc["dphi"][e]
             tau = -np.sin(phi)[:, None] * circ["e1"] + np.cos(phi)[:, None] * circ["e2"]
-            P = _circle_points(circ, phi)
+            P = circle_points(circ, phi)
             # (the grazing ray is traced from just outside the sphere: a
             # float32 tangent ray past e still "hits" it)
             out = P - pc["center"]
@@ -188,8 +189,8 @@ def _receivers(scene, feats, view, Ls, recs):
     O = E + (PAST_EDGE[T().double] * dist)[:, None] * D
     O += np.concatenate([r.get("out", np.zeros_like(r["e"])) for r in recs])
     with dr.suspend_grad():
-        o = t.Array3f(_f(O[:, 0]), _f(O[:, 1]), _f(O[:, 2]))
-        d = t.Array3f(_f(D[:, 0]), _f(D[:, 1]), _f(D[:, 2]))
+        o = t.Array3f(float_array(O[:, 0]), float_array(O[:, 1]), float_array(O[:, 2]))
+        d = t.Array3f(float_array(D[:, 0]), float_array(D[:, 1]), float_array(D[:, 2]))
         hit, si = trace(scene, feats.replace(count_rays=False), o, d)
         valid = hit.valid
         P = dr.select(valid, si.p, 0.0)
@@ -231,16 +232,16 @@ def _receiver_plane(scene, ref, r0, nr):
     (a cap), its normal held too."""
     t = T()
     kind = ref >> TYPE_SHIFT
-    idx = _u(ref & INDEX_MASK)
-    R0 = t.Array3f(*[_f(r0[:, k]) for k in range(3)])
-    NR = t.Array3f(*[_f(nr[:, k]) for k in range(3)])
-    is_tri = t.Bool(_u((kind == TRIANGLE).astype(np.uint32)) > 0)
+    idx = uint_array(ref & INDEX_MASK)
+    R0 = t.Array3f(*[float_array(r0[:, k]) for k in range(3)])
+    NR = t.Array3f(*[float_array(nr[:, k]) for k in range(3)])
+    is_tri = t.Bool(uint_array((kind == TRIANGLE).astype(np.uint32)) > 0)
     v0, v1, v2 = triangle.gather(scene, idx, is_tri)
     n_tri = dr.normalize(dr.cross(v1 - v0, v2 - v0))
-    is_sph = t.Bool(_u((kind == SPHERE).astype(np.uint32)) > 0)
+    is_sph = t.Bool(uint_array((kind == SPHERE).astype(np.uint32)) > 0)
     c, r, _ = sphere.gather(scene, idx, is_sph)
     p_sph = c + r * NR
-    is_cyl = t.Bool(_u((kind == CYLINDER).astype(np.uint32)) > 0)
+    is_cyl = t.Bool(uint_array((kind == CYLINDER).astype(np.uint32)) > 0)
     cc, ca, cr, ch, _ = cylinder.gather(scene, idx, is_cyl)
     rel = R0 - dr.detach(cc)
     on_cap = dr.abs(dr.dot(NR, dr.detach(ca))) > 0.5        # a cap's normal is +-a
@@ -279,7 +280,7 @@ def shadow_jump(scene, feats, view, Ls, recs, ok, r0, nr, x, nimg):
     L = Ls[light]
     plane = np.cross(E - L, TAU)
     occ = np.sign(dot(plane, inside - L))
-    d1 = _ray_dirs(view, x + 1e-3 * nimg)      # a camera ray just on the +n side
+    d1 = ray_dirs(view, x + 1e-3 * nimg)      # a camera ray just on the +n side
     with np.errstate(divide="ignore", invalid="ignore"):
         q = view.o + d1 * (dot(r0 - view.o, nr) / dot(d1, nr))[:, None]
     dark_pos = np.sign(dot(plane, q - L)) == occ
@@ -293,18 +294,18 @@ def shadow_jump(scene, feats, view, Ls, recs, ok, r0, nr, x, nimg):
     # silhouette's own jump, which tracer.edges counts).
     m = len(E)
     step = FAR_SIDE[t.double] * view.sy
-    D3 = np.concatenate([_ray_dirs(view, x), _ray_dirs(view, x + step * nimg),
-                         _ray_dirs(view, x - step * nimg)])
+    D3 = np.concatenate([ray_dirs(view, x), ray_dirs(view, x + step * nimg),
+                         ray_dirs(view, x - step * nimg)])
     D3 /= np.linalg.norm(D3, axis=1)[:, None]
     r3, n3 = np.concatenate([r0] * 3), np.concatenate([nr] * 3)
     with np.errstate(divide="ignore", invalid="ignore"):
         t3 = np.einsum("ij,ij->i", r3 - view.o, n3) / np.einsum("ij,ij->i", D3, n3)
     ok &= np.all(np.isfinite(t3.reshape(3, m)), 0) & np.all(t3.reshape(3, m) > 0, 0)
     with dr.suspend_grad():
-        ok3 = _u(np.concatenate([ok] * 3)) > 0
-        d3 = t.Array3f(*[_f(D3[:, c]) for c in range(3)])
+        ok3 = uint_array(np.concatenate([ok] * 3)) > 0
+        d3 = t.Array3f(*[float_array(D3[:, c]) for c in range(3)])
         o3 = scene.camera.origin + dr.zeros(t.Array3f, 3 * m)
-        tt3 = _f(np.where(np.isfinite(t3), t3, 0.0))
+        tt3 = float_array(np.where(np.isfinite(t3), t3, 0.0))
         hit3 = closest_hit(scene, f, o3, d3, active=ok3)
         # each ray's first hit is on the receiver's plane (any primitive: r0
         # may lie on an edge between two of the receiver's triangles)
@@ -319,16 +320,16 @@ def shadow_jump(scene, feats, view, Ls, recs, ok, r0, nr, x, nimg):
         hit = PrelimHit(dr.gather(t.Float, hit3.t, idx), dr.gather(t.UInt32, hit3.prim_ref, idx),
                         dr.gather(t.Float, hit3.b1, idx), dr.gather(t.Float, hit3.b2, idx))
         # nothing between the light and the edge point
-        Lp = t.Array3f(*[_f(L[:, c]) for c in range(3)])
-        Et = t.Array3f(*[_f(E[:, c] + out[:, c]) for c in range(3)])
+        Lp = t.Array3f(*[float_array(L[:, c]) for c in range(3)])
+        Et = t.Array3f(*[float_array(E[:, c] + out[:, c]) for c in range(3)])
         de = dr.norm(Et - Lp)
         live &= ~any_hit(scene, f, Lp, (Et - Lp) / de, de * (1.0 - past), live)
         si = surface_interaction(scene, f, o, d, hit)
-        li = _u(light)
+        li = uint_array(light)
         on = shade_hit(scene, f, si, d, live, light=li, occluded=dr.zeros(t.Bool, len(E)))
         off = shade_hit(scene, f, si, d, live, light=li, occluded=dr.full(t.Bool, True, len(E)))
         jump = (on.contrib - off.contrib) / scene.n_lights
-        jump = dr.select(_u(dark_pos) > 0, jump, -jump)
+        jump = dr.select(uint_array(dark_pos) > 0, jump, -jump)
         ok_j = live & dr.isfinite(jump.x) & dr.isfinite(jump.y) & dr.isfinite(jump.z)
         jump = dr.select(ok_j, jump, 0.0)
         dr.eval(jump)
@@ -345,7 +346,7 @@ def shadow_edge_term(scene, feats, seed, density, min_weight=None, tile_inverse=
     pieces, Ls = _pieces(scene)
     if not pieces:
         return None, None
-    view = _View(scene.camera)
+    view = View(scene.camera)
     W, H = view.W, view.H
     lens = np.concatenate([pc["len"] for pc in pieces])
     rng = np.random.default_rng([int(seed) & 0xFFFFFFFF, 0x5AD0])
@@ -371,20 +372,20 @@ def shadow_edge_term(scene, feats, seed, density, min_weight=None, tile_inverse=
         m = len(r["w3"])
         sl = slice(base, base + m)
         base += m
-        li = _u(r["light"])
+        li = uint_array(r["light"])
         Lp = dr.gather(t.Array3f, scene.light_p, li)
         e = edge_points(scene, r, Lp)
         R0, NR = _receiver_plane(scene, ref[sl], r0[sl], nr[sl])
         tt = dr.dot(R0 - Lp, NR) / dr.dot(e - Lp, NR)
         rp = Lp + tt * (e - Lp)
         px, py = view.project_ad(rp, scene.camera)
-        vn = (px - dr.detach(px)) * _f(nimg[sl, 0]) + (py - dr.detach(py)) * _f(nimg[sl, 1])
-        vn = dr.select(dr.isfinite(vn) & t.Bool(_u(ok[sl].astype(np.uint32)) > 0), vn, 0.0)
+        vn = (px - dr.detach(px)) * float_array(nimg[sl, 0]) + (py - dr.detach(py)) * float_array(nimg[sl, 1])
+        vn = dr.select(dr.isfinite(vn) & t.Bool(uint_array(ok[sl].astype(np.uint32)) > 0), vn, 0.0)
         vns.append(vn)
     vn = concat(vns)
     # --- the jump: the receiver shaded at r0 with the light and without ---
     xs = np.where(ok[:, None], x, 0.5)
     jump = shadow_jump(scene, feats, view, Ls, recs, ok, r0, nr, xs, nimg)
-    out = splat(jump * (vn * _f(np.where(ok, w, 0.0))), xs, W, H, tile_inverse)
+    out = splat(jump * (vn * float_array(np.where(ok, w, 0.0))), xs, W, H, tile_inverse)
     stats = {"shadow_samples": n, "shadow_length_px": total, "shadow_on_screen": int(ok.sum())}
     return out, stats

@@ -81,7 +81,7 @@ def device_nodes(bvh):
     return rows.reshape(-1)
 
 
-def _area(lo, hi):
+def box_area(lo, hi):
     e = np.maximum(hi - lo, 0.0)
     return 2.0 * (e[..., 0] * e[..., 1] + e[..., 1] * e[..., 2] + e[..., 2] * e[..., 0])
 
@@ -92,10 +92,10 @@ def sah_cost(bvh):
     root's (interior: 1 node, leaf: its primitives), plus 1 for the root."""
     nf = bvh.node_f.reshape(-1, 12).astype(np.float64)
     nu = bvh.node_u.reshape(-1, 4)
-    root = _area(np.minimum(nf[0, 0:3], nf[0, 6:9]), np.maximum(nf[0, 3:6], nf[0, 9:12]))
+    root = box_area(np.minimum(nf[0, 0:3], nf[0, 6:9]), np.maximum(nf[0, 3:6], nf[0, 9:12]))
     cost = 1.0
     for k in range(2):
-        a = _area(nf[:, 6 * k:6 * k + 3], nf[:, 6 * k + 3:6 * k + 6]) / root
+        a = box_area(nf[:, 6 * k:6 * k + 3], nf[:, 6 * k + 3:6 * k + 6]) / root
         cost += np.sum(a * np.maximum(nu[:, 2 * k + 1], 1))
     return float(cost)
 
@@ -124,7 +124,7 @@ def build_bvh(lo, hi, max_leaf=MAX_LEAF, n_bins=N_BINS, threads=None, sweep_max=
     """Build a BVH over primitive boxes.
 
     lo, hi : (n, 3) float  primitive bounds (n >= 1)
-    Top-down and depth-first, compiled with numba (:func:`_build_rows`):
+    Top-down and depth-first, compiled with numba (:func:`build_rows`):
     nodes of more than `sweep_max` primitives split by binned SAH (`n_bins`
     bins on each axis, over all their primitives), smaller ones by an exact
     SAH sweep over every axis; nodes of at most `max_leaf` become leaves.
@@ -159,7 +159,7 @@ def compile_builder():
     """Compile the builder (:mod:`tracer.accel.sah`) into numba's on-disk
     cache (``cache=True``: the ``__pycache__`` beside that module, or
     ``NUMBA_CACHE_DIR``) by building a tree over a few boxes: every compiled function is reached from
-    :func:`_build_rows`, with the one signature :func:`_rows` gives them.
+    :func:`build_rows`, with the one signature :func:`_rows` gives them.
     .ci/setup.sh calls it, so the first render of a new install loads the
     machine code (~0.2 s) instead of compiling it (~7 s on the 2-core Zen 5
     EPYC, ``examples/bench_build.py``). Returns the seconds it took."""
@@ -191,8 +191,8 @@ def _build_part(c, lo, hi, ids, max_leaf, n_bins, sweep_max):
                        ids[order], depth=1, n_leaves=2)
     node_f = np.empty((n - 1, 12), dtype=np.float32)   # n - 1 interior nodes at most
     node_u = np.empty((n - 1, 4), dtype=np.uint32)
-    from .sah import _build_rows
-    n_nodes, n_leaves, depth = _build_rows(c, lo, hi, ids, max_leaf, n_bins, sweep_max,
+    from .sah import build_rows
+    n_nodes, n_leaves, depth = build_rows(c, lo, hi, ids, max_leaf, n_bins, sweep_max,
                                            MAX_DEPTH, node_f, node_u)
     _check_depth(depth)
     return _finish(node_f[:n_nodes], node_u[:n_nodes], ids, depth, n_leaves)
@@ -211,9 +211,9 @@ def _finish(node_f, node_u, prim_order, depth, n_leaves):
 def _root_split(lo, hi, n_bins):
     """Binned-SAH split of one node's primitives -> (left indices, right
     indices), each in the order the threaded build sees them."""
-    from .sah import _bin_scratch, _split_node
+    from .sah import bin_scratch, split_node
     c, lo, hi, ids = _rows(lo, hi)
-    m = _split_node(c, lo, hi, ids, 0, len(ids), np.empty(12, np.float32), _bin_scratch(n_bins))
+    m = split_node(c, lo, hi, ids, 0, len(ids), np.empty(12, np.float32), bin_scratch(n_bins))
     return ids[:m], ids[m:]
 
 
@@ -225,8 +225,8 @@ def _build_split(c, lo, hi, ids, max_leaf, n_bins, sweep_max):
     0.49 / 0.80 s (0.45-1.03): the machine's other load took the second
     core in the second round.
     """
-    from .sah import _bin_scratch, _split_node
-    m = _split_node(c, lo, hi, ids, 0, len(ids), np.empty(12, np.float32), _bin_scratch(n_bins))
+    from .sah import bin_scratch, split_node
+    m = split_node(c, lo, hi, ids, 0, len(ids), np.empty(12, np.float32), bin_scratch(n_bins))
 
     def build(part):
         return _build_part(c[part], lo[part], hi[part], ids[part], max_leaf, n_bins, sweep_max)

@@ -167,10 +167,10 @@ def _sweep_split(c, lo, hi, ids, s, e, box, order, r_area, tmp_f, tmp_i):
 
 
 @numba.njit(nogil=True, cache=True)
-def _split_node(c, lo, hi, ids, s, e, box, bins):
+def split_node(c, lo, hi, ids, s, e, box, bins):
     """Binned-SAH split of rows [s, e), or at their middle when no plane
     separates any centroids (all equal). Returns the first right row.
-    bins: scratch from :func:`_bin_scratch`."""
+    bins: scratch from :func:`bin_scratch`."""
     mid = _binned_split(c, lo, hi, ids, s, e, box, *bins)
     if mid < 0:
         mid = s + (e - s) // 2
@@ -180,14 +180,14 @@ def _split_node(c, lo, hi, ids, s, e, box, bins):
 
 
 @numba.njit(nogil=True, cache=True)
-def _bin_scratch(n_bins):
+def bin_scratch(n_bins):
     """Scratch arrays of :func:`_binned_split` (allocated once per build)."""
     return (np.zeros((3, n_bins), dtype=np.int64), np.empty((3, n_bins, 3), dtype=np.float32),
             np.empty((3, n_bins, 3), dtype=np.float32), np.empty(n_bins), np.empty(n_bins, dtype=np.int64))
 
 
 @numba.njit(nogil=True, cache=True)
-def _build_rows(c, lo, hi, ids, max_leaf, n_bins, sweep_max, max_depth, node_f, node_u):
+def build_rows(c, lo, hi, ids, max_leaf, n_bins, sweep_max, max_depth, node_f, node_u):
     """Depth-first build over rows (n >= 2; permuted in place) into node_f
     (n-1, 12) and node_u (n-1, 4) (the module's layout; leaf offsets are row
     positions). A node is numbered when it is taken from the stack and its
@@ -198,7 +198,7 @@ def _build_rows(c, lo, hi, ids, max_leaf, n_bins, sweep_max, max_depth, node_f, 
     stack[0, 0], stack[0, 1], stack[0, 2], stack[0, 3], stack[0, 4] = 0, len(ids), -1, 0, 1
     top = 1
     box = np.empty(12, dtype=np.float32)
-    bins = _bin_scratch(n_bins)
+    bins = bin_scratch(n_bins)
     order = np.empty((3, sweep_max), dtype=np.int64)
     r_area = np.empty(sweep_max)
     tmp_f = np.empty((sweep_max, 9), dtype=np.float32)
@@ -217,7 +217,7 @@ def _build_rows(c, lo, hi, ids, max_leaf, n_bins, sweep_max, max_depth, node_f, 
         if e - s <= sweep_max:
             mid = _sweep_split(c, lo, hi, ids, s, e, box, order, r_area, tmp_f, tmp_i)
         else:
-            mid = _split_node(c, lo, hi, ids, s, e, box, bins)
+            mid = split_node(c, lo, hi, ids, s, e, box, bins)
         node_f[node] = box
         for k in (1, 0):                      # push the second child first: the first is taken next
             cs, ce = (s, mid) if k == 0 else (mid, e)

@@ -28,7 +28,7 @@ import weakref
 
 import numpy as np
 
-from .bvh import LEAF_BIT, LEAF_SHIFT, NODE_WORDS, _area
+from .bvh import LEAF_BIT, LEAF_SHIFT, NODE_WORDS, box_area
 
 WIDE_STACK = 121         # traversal stack of the wide layout: 3 pushes per level
 WIDE_MAX_DEPTH = (WIDE_STACK - 1) // 3
@@ -46,7 +46,7 @@ def collapse(bvh):
     f = bvh.node_f.reshape(-1, 2, 6)
     u = bvh.node_u.reshape(-1, 2, 2).astype(np.int64)
     interior = u[:, :, 1] == 0                      # per binary child id (node, side)
-    area = np.where(interior, _area(f[:, :, :3].astype(np.float64), f[:, :, 3:].astype(np.float64)),
+    area = np.where(interior, box_area(f[:, :, :3].astype(np.float64), f[:, :, 3:].astype(np.float64)),
                     -1.0).reshape(-1)
     interior = interior.reshape(-1)
     target = u[:, :, 0].reshape(-1)                 # interior child's binary node index

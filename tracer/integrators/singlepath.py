@@ -20,15 +20,6 @@ from .shading import trace_and_shade
 from .whitted import radiance
 
 
-def _scene_has_gradients(scene):
-    arrays = list(scene.mat.values()) + [scene.light_p, scene.light_i, scene.background,
-                                         scene.tri_f, scene.sph_f, scene.cyl_f]
-    # (textures too: a texture with gradients left the Whitted tree's loop
-    # without its max_iterations hint, and reverse mode raised there)
-    arrays += [tex.tensor() for tex in scene.textures]
-    return any(dr.grad_enabled(a) for a in arrays) or scene.camera.grad_enabled()
-
-
 def radiance_singlepath(scene, features, o, d, rng, active=True):
     """One-path radiance estimate per lane; rng : PCG32 of width(o)."""
     t = T()
@@ -36,7 +27,7 @@ def radiance_singlepath(scene, features, o, d, rng, active=True):
     if features.mode == "binary":             # nothing to estimate: the tree's answer
         return radiance(scene, features, o, d, active)
     o, d = t.Array3f(o), t.Array3f(d)
-    if _scene_has_gradients(scene):
+    if scene.carries_gradients():
         # A loop variable is differentiable only if it is at entry: without
         # this the direction's dependence on eta (refraction) was dropped.
         dr.enable_grad(o, d)

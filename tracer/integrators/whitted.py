@@ -112,5 +112,4 @@ def _hmax(v):
 
 
 def _grads(scene):
-    from .singlepath import _scene_has_gradients
-    return _scene_has_gradients(scene)
+    return scene.carries_gradients()

@@ -33,7 +33,7 @@ import numpy as np
 from ..errors import SceneError
 from ..geometry import cylinder, sphere, triangle
 from ..types import T
-from .upload import _float, _uint
+from .upload import float_array, uint_array
 from .build import VERTEX_SLOTS, as_stored, build_accel, refit_accel, shape_rows
 
 FILE = "<parameters>"
@@ -113,7 +113,7 @@ def check_differentiable(key, shape, field, value):
 def new_shapes(scene, changes):
     """Validate geometry changes {(i, field): value} by re-parsing each shape.
     Returns {i: new ShapeDesc}. Raises SceneError naming the key."""
-    from .parse import _Reader, _shape
+    from .parse import _Reader, parse_shape
     desc = scene.desc
     by_shape = {}
     for (i, field), v in changes.items():
@@ -133,7 +133,7 @@ def new_shapes(scene, changes):
                 js["transform"][field.split(".")[1]] = plain_value(key, v)
             else:
                 js[field] = plain_value(key, v)
-        new = _shape(r, js, f"scene.shapes[{i}]", os.getcwd())
+        new = parse_shape(r, js, f"scene.shapes[{i}]", os.getcwd())
         out[i] = dataclasses.replace(s, params=new.params)
     return out
 
@@ -235,7 +235,7 @@ def attach_gradients(scene, ad_values):
                                         for j, name in enumerate(slots[loc]) if name == field])
                 comp = words % triangle.STRIDE % 3
             sign = np.ones(len(words))
-        delta = dr.gather(t.Float, flat, _uint(comp)) * _float(sign)
+        delta = dr.gather(t.Float, flat, uint_array(comp)) * float_array(sign)
         _add_to_table(scene, table, delta, words)
 
 
@@ -252,10 +252,10 @@ def _zero_delta(comps):
 def _add_to_table(scene, table, delta, words):
     """Add `delta` (0 in value) to the words `words` of the device table
     `table`, evaluated as its own small kernel (not fused into the next
-    render's); the index array is allocated by Dr.Jit itself (upload._uint:
+    render's); the index array is allocated by Dr.Jit itself (upload.uint_array:
     a numpy-backed array's alignment varied, and with it the kernel's hash)."""
     arr = getattr(scene, table)
-    dr.scatter_add(arr, delta, _uint(words))
+    dr.scatter_add(arr, delta, uint_array(words))
     dr.eval(arr)
     setattr(scene, table, arr)
 
@@ -305,7 +305,7 @@ def _attach_linear(scene, i, field, v):
                              ("tri_nf", N, lambda r, c: R[r][c] / sc[c])):
         if rows is None:                                  # a mesh without vertex normals
             continue
-        x = [_float(rows[faces].reshape(-1, 3)[:, c]) for c in range(3)]   # per vertex
+        x = [float_array(rows[faces].reshape(-1, 3)[:, c]) for c in range(3)]   # per vertex
         M = [[lin(r, c) for c in range(3)] for r in range(3)]
         y = t.Array3f(*[M[r][0] * x[0] + M[r][1] * x[1] + M[r][2] * x[2] for r in range(3)])
         if table == "tri_nf":
@@ -338,7 +338,7 @@ def _attach_cylinder(scene, i, field, v):
                                     h.cyl_h[k:k + 1])[0, 3] < 0
         comps, words = [v], np.array([base + (3 if field == "radius" else 7)])
         sign = np.array([-1.0 if field == "radius" and flagged else 1.0])
-    _add_to_table(scene, "cyl_f", _zero_delta(comps) * _float(sign), words)
+    _add_to_table(scene, "cyl_f", _zero_delta(comps) * float_array(sign), words)
 
 
 def _attach_uv(scene, i, field, v):

@@ -135,7 +135,7 @@ def _material(r, m, path, scene_dir):
     return MaterialDesc(**{**d.__dict__, **kw})
 
 
-def _shape(r, s, path, scene_dir):
+def parse_shape(r, s, path, scene_dir):
     r.obj(s, path)
     if "type" not in s:
         r.fail(f"{path}.type", f"missing required key; expected one of {', '.join(SHAPE_TYPES)}")
@@ -265,7 +265,7 @@ def parse_scene_dict(data, file="<dict>", scene_dir=None, double=False):
     shapes_js = sc.get("shapes", [])
     if not isinstance(shapes_js, list):
         r.fail("scene.shapes", f"expected a list, got {_show(shapes_js)}")
-    shapes = tuple(_shape(r, s, f"scene.shapes[{i}]", scene_dir) for i, s in enumerate(shapes_js))
+    shapes = tuple(parse_shape(r, s, f"scene.shapes[{i}]", scene_dir) for i, s in enumerate(shapes_js))
     _unique_names(r, lights, "scene.lightsources", "light")
     _unique_names(r, shapes, "scene.shapes", "shape")
     return SceneDesc(file=str(file), nbounces=nb, rendermode=mode, camera=cam, sampling=samp,

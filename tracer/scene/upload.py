@@ -24,7 +24,7 @@ def _pad(a, width):
     return a
 
 
-def _owned(x):
+def owned(x):
     """A copy of `x` in memory that Dr.Jit allocated itself.
 
     An array made from a numpy buffer wraps that buffer, and whether Dr.Jit
@@ -40,7 +40,7 @@ def _owned(x):
     return y
 
 
-def _float(a):
+def float_array(a):
     t = T()
     a = np.asarray(a, dtype=np.float64).reshape(-1)
     if len(a) == 1:
@@ -48,26 +48,26 @@ def _float(a):
         # alignment annotation (align 1 vs 4), which changed the kernel hash
         # and recompiled on a value change; dr.opaque allocates them itself.
         return dr.opaque(t.Float, float(a[0]))
-    return _owned(t.Float(np.ascontiguousarray(a, dtype=np.float64 if t.double else np.float32)))
+    return owned(t.Float(np.ascontiguousarray(a, dtype=np.float64 if t.double else np.float32)))
 
 
-def _uint(a):
+def uint_array(a):
     a = np.asarray(a).reshape(-1).astype(np.uint32)
     if len(a) == 0:
         a = np.zeros(1, np.uint32)
-    return _owned(T().UInt32(a))
+    return owned(T().UInt32(a))
 
 
 def _words64(u32):
     """A uint32 table as UInt64 words (pairs of 32-bit words, little-endian:
     the first of a pair is the low half), for 64-bit gathers."""
     u32 = np.ascontiguousarray(u32, dtype=np.uint32)
-    return _owned(T().UInt64(u32.view(np.uint64)))
+    return owned(T().UInt64(u32.view(np.uint64)))
 
 
-def _vec3(a):
+def vec3_array(a):
     a = _pad(a, 3)
-    x = T().Array3f(*(_float(a[:, i]) for i in range(3)))
+    x = T().Array3f(*(float_array(a[:, i]) for i in range(3)))
     dr.make_opaque(x)
     return x
 
@@ -89,15 +89,15 @@ class Camera:
         self.position_h, self.look_at_h, self.up_h, self.fov_h, self.exposure_h = \
             tuple(position), tuple(look_at), tuple(up), float(fov), float(exposure)
         f, r, u, tan_half = camera_frame(position, look_at, up, fov)
-        self.origin = _vec3([np.asarray(position, dtype=np.float64) - self.origin_w])
-        self.forward, self.right, self.up = _vec3([f]), _vec3([r]), _vec3([u])
-        self.tan_half = _float([tan_half])
-        self.exposure = _float([exposure])
+        self.origin = vec3_array([np.asarray(position, dtype=np.float64) - self.origin_w])
+        self.forward, self.right, self.up = vec3_array([f]), vec3_array([r]), vec3_array([u])
+        self.tan_half = float_array([tan_half])
+        self.exposure = float_array([exposure])
         self.aperture_h = float(self.desc.aperture if aperture is None else aperture)
         self.focus_distance_h = float(self.desc.focus_distance if focus_distance is None
                                       else focus_distance)
-        self.aperture = _float([self.aperture_h])
-        self.focus_distance = _float([self.focus_distance_h])
+        self.aperture = float_array([self.aperture_h])
+        self.focus_distance = float_array([self.focus_distance_h])
 
     def attach(self, ad):
         """Carry the gradients of Dr.Jit camera values into the device
@@ -116,7 +116,7 @@ class Camera:
         f = dr.normalize(look - pos)
         r = dr.normalize(dr.cross(f, up))
         u = dr.cross(r, f)
-        o = pos - _vec3([self.origin_w])
+        o = pos - vec3_array([self.origin_w])
         self.origin = dr.replace_grad(self.origin, o)
         self.forward = dr.replace_grad(self.forward, f)
         self.right = dr.replace_grad(self.right, r)
@@ -159,13 +159,13 @@ class Scene:
         self.n_shapes = len(d.shapes)
         self.mat = {}
         for k in MATERIAL_SCALARS + MATERIAL_FLAGS + ("texture",):
-            self.mat[k] = _float(_pad(host.materials[k], 1))
+            self.mat[k] = float_array(_pad(host.materials[k], 1))
         for k in MATERIAL_COLORS:
-            self.mat[k] = _vec3(host.materials[k])
+            self.mat[k] = vec3_array(host.materials[k])
         self.n_lights = len(d.lights)
-        self.light_p = _vec3(host.light_p)
-        self.light_i = _vec3(host.light_i)
-        self.background = _vec3([d.background])
+        self.light_p = vec3_array(host.light_p)
+        self.light_i = vec3_array(host.light_i)
+        self.background = vec3_array([d.background])
         self.origin = host.origin            # world position of the device coordinates' 0
         self.camera = Camera(d.camera, host.origin)
 
@@ -174,21 +174,21 @@ class Scene:
         the host copy (a geometry parameter changed them; same widths and
         layout, so the kernel is the same)."""
         host = self.host
-        self.tri_f = _float(_pad(triangle.table_np(host.tri_v), triangle.STRIDE))
-        self.tri_uv = _float(_pad(host.tri_uv.reshape(-1, 6), 6))
-        self.tri_shape = _uint(host.tri_shape)
-        self.tri_nf = _float(_pad(triangle.table_np(host.tri_n), triangle.STRIDE))
-        self.sph_f = _float(_pad(sphere.table_np(host.sph_c, host.sph_r), sphere.WORDS))
-        self.sph_shape = _uint(host.sph_shape)
-        self.cyl_f = _float(_pad(cylinder.table_np(host.cyl_c, host.cyl_a, host.cyl_r, host.cyl_h),
+        self.tri_f = float_array(_pad(triangle.table_np(host.tri_v), triangle.STRIDE))
+        self.tri_uv = float_array(_pad(host.tri_uv.reshape(-1, 6), 6))
+        self.tri_shape = uint_array(host.tri_shape)
+        self.tri_nf = float_array(_pad(triangle.table_np(host.tri_n), triangle.STRIDE))
+        self.sph_f = float_array(_pad(sphere.table_np(host.sph_c, host.sph_r), sphere.WORDS))
+        self.sph_shape = uint_array(host.sph_shape)
+        self.cyl_f = float_array(_pad(cylinder.table_np(host.cyl_c, host.cyl_a, host.cyl_r, host.cyl_h),
                                  cylinder.WORDS))
-        self.cyl_shape = _uint(host.cyl_shape)
+        self.cyl_shape = uint_array(host.cyl_shape)
         self.n_prims = host.n_prims
         self.tri_leaf_order = host.tri_leaf_order
         if host.bvh is not None:
-            self.prim_refs = _uint(host.prim_refs)
+            self.prim_refs = uint_array(host.prim_refs)
         else:
-            self.prim_refs = _uint([])
+            self.prim_refs = uint_array([])
         self.use_node_width(getattr(self, "node_width", NODE_WIDTH))
 
     def use_node_width(self, width):
@@ -240,6 +240,17 @@ class Scene:
                 f"{what}: this scene was loaded under variant {self.types.name!r} but the current "
                 f"variant is {cur.name!r} (tracer.set_variant was called after loading); load the "
                 f"scene again under the current variant, or switch back to {self.types.name!r}")
+
+    def carries_gradients(self):
+        """Whether any value a render reads has gradients enabled: the
+        materials, lights, background, geometry, textures and the camera
+        (the integrators then keep their loops differentiable; a texture
+        with gradients left the Whitted tree's loop without its
+        max_iterations hint, and reverse mode raised there)."""
+        arrays = list(self.mat.values()) + [self.light_p, self.light_i, self.background,
+                                            self.tri_f, self.sph_f, self.cyl_f]
+        arrays += [tex.tensor() for tex in self.textures]
+        return any(dr.grad_enabled(a) for a in arrays) or self.camera.grad_enabled()
 
     def derive_features(self):
         return Features.of(self.desc, has_normals=bool(np.any(self.host.tri_n)))
