@@ -70,6 +70,10 @@ def test05_compare_command_writes_the_images(tmp_path):
     assert r.returncode == 0, r.stderr
     assert "mean |error|" in r.stdout and "z-test pass" in r.stdout
     assert (tmp_path / "side_by_side.png").exists() and (tmp_path / "diff.png").exists()
+    q = run("compare", scene, "-o", str(tmp_path / "q"), "--spp", "8", "--batches", "2",
+            "--width", "16", "--height", "12", "-q")
+    assert q.returncode == 0 and q.stdout == "", q.stdout + q.stderr
+    assert (tmp_path / "q" / "side_by_side.png").exists()
 
 
 def test06_sweep_writes_frames_sheet_gif_csv_and_prints_a_summary(tmp_path):

@@ -135,6 +135,10 @@ def test05_compare_writes_images_and_reports(tmp_path, capsys):
     for f in ("ours.png", "mitsuba.png", "ours.exr", "mitsuba.exr", "diff.png", "side_by_side.png"):
         assert (tmp_path / f).exists(), f
     assert 0 <= res["mean_abs_error"] < 0.01 and res["pass_rate"] > 0.9
+    from PIL import Image as PILImage
+    w, h = PILImage.open(tmp_path / "ours.png").size
+    sw, sh = PILImage.open(tmp_path / "side_by_side.png").size
+    assert sw >= 3 * w and sh > h + 10            # three images in a row, labelled below
 
 
 def test06_t_critical_values():

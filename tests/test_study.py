@@ -23,11 +23,12 @@ def runs(tmp_path_factory):
     t0 = time.perf_counter()
     rows = tracer.study(SCENE, out, budget=BUDGET, width=32, height=24, max_spp=1024,
                         ref_max_spp=1024, quiet=True)
-    first = (time.perf_counter() - t0, rows, dict(tracer.study.last_info))
+    assert rows.info is tracer.study.last_info        # the result's info (and the old name)
+    first = (time.perf_counter() - t0, rows, dict(rows.info))
     t0 = time.perf_counter()
     rows2 = tracer.study(SCENE, out, budget=BUDGET, width=32, max_spp=1024,   # 800x600: 32x24
                          ref_max_spp=1024, quiet=True)
-    second = (time.perf_counter() - t0, rows2, dict(tracer.study.last_info))
+    second = (time.perf_counter() - t0, rows2, dict(rows2.info))
     return out, first, second
 
 

@@ -85,19 +85,20 @@ def _compare(args):
     overrides = {k: v for k, v in (("width", args.width), ("height", args.height),
                                    ("rendermode", args.mode)) if v is not None}
     scene = load_scene(args.scene, **overrides)
+    say = (lambda *a: None) if args.quiet else print
     if actual != args.spp:
-        print(f"note: --spp {args.spp} is not a multiple of --batches {args.batches}; rendering "
+        say(f"note: --spp {args.spp} is not a multiple of --batches {args.batches}; rendering "
               f"{actual} spp ({args.batches} batches of {per})")
     if scene.desc.rendermode != "physical":
-        print(f"note: {args.scene} is in {scene.desc.rendermode!r} mode; Mitsuba renders radiance, so "
+        say(f"note: {args.scene} is in {scene.desc.rendermode!r} mode; Mitsuba renders radiance, so "
               f"the comparison is meaningful in 'physical' mode only (try --mode physical)")
     if any(c > 0 for c in scene.desc.background):
-        print(f"note: the background {list(scene.desc.background)} is not black; Mitsuba gets it as "
+        say(f"note: the background {list(scene.desc.background)} is not black; Mitsuba gets it as "
               f"a constant emitter, which also lights diffuse surfaces (Whitted shading does not), "
               f"so the images differ by design; compare with a black background")
     res = reference.compare(scene, spp=actual, batches=args.batches, out_dir=args.output,
-                            quiet=False)
-    print(f"wrote ours.png/.exr, mitsuba.png/.exr, diff.png, side_by_side.png to {args.output}")
+                            quiet=args.quiet)
+    say(f"wrote ours.png/.exr, mitsuba.png/.exr, diff.png, side_by_side.png to {args.output}")
     return res
 
 
@@ -107,7 +108,7 @@ def _study(args):
     rows = tracer.study(args.scene, args.output, budget=args.budget, width=args.width,
                         height=args.height, max_spp=args.max_spp, ref_max_spp=args.ref_max_spp,
                         quiet=args.quiet, clock=args.clock)
-    info = tracer.study.last_info
+    info = rows.info
     ref = info["reference"]
     print(f"{len(rows)} settings in {info['total_seconds']:.1f} s; reference {ref['spp']} spp, "
           f"estimated error {ref['error']:.3g}{' (cached)' if ref['cached'] else ''}")
@@ -223,6 +224,8 @@ def main(argv=None):
     c.add_argument("--height", type=int, help="image height (overrides camera.height)")
     c.add_argument("--mode", choices=RENDER_MODES, help="render mode (overrides rendermode; "
                    "Mitsuba's images are 'physical')")
+    c.add_argument("-q", "--quiet", action="store_true", help="print nothing but errors "
+                   "(the images are written all the same)")
     c.set_defaults(fn=_compare)
     st = sub.add_parser("study", help="error vs. time over a grid of render settings",
                         formatter_class=_Help)

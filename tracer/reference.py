@@ -375,6 +375,9 @@ def _write(scene, ours, ref, out_dir):
     rgb[..., 0] = np.clip(diff / scale, 0, 1)
     rgb[..., 2] = np.clip(-diff / scale, 0, 1)
     Image(t.TensorXf(rgb.reshape(-1), shape=rgb.shape), "phong").save(os.path.join(out_dir, "diff.png"))
-    from PIL import Image as PILImage
-    side = np.concatenate([a.to_uint8(), b.to_uint8(), (rgb * 255).astype(np.uint8)], axis=1)
-    PILImage.fromarray(side).save(os.path.join(out_dir, "side_by_side.png"))
+    from .sweep import contact_sheet
+    side = contact_sheet([a.to_uint8(), b.to_uint8(), (rgb * 255 + 0.5).astype(np.uint8)],
+                         [["tracer"], ["Mitsuba 3"],
+                          ["difference", f"red: tracer brighter, blue: Mitsuba (full: {scale:.3g})"]],
+                         min_width=1, max_width=1 << 20, cols=3)     # labelled, at full size
+    side.save(os.path.join(out_dir, "side_by_side.png"))

@@ -310,8 +310,9 @@ def _render_setting(s, scene, seed=0):
 def study(scene_path, out_dir, budget=None, width=None, height=None, max_spp=1024,
           ref_max_spp=4096, quiet=False, patterns=None, clock="wall"):
     """Run the study of `scene_path`; write study.csv, pareto.png and report.md
-    to `out_dir` (the reference cache to out_dir/cache). Returns the rows (dicts
-    with COLUMNS) and sets study.last_info (reference, timings).
+    to `out_dir` (the reference cache to out_dir/cache). Returns a
+    :class:`StudyResult`: the rows (dicts with COLUMNS) as a list, and
+    ``.info`` (reference, timings).
 
     budget : seconds the study may take: the grid is thinned to fit 60% of it
     (estimated from the base's time per sample) and the reference gets the
@@ -327,14 +328,14 @@ def study(scene_path, out_dir, budget=None, width=None, height=None, max_spp=102
     report and the singlepath setting's equal time (CLOCKS).
     """
     from tqdm import tqdm
-    from .scene import load_scene
+    from .scene import load_scene, parse_scene_file
     if clock not in CLOCKS:
         raise ValueError(f"clock must be one of {sorted(CLOCKS)}, got {clock!r}")
     key = CLOCKS[clock][0]
     t_start = time.perf_counter()
     os.makedirs(out_dir, exist_ok=True)
-    probe = load_scene(scene_path)
-    w0, h0 = probe.camera.width, probe.camera.height
+    cam = parse_scene_file(scene_path).camera          # its size only: nothing uploaded
+    w0, h0 = cam.width, cam.height
     if width is None and height is None:
         width = min(w0, DEFAULT_WIDTH)
     if height is None:
@@ -423,8 +424,18 @@ def study(scene_path, out_dir, budget=None, width=None, height=None, max_spp=102
     write_csv(os.path.join(out_dir, "study.csv"), rows)
     plot_pareto(os.path.join(out_dir, "pareto.png"), rows, front, knee, info)
     write_report(os.path.join(out_dir, "report.md"), rows, front, knee, costs, info)
-    study.last_info = info
-    return rows
+    study.last_info = info          # (kept for callers of earlier versions: result.info)
+    return StudyResult(rows, info)
+
+
+class StudyResult(list):
+    """What study() returns: the rows (dicts with COLUMNS, a list) and
+    ``.info``: the reference, the timings, the grid's size and what was
+    kept, the clock, the outliers of the smallest error."""
+
+    def __init__(self, rows, info):
+        super().__init__(rows)
+        self.info = info
 
 
 def _equal_time_spp(s, scene, target_s, key):

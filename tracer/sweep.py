@@ -605,11 +605,12 @@ def _pad_to(a, h, w):
     return out
 
 
-def contact_sheet(images, labels, min_width=160, max_width=320, pad=6):
+def contact_sheet(images, labels, min_width=160, max_width=320, pad=6, cols=None):
     """A grid of the (h, w, 3) uint8 `images`, each above its label lines
-    (Pillow's default font). Thumbnails are scaled by one factor: up by a
-    whole number (nearest texel, to stay sharp) until the widest is at least
-    `min_width`, or down until it is at most `max_width`."""
+    (Pillow's default font), `cols` to a row (default: a square grid).
+    Thumbnails are scaled by one factor: up by a whole number (nearest
+    texel, to stay sharp) until the widest is at least `min_width`, or down
+    until it is at most `max_width`."""
     from PIL import Image as PILImage, ImageDraw
     widest = max(a.shape[1] for a in images)
     s = math.ceil(min_width / widest) if widest < min_width else min(1.0, max_width / widest)
@@ -624,7 +625,7 @@ def contact_sheet(images, labels, min_width=160, max_width=320, pad=6):
     cell_w = max(max(t.width for t in thumbs), text_w) + 2 * pad
     n_lines = max(len(ls) for ls in labels)
     cell_h = max(t.height for t in thumbs) + n_lines * line_h + 3 * pad
-    cols = math.ceil(math.sqrt(len(images)))
+    cols = cols or math.ceil(math.sqrt(len(images)))
     rows = math.ceil(len(images) / cols)
     sheet = PILImage.new("RGB", (cols * cell_w, rows * cell_h), (255, 255, 255))
     draw = ImageDraw.Draw(sheet)
