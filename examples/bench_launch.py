@@ -17,8 +17,8 @@ Workflows (scenes from scenes/ at --width x --height unless said):
   tracer.sweep's default) against the plain render.
 * progressive: 07_refraction.json, render(target_error=1e-9, spp=64,
   batch_spp=4): 16 batches, each a replayed recording.
-* adaptive: 16_thin_cylinders.json (binary), 16 spp: a first pass and 8
-  rounds, each a replayed recording.
+* adaptive: 16_thin_cylinders.json (binary), 16 spp: a first pass and the
+  rounds (tracer.adaptive.ROUNDS), each a replayed recording.
 * optimisation step: the fit_light scene (examples/fit_light.py) at 64x64,
   singlepath 8 spp, a step of two renders, the loss, backward() and Adam:
   w.r.t. a colour (no edge terms) and the light's position (shadow edges).
@@ -69,6 +69,8 @@ def main():
     a = ap.parse_args()
     import drjit as dr
     import tracer
+    import importlib
+    A = importlib.import_module("tracer.adaptive")
     from fit_light import scene_data
     warnings.simplefilter("ignore")
     scn = lambda name, w=a.width, h=a.height: tracer.load_scene(
@@ -103,7 +105,7 @@ def main():
                                                   batch_spp=4, seed=r)], a.runs)))
 
     thin = scn("16_thin_cylinders.json")
-    rows.append(("adaptive 16 spp, 9 rounds", 9,
+    rows.append((f"adaptive 16 spp, {A.ROUNDS + 1} passes", A.ROUNDS + 1,
                  measure(lambda r: [tracer.render(thin, spp=16, pattern="adaptive", seed=r)],
                          a.runs)))
 

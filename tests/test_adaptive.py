@@ -45,15 +45,18 @@ def test01_adaptive_beats_stratified_at_equal_samples(thin_scene, spp):
 
 
 def test02_one_kernel_for_every_round(thin_scene):
-    """Every round reuses the first one's kernel: a second render compiles
-    nothing, and all 9 rounds of one render ran one tracing kernel (the
-    other kernels are the small error and division ones)."""
+    """The rounds reuse one kernel: a second render compiles nothing, and
+    the 5 passes of one render ran at most two tracing kernels (the first
+    pass over every pixel traces enough rays for the traversal to take its
+    persistent schedule, tracer.accel.traverse.PERSISTENT_MIN, the rounds
+    fewer: 96x72 at k = 16; the other kernels are the small error and
+    division ones)."""
     s, _ = thin_scene
     tracer.render(s, spp=32, pattern="adaptive", seed=2)
     im = tracer.render(s, spp=32, pattern="adaptive", seed=3)
     assert im.stats["kernels_compiled"] == 0
     big = [k for k in im.kernel_history if k.get("operation_count", 0) > 500]
-    assert len(big) == 1, [k.get("operation_count") for k in im.kernel_history]
+    assert 1 <= len(big) <= 2, [k.get("operation_count") for k in im.kernel_history]
 
 
 def test03_flat_image_stays_near_the_floor():
@@ -66,7 +69,7 @@ def test03_flat_image_stays_near_the_floor():
 
 
 def test04_samples_per_round_and_bad_options():
-    assert [samples_per_round(n) for n in (4, 16, 20, 21, 64, 1024)] == [4, 4, 4, 8, 16, 256]
+    assert [samples_per_round(n) for n in (4, 12, 13, 16, 64, 1024)] == [4, 4, 8, 8, 32, 512]
     s = tracer.scene_from_dict(scene_dict([], width=8, height=8))
     with pytest.raises(ValueError, match="adaptive"):
         tracer.render(s, spp=2, pattern="adaptive")

@@ -32,11 +32,16 @@ from .scene.upload import owned
 from .types import T
 
 FIRST_SPP = tol.ADAPTIVE_FIRST_SPP   # the fewest samples a pixel gets (spp must be at least this)
-ROUNDS = 8          # rounds the remaining budget is split into
-
-# Every kernel launch costs tens of milliseconds of tracing and assembly
-# (the Whitted kernel is large), so the number of rounds is fixed and the
-# samples per round grow with the budget instead.
+# Rounds the remaining budget is split into. The rounds replay a recorded
+# pass, but each still costs its host work (the error estimate read back,
+# the selection: 1-6 ms) and, with fewer samples per round, less coherent
+# lanes: 4 rounds instead of 8 (paired, 320x240, wall time): thin cylinders
+# 16 spp 0.0095 in 0.084 s (8 rounds: 0.0089 in 0.127 s; stratified 24
+# 0.0095 in 0.078 s), 64 spp 0.0023 in 0.239 s (0.0024 in 0.295 s;
+# stratified 96 0.0034 in 0.248 s); refraction 64 spp 0.0005 in 0.41 s
+# (0.51 s; stratified 64 0.0006 in 0.36 s, 96 0.0005 in 0.56 s). 2 rounds
+# lost the thin cylinders' 64 spp (0.0033).
+ROUNDS = 4
 
 
 def samples_per_round(spp):

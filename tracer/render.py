@@ -605,9 +605,13 @@ def render_progressive(scene, time_budget=None, target_error=None, batch_spp=Non
         total = [zeros() for _ in range(chains)]   # per chain: sum of the samples (linear)
         taken = [0] * chains                       # per chain: samples per pixel
         sq, dsum = zeros(), zeros()                # sums of (squared) display batch means
+        # evaluated, as every later batch's inputs are: a literal zero input
+        # made the second batch record the passes again
+        dr.eval(total, sq, dsum)
         b, b_est, k = 0, 0, batch_spp              # batches; of them in dsum, sq; batch size
         bar = _progress(progress, max_spp * n_pix)
         times, err, t0 = [], float("inf"), time.perf_counter()
+        setup_s, first_recorded = 0.0, False       # batches that recorded (see below)
         grown_times, first_times = [], []          # of the batches of each size
         # A batch's time from an earlier time-budget render of this scene
         # (the same kernel and size) decides at once what the first batch
@@ -638,13 +642,14 @@ def render_progressive(scene, time_budget=None, target_error=None, batch_spp=Non
                 (k > batch_spp and sum(taken) + chains * batch_spp <= max_spp):
             if sum(taken) + chains * k > max_spp:
                 k = batch_spp              # the last samples to max_spp in the first size
-            spent = time.perf_counter() - t0 - ks.compile_s
+            spent = time.perf_counter() - t0 - ks.compile_s - setup_s
             if time_budget is not None and b > 0 and spent + float(np.median(times)) > time_budget:
                 break
             if target_error is not None and b >= MIN_BATCHES and err <= target_error:
                 break
             tb = time.perf_counter()
             c0 = ks.compile_s
+            recorded = False
             key = ("progressive batch", feats, k, sampler, integrator, min_weight, pass_lanes)
             for c in range(chains):
                 if pattern == "random":
@@ -656,9 +661,10 @@ def render_progressive(scene, time_budget=None, target_error=None, batch_spp=Non
                     seed_b = (seed * 0x9E3779B1 + (c + 1) * 0x85EBCA77) & 0xFFFFFFFF
                     offset = taken[c]
                 if frozen:
-                    (total[c], dsum, sq), _ = frozen_call(
+                    (total[c], dsum, sq), rec = frozen_call(
                         scene, key, batch(k), dr.opaque(t.UInt32, seed_b),
                         dr.opaque(t.UInt32, offset), exposure_o, total[c], dsum, sq)
+                    recorded |= rec
                     if bar is not None:
                         bar.update(k * n_pix)
                 else:
@@ -675,28 +681,41 @@ def render_progressive(scene, time_budget=None, target_error=None, batch_spp=Non
             if target_error is not None:           # (else once, after the last batch)
                 err = _progressive_error(total, taken, dsum, sq, b_est, mode, exposure_o)
             dr.sync_thread()
-            times.append(time.perf_counter() - tb - (ks.compile_s - c0))
+            took = time.perf_counter() - tb - (ks.compile_s - c0)
+            if recorded:
+                # a batch that recorded its passes traced them in Python once,
+                # as compiling is done once: not counted against the budget,
+                # nor as a batch's time but for want of any other
+                setup_s += took
+                if not times:
+                    times.append(took)
+                    first_recorded = True
+                continue
+            if first_recorded:
+                times, first_recorded = [], False
+            times.append(took)
             if chains == 1 and time_budget is not None:
                 (grown_times if k == GROW_BATCH_SPP else first_times).append(times[-1])
-            if b == chains and (want_adaptive or grow):
-                afford = k * time_budget / max(times[0], 1e-9)
+            if want_adaptive or grow:           # (at the first batch timed without recording)
+                afford = k * time_budget / max(took, 1e-9)
                 if want_adaptive and afford >= ADAPTIVE_MIN_SPP:
                     if bar is not None:
                         bar.close()
-                    left = time_budget - (time.perf_counter() - t0 - ks.compile_s)
+                    left = time_budget - (time.perf_counter() - t0 - ks.compile_s - setup_s)
                     img = _render_adaptive(scene, feats, max_spp, seed, integrator, min_weight,
                                            pass_lanes, count_rays, progress,
                                            time_budget=max(left, 0.0),
-                                           planned_spp=int(k * left / times[0]))
-                    img.stats.update(first_batch_seconds=times[0], affordable_spp=afford)
+                                           planned_spp=int(k * left / took))
+                    img.stats.update(first_batch_seconds=took, affordable_spp=afford)
                     return img
                 if want_adaptive:
                     adaptive_fallback = _no_adapting(afford, ADAPTIVE_MIN_SPP)
                 if grow and afford >= GROW_SPP:
                     # larger batches: less overhead per sample; the batch
                     # estimate restarts with them (batches of one size)
-                    k, times, b_est = GROW_BATCH_SPP, [times[0] * GROW_BATCH_SPP / k], 0
+                    k, times, b_est = GROW_BATCH_SPP, [took * GROW_BATCH_SPP / k], 0
                     dsum, sq = zeros(), zeros()
+                    dr.eval(dsum, sq)
                 want_adaptive = grow = False
         if bar is not None:
             bar.close()
