@@ -227,3 +227,21 @@ def test14_bench_gradients():
         assert rows[(task, "ours:singlepath")][3] != "n/a", out
     assert rows[("glass", "mitsuba:prb")][3] == "n/a"         # Mitsuba cannot
     assert "cosine similarity" in out
+
+
+def test15_bench_launch_prints_every_workflow():
+    """The launch benchmark runs (tiny: one call each) and prints a row per
+    workflow: its launch groups (the adaptive passes from ROUNDS), kernels
+    launched and times, every number non-negative."""
+    import importlib
+    rounds = importlib.import_module("tracer.adaptive").ROUNDS
+    out = run("bench_launch.py", "--runs", "1", "--width", "32", "--height", "24")
+    rows = {}
+    for line in out.strip().splitlines()[2:]:
+        tok = line.split()
+        rows[" ".join(tok[:-7])] = [float(x) for x in tok[-7:]]
+    assert len(rows) == 8, out
+    assert all(x >= 0 for r in rows.values() for x in r), out
+    assert rows[f"adaptive 16 spp, {rounds + 1} passes"][0] == rounds + 1
+    assert rows["progressive, 16 batches"][0] == 16
+    assert all(r[1] >= 1 for r in rows.values())          # every call launched kernels
