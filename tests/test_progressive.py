@@ -173,7 +173,9 @@ def test09_adaptive_time_budget_adapts_only_where_it_pays(thin):
     tracer.render(s, time_budget=0.5, pattern="adaptive", seed=2)            # compile
     big = tracer.render(s, time_budget=0.5, pattern="adaptive", seed=2).stats
     assert big["adapted"] and big["adaptive_fallback"] is None
-    assert big["affordable_spp"] >= ADAPTIVE_MIN_SPP and big["max_spp"] > 2 * big["spp"]
+    # uneven counts: uniform samples give max = mean; ROUNDS (4) rounds over
+    # at most half the pixels each give at most 5k against a mean of 3k
+    assert big["affordable_spp"] >= ADAPTIVE_MIN_SPP and big["max_spp"] > 1.5 * big["spp"]
     assert big["wall_seconds"] <= 1.25 * 0.5 + big["compile_seconds"] and big["spp"] > 16
     tiny = tracer.render(s, time_budget=1e-4, pattern="adaptive", seed=2)
     assert tiny.stats["adapted"] is False and "affords about" in tiny.stats["adaptive_fallback"]
