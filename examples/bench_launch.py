@@ -18,7 +18,7 @@ Workflows (scenes from scenes/ at --width x --height unless said):
 * progressive: 07_refraction.json, render(target_error=1e-9, spp=64,
   batch_spp=4): 16 batches, each a replayed recording.
 * adaptive: 16_thin_cylinders.json (binary), 16 spp: a first pass and the
-  rounds (tracer.adaptive.ROUNDS), each a replayed recording.
+  rounds (tracer.renderer.adaptive.ROUNDS), each a replayed recording.
 * optimisation step: the fit_light scene (examples/fit_light.py) at 64x64,
   singlepath 8 spp, a step of two renders, the loss, backward() and Adam:
   w.r.t. a colour (no edge terms) and the light's position (shadow edges).
@@ -44,7 +44,7 @@ def measure(call, runs):
     kernels (image.stats), the rest (backward(), the optimiser) are
     collected around the call."""
     import importlib
-    KernelStats = importlib.import_module("tracer.render").KernelStats
+    KernelStats = importlib.import_module("tracer.renderer.render").KernelStats
     out = []
     for r in range(runs + 1):
         with KernelStats() as ks:
@@ -70,7 +70,7 @@ def main():
     import drjit as dr
     import tracer
     import importlib
-    A = importlib.import_module("tracer.adaptive")
+    A = importlib.import_module("tracer.renderer.adaptive")
     from fit_light import scene_data
     warnings.simplefilter("ignore")
     scn = lambda name, w=a.width, h=a.height: tracer.load_scene(

@@ -156,7 +156,7 @@ def tree_occupancy(tracer, scene):
     import drjit as dr
     import numpy as np
     from tracer.integrators.whitted import radiance
-    from tracer.launch import tile_order
+    from tracer.renderer.launch import tile_order
     from tracer.camera import pinhole_rays
     f = scene.features
     if not (f.reflection or f.refraction):

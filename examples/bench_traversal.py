@@ -87,7 +87,7 @@ def rays(V, coherent, n_side=(1024, 768), seed=0):
         y = (1 - 2 * (j + 0.5) / H) * th
         d = f + x[..., None] * right + y[..., None] * up
         # issued in 4x4 pixel tiles, as tracer.render traces camera rays
-        from tracer.launch import tile_order_np
+        from tracer.renderer.launch import tile_order_np
         d = d.reshape(-1, 3)[tile_order_np(W, H)]
         o = np.broadcast_to(eye, d.shape)
     else:

@@ -9,7 +9,7 @@ The fit starts the camera elsewhere, looking at the same point, and follows
 reverse-mode derivatives of the image's mean squared error w.r.t.
 ``camera.position`` and ``camera.fov`` through the single-path integrator,
 with ``tracer.opt.Adam``. Every edge moves on the screen when the camera
-does, and tracer.edges differentiates them all (triangles, sphere outlines,
+does, and tracer.diff.edges differentiates them all (triangles, sphere outlines,
 the cylinder's tangent lines and rims) besides the shading.
 
 Writes target.png, start.png, fit_NNN.png every 20 steps, final.png and

@@ -11,7 +11,7 @@ all the image says about it (the interior derivative, Fresnel weights
 only, is small and of the wrong sign here). The target is rendered at the
 true index; the fit starts elsewhere and follows reverse-mode derivatives
 of the mean squared error through the single-path integrator, which adds
-the moving refracted edges by line sampling (tracer.chain_edges)
+the moving refracted edges by line sampling (tracer.diff.chain_edges)
 (``tracer.opt.Adam``). ``--no-edges`` runs the same fit with the edge terms
 off (``edge_samples=0``), to see what they buy.
 Writes target.png, start.png, final.png and loss.png (matplotlib) to

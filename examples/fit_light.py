@@ -9,7 +9,7 @@ image's mean squared error (unbiased: two
 renders with independent seeds) w.r.t. ``scene.lightsources[0].position``
 through the single-path integrator (``tracer.opt.Adam``, its step halved
 every 30 steps). The derivatives include the moving shadow boundary on the
-floor (edge sampling, tracer.shadow_edges), not only the shading inside
+floor (edge sampling, tracer.diff.shadow_edges), not only the shading inside
 the surfaces: the shadow's place is what fixes the light's position.
 Along the line from the occluder to the light the shadow hardly moves (the
 floor's shading alone tells the distance), so the fit approaches the truth

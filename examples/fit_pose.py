@@ -11,8 +11,8 @@ image's mean squared error w.r.t. ``scene.shapes[1].transform.rotate`` and
 ``.translate`` through the single-path integrator, with ``tracer.opt.Adam``
 (per-key learning rates: degrees and scene units differ; both decay).
 The derivatives include the silhouettes, the creases between the chair's
-faces and its shadow on the floor as they move (tracer.edges,
-tracer.shadow_edges); a fit without them (``edge_samples=0``) does not
+faces and its shadow on the floor as they move (tracer.diff.edges,
+tracer.diff.shadow_edges); a fit without them (``edge_samples=0``) does not
 move the outline at all.
 
 Writes target.png, start.png, fit_NNN.png every 25 steps, final.png and

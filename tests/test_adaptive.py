@@ -1,9 +1,9 @@
-"""Adaptive supersampling (tracer.adaptive, pattern="adaptive")."""
+"""Adaptive supersampling (tracer.renderer.adaptive, pattern="adaptive")."""
 import numpy as np
 import pytest
 
 import tracer
-from tracer.adaptive import samples_per_round
+from tracer.renderer.adaptive import samples_per_round
 
 from conftest import mat, scene_dict
 
@@ -78,7 +78,7 @@ def test04_samples_per_round_and_bad_options():
 
 
 def test05_scene_file_adaptive_needs_four_samples():
-    from tracer.adaptive import FIRST_SPP
+    from tracer.renderer.adaptive import FIRST_SPP
     from tracer import tolerances
     assert FIRST_SPP == tolerances.ADAPTIVE_FIRST_SPP == 4     # the schema's rule (spp=2 fails below)
     data = scene_dict([], width=8, height=8)
@@ -94,7 +94,7 @@ def test09_rounds_replay_one_recording_with_the_plain_image(thin_scene, monkeypa
     record nothing new, and the image is the one traced in Python without a
     recording, bit for bit (the padded entries are not added)."""
     import importlib
-    launch = importlib.import_module("tracer.launch")
+    launch = importlib.import_module("tracer.renderer.launch")
     s, _ = thin_scene
     s.__dict__.pop("_frozen_renders", None)
     first = tracer.render(s, spp=16, pattern="adaptive", seed=3).numpy()
@@ -114,7 +114,7 @@ def test09_rounds_replay_one_recording_with_the_plain_image(thin_scene, monkeypa
 
 @pytest.mark.parametrize("shape", [(1, 1), (1, 6), (5, 1), (7, 3), (48, 32)])
 def test10_dilation_is_the_3x3_maximum_with_the_border_repeated(shape):
-    from tracer.adaptive import _dilate
+    from tracer.renderer.adaptive import _dilate
     w, h = shape
     e = np.random.default_rng(w * 100 + h).random(w * h)
     p = np.pad(e.reshape(h, w), 1, mode="edge")

@@ -1,4 +1,4 @@
-"""Edges seen through glass and in mirrors (tracer.chain_edges): the
+"""Edges seen through glass and in mirrors (tracer.diff.chain_edges): the
 derivative of a refraction- or reflection-dominated loss agrees with
 central differences of the Whitted image, at any scale and far from the
 origin, in float32 and float64; the primal image is bit for bit the one
@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 
 import tracer
-import tracer.chain_edges
+import tracer.diff.chain_edges
 
 from conftest import mat, scene_dict
 from fit_glass import KEY as ETA, scene_data as glass_data
@@ -97,7 +97,7 @@ def test02_the_same_derivative_at_any_scale_and_far_from_the_origin(scale, offse
 
 
 def test03_a_sphere_seen_in_a_mirror(monkeypatch):
-    """Growing the sphere grows its silhouette seen directly (tracer.edges)
+    """Growing the sphere grows its silhouette seen directly (tracer.diff.edges)
     and its reflection (the chain term): with both, the derivative of the
     image sum is within 3% of central differences (measured: 0.1-1.5% over
     four seeds); without the reflection's it is 26% short."""
@@ -109,7 +109,7 @@ def test03_a_sphere_seen_in_a_mirror(monkeypatch):
     assert img.stats["edges"]["chain_edges"] > 100 and img.stats["edges"]["edge_samples"] > 100
     assert abs(fd) > 100
     assert abs(g - fd) <= 0.03 * abs(fd), (g, fd)
-    monkeypatch.setattr(tracer.chain_edges, "chain_edge_term", lambda *a, **k: (None, None))
+    monkeypatch.setattr(tracer.diff.chain_edges, "chain_edge_term", lambda *a, **k: (None, None))
     direct_only, _ = derivative(scene, key, weights, edge_samples=32)
     assert abs(direct_only - fd) > 0.2 * abs(fd), (direct_only, fd)
 
@@ -154,7 +154,7 @@ def test05_a_shadow_seen_in_a_mirror_moves_with_the_light(comp, monkeypatch):
     assert img.stats["edges"]["chain_shadow_edges"] > 100
     assert abs(fd) > 50
     assert abs(g - fd) <= 0.05 * abs(fd), (g, fd)
-    monkeypatch.setattr(tracer.chain_edges, "chain_edge_term", lambda *a, **k: (None, None))
+    monkeypatch.setattr(tracer.diff.chain_edges, "chain_edge_term", lambda *a, **k: (None, None))
     without, _ = reverse(scene, key, comp, 16, None, 1, weights)
     assert abs(without - fd) > 0.1 * abs(fd), (without, fd)
 

@@ -1,4 +1,4 @@
-"""Primary-visibility derivatives by edge sampling (tracer.edges): the
+"""Primary-visibility derivatives by edge sampling (tracer.diff.edges): the
 derivative of a silhouette-dominated loss (the sum of the image of a shape
 over a black background) agrees with central differences of the Whitted
 image, and the edge term leaves the primal image bit for bit unchanged."""
@@ -133,7 +133,7 @@ def test02_primal_image_is_bit_identical(maker, key):
 
 def test03_thin_lens_edges_go_to_line_sampling():
     """Edge sampling projects through a pinhole; with a thin lens the line
-    sampling of tracer.chain_edges takes the edges seen directly instead
+    sampling of tracer.diff.chain_edges takes the edges seen directly instead
     (tests/test_chain_edges.py test06 checks its derivatives)."""
     scene = sphere_scene()
     p = tracer.traverse(scene)
@@ -156,7 +156,7 @@ def test04_sphere_edge_term_is_the_projected_area_derivative():
     differences of the lit sphere (the interior and silhouette terms nearly
     cancel there, and the interior estimate near grazing hits converges
     slowly: 1534, 1540, 1550 at 16, 64, 256 spp against about 1562)."""
-    from tracer import edges
+    from tracer.diff import edges
     scene = sphere_scene(ka=1.0, kd=0.0)
     colour = float(tracer.render(scene, spp=1).numpy()[32, 32].sum())
     view = edges.View(scene.camera)

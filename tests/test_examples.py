@@ -115,7 +115,7 @@ def test10_fit_geometry(tmp_path):
 
 def test10b_fit_light(tmp_path):
     """A point light's position from its sphere's shadow on a floor
-    (shadow-boundary derivatives, tracer.shadow_edges), within 2%."""
+    (shadow-boundary derivatives, tracer.diff.shadow_edges), within 2%."""
     out = run("fit_light.py", "--width", "32", "--out", str(tmp_path))
     line = next(l for l in out.strip().splitlines() if l.startswith("recovered"))
     err = float(line.split("relative error ")[1].split()[0])
@@ -155,7 +155,7 @@ def test10e_fit_camera(tmp_path):
 
 def test10c_fit_glass(tmp_path):
     """A glass sphere's refractive index from the refracted edges of flat
-    stripes behind it (tracer.chain_edges), within 2%; without the edge
+    stripes behind it (tracer.diff.chain_edges), within 2%; without the edge
     terms the same fit ends more than 2% off."""
     def error(*args):
         out = run("fit_glass.py", "--out", str(tmp_path), *args)
@@ -234,7 +234,7 @@ def test15_bench_launch_prints_every_workflow():
     workflow: its launch groups (the adaptive passes from ROUNDS), kernels
     launched and times, every number non-negative."""
     import importlib
-    rounds = importlib.import_module("tracer.adaptive").ROUNDS
+    rounds = importlib.import_module("tracer.renderer.adaptive").ROUNDS
     out = run("bench_launch.py", "--runs", "1", "--width", "32", "--height", "24")
     rows = {}
     for line in out.strip().splitlines()[2:]:

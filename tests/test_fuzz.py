@@ -567,7 +567,7 @@ test05_values_at_the_limits_render_finite_slow = pytest.mark.slow(_limits_test(6
 
 def test10_pass_size_of_the_memory_estimate_is_renders():
     from tracer import tolerances as tol
-    from tracer.render import PASS_LANES
+    from tracer.renderer.render import PASS_LANES
     assert tol.RENDER_PASS_LANES == PASS_LANES
 
 

@@ -14,7 +14,7 @@ import numpy as np
 import pytest
 
 import tracer
-from tracer.gradients import SUPPORT
+from tracer.diff.gradients import SUPPORT
 
 from conftest import ROOT, mat, scene_dict
 

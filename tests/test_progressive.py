@@ -119,7 +119,7 @@ def test07_batches_replay_a_recording_with_the_plain_image(showcase, monkeypatch
     render records nothing, and its image is the one traced in Python
     batch by batch without a recording, bit for bit."""
     import importlib
-    launch = importlib.import_module("tracer.launch")
+    launch = importlib.import_module("tracer.renderer.launch")
     kw = dict(spp=24, target_error=1e-9, seed=5, **({} if pass_lanes is None else
                                                      {"pass_lanes": pass_lanes}))
     showcase.__dict__.pop("_frozen_renders", None)
@@ -168,7 +168,7 @@ def test09_adaptive_time_budget_adapts_only_where_it_pays(thin):
     goes to adaptive rounds (uneven sample counts, the time kept), a
     smaller one goes on with uniform batches and says so: a budget of
     1e-4 s is one batch, the uniform render's bit for bit."""
-    from tracer.adaptive import ADAPTIVE_MIN_SPP
+    from tracer.renderer.adaptive import ADAPTIVE_MIN_SPP
     s, ref = thin
     tracer.render(s, time_budget=0.5, pattern="adaptive", seed=2)            # compile
     big = tracer.render(s, time_budget=0.5, pattern="adaptive", seed=2).stats

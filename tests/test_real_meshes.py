@@ -6,8 +6,8 @@ non-unit scale, against central differences of the Whitted image.
 The loss is the image times smooth weights (low-frequency sinusoids, so
 central differences are stable: h and h/2 agree, checked below). Issue 21 found
 these wrong by up to a sign before the edge terms took both sides of an
-edge at the edge point itself (tracer.edges.face_jump,
-tracer.shadow_edges.shadow_jump)."""
+edge at the edge point itself (tracer.diff.edges.face_jump,
+tracer.diff.shadow_edges.shadow_jump)."""
 import os
 import tempfile
 import warnings

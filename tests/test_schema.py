@@ -15,7 +15,7 @@ import pytest
 import tracer
 from tracer import SceneError, schema
 from tracer import tolerances as tol
-from tracer.render import _check_options, _resolve
+from tracer.renderer.render import _check_options, _resolve
 
 from conftest import ROOT, mat, scene_dict
 
@@ -244,8 +244,8 @@ def test07_a_name_that_means_two_things_is_told_apart_by_its_parent():
 
 # --- no limit outside tolerances.py -------------------------------------------------------------
 
-CHECKING_MODULES = ("tracer/scene/parse.py", "tracer/params.py", "tracer/render.py",
-                    "tracer/adaptive.py", "tracer/sampling.py")
+CHECKING_MODULES = ("tracer/scene/parse.py", "tracer/params.py", "tracer/renderer/render.py",
+                    "tracer/renderer/adaptive.py", "tracer/sampling.py")
 # every limit of the schema, and the drifted spellings of them (2**32 was "seed < 2**32")
 LIMIT_NAMES = ("MAX_SPP", "MAX_SEED", "MAX_BATCH_SPP", "DEFAULT_PROGRESSIVE_SPP", "MAX_FOV_DEGREES",
                "MAX_SPECULAR_EXPONENT", "MAX_REFRACTIVE_INDEX", "MAX_RESOLUTION", "MAX_PIXELS",

@@ -1,4 +1,4 @@
-"""Shadow-boundary derivatives by edge sampling (tracer.shadow_edges): a
+"""Shadow-boundary derivatives by edge sampling (tracer.diff.shadow_edges): a
 point light's hard shadow of a sphere or a triangle on a diffuse floor,
 seen directly by the camera. The reverse-mode derivative of the image sum
 w.r.t. the light position (and an occluder's radius) agrees with central
@@ -94,7 +94,7 @@ def test03_forward_mode_gives_the_reverse_mode_derivative():
 def receiver_scene(floor="triangle"):
     """The sphere's shadow on a receiver whose own values carry gradients: a
     big triangle or a big sphere as the floor (the latter's silhouette
-    circle is cut by the camera's plane: tracer.edges refines its chords)."""
+    circle is cut by the camera's plane: tracer.diff.edges refines its chords)."""
     if floor == "triangle":
         recv = {"type": "triangle", "v0": [-8, -0.7, -3], "v1": [8, -0.7, -3], "v2": [0, -0.7, 9],
                 "material": mat((0.8, 0.8, 0.8), ks=0.0)}

@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 import tracer
-study_mod = importlib.import_module("tracer.study")   # the module (tracer.study is the function)
+study_mod = importlib.import_module("tracer.workflows.study")   # the module (tracer.study is the function)
 from conftest import SCENES
 
 SCENE = os.path.join(SCENES, "07_refraction.json")     # glass + mirror: every axis matters

@@ -9,9 +9,9 @@ import numpy as np
 import pytest
 
 import tracer
-from tracer.sweep import _csv, _fmt, _partition, _same
+from tracer.workflows.sweep import _csv, _fmt, _partition, _same
 
-sweep_mod = importlib.import_module("tracer.sweep")     # the module (tracer.sweep is the function)
+sweep_mod = importlib.import_module("tracer.workflows.sweep")     # the module (tracer.sweep is the function)
 
 from conftest import SCENES, mat, scene_dict
 

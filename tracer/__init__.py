@@ -30,7 +30,7 @@ __all__ = ["SceneError", "TracerSetupError", "VariantError", "T", "set_variant",
            "load_scene", "scene_from_dict"]
 
 from .image import Image, load_image
-from .render import primary_rays, render, render_aov, save_aov
+from .renderer.render import primary_rays, render, render_aov, save_aov
 
 __all__ += ["Image", "load_image", "save_aov", "primary_rays", "render", "render_aov"]
 
@@ -38,15 +38,16 @@ from .params import SceneParameters, traverse
 
 __all__ += ["SceneParameters", "traverse"]
 
-from .study import study
+from .workflows.study import study
 
 __all__ += ["study"]
 
-from .sweep import Sweep, sweep
+from .workflows.sweep import Sweep, sweep
 
 __all__ += ["Sweep", "sweep"]
 
 from . import opt
-from . import reference         # Mitsuba 3 as the reference (mitsuba is imported on first use)
+from .workflows import reference   # Mitsuba 3 as the reference (mitsuba is imported on first use)
+from .diff import gradients         # tracer.gradients.SUPPORT: what each value's derivative gets
 
-__all__ += ["opt", "reference"]
+__all__ += ["opt", "reference", "gradients"]

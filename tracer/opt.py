@@ -72,7 +72,7 @@ def bounds(key, double=False):
     if rule is None or not key.startswith(("scene.", "camera.", "shapes.", "lights.")):
         raise KeyError(f"{key!r}: not a scene parameter (no scene file value is called {name!r})")
     if key in ("camera.exposure", "camera.aperture", "camera.focusdistance"):
-        from .gradients import EXPOSURE, LENS
+        from .diff.gradients import EXPOSURE, LENS
         why = EXPOSURE if key == "camera.exposure" else LENS
         raise TypeError(f"{key}: takes plain numbers, so an optimizer cannot fit it: {why[4:]}")
     if rule.type not in ("number", "vector", "scale"):

@@ -36,7 +36,7 @@ import numpy as np
 
 from . import schema
 from .errors import SceneError
-from . import gradients
+from .diff import gradients
 from .scene import geoparams
 from .scene.build import MATERIAL_COLORS, MATERIAL_FLAGS, MATERIAL_SCALARS
 from .scene.upload import float_array, vec3_array
@@ -236,7 +236,7 @@ class SceneParameters:
         if not dr.is_array_v(value):
             return schema.check(_reader(), key, value)
         if key in ("camera.exposure", "camera.aperture", "camera.focusdistance"):
-            from .gradients import EXPOSURE, LENS
+            from .diff.gradients import EXPOSURE, LENS
             why = EXPOSURE if key == "camera.exposure" else LENS
             raise SceneError(_reader().file, key, "takes a plain number, not a Dr.Jit array: " +
                              why[4:])

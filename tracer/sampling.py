@@ -27,7 +27,7 @@ import math
 
 import drjit as dr
 
-from .schema import PATTERNS  # noqa: F401  (one list: the scene file's = render()'s; adaptive: tracer.adaptive)
+from .schema import PATTERNS  # noqa: F401  (one list: the scene file's = render()'s; adaptive: tracer.renderer.adaptive)
 from .types import T
 
 

@@ -187,7 +187,7 @@ def shade_hit(scene, features, si, d, active, light=None, occluded=None):
     lights (the single-path estimator picks it uniformly at random, which
     keeps its loop free of a nested differentiable loop).
     occluded : with `light`, a Bool per lane that says whether that light is
-    hidden, instead of its shadow ray (tracer.shadow_edges shades both sides
+    hidden, instead of its shadow ray (tracer.diff.shadow_edges shades both sides
     of a shadow boundary at one point)."""
     t = T()
     n = dr.width(d)

@@ -10,7 +10,7 @@ expectation is exactly the tree's image; its weight is ordinary loop state,
 so Dr.Jit differentiates it in forward and reverse mode (DRJIT_NOTES
 section 10) w.r.t. reflectivity, refractive index, light positions and
 intensities, colours and vertex positions (shading only here: render() adds
-the edges, tracer.edges, tracer.shadow_edges and tracer.chain_edges). The
+the edges, tracer.diff.edges, tracer.diff.shadow_edges and tracer.diff.chain_edges). The
 per-hit work is the same trace_and_shade step as the tree's.
 """
 import drjit as dr

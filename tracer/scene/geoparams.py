@@ -20,7 +20,7 @@ is 0 but carries v's gradient into every word that value feeds, so the
 primal stays bit for bit the plain upload's. They are derivatives of
 shading inside surfaces (the hit point follows the surface, single-path
 integrator), plus the silhouettes seen directly by the camera
-(tracer.edges, edge sampling); shadow boundaries are not differentiated.
+(tracer.diff.edges, edge sampling); shadow boundaries are not differentiated.
 Other geometry values take plain numbers: a cylinder's hit point does not
 follow a moving ray, and a mesh's scale and rotation are not derived.
 """
@@ -196,7 +196,7 @@ def attach_gradients(scene, ad_values):
     the device tables (after :func:`apply` uploaded the host values)."""
     t = T()
     h = scene.host
-    # the shapes whose silhouettes move with a derivative (tracer.edges)
+    # the shapes whose silhouettes move with a derivative (tracer.diff.edges)
     scene._ad_shapes = frozenset(i for i, _ in ad_values)
     for (i, field), v in ad_values.items():
         s = scene.desc.shapes[i]

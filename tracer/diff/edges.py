@@ -48,8 +48,8 @@ translation; at the default 32 the spread over seeds of a mesh's d/dx (a
 near-cancellation of its left and right outlines) was 6%, at 4 it was 30%.
 Cost: +2 to +22 ms on 30-140 ms renders with backward (64x64 to 256x192).
 
-Not covered here: shadow boundaries (tracer.shadow_edges), edges seen in
-mirrors or through glass (tracer.chain_edges), and shading discontinuities (creases of flat-shaded meshes, texture or
+Not covered here: shadow boundaries (tracer.diff.shadow_edges), edges seen in
+mirrors or through glass (tracer.diff.chain_edges), and shading discontinuities (creases of flat-shaded meshes, texture or
 material edges).
 """
 import math
@@ -58,16 +58,16 @@ import warnings
 import drjit as dr
 import numpy as np
 
-from . import tolerances as tol
-from .accel.traverse import PrelimHit, any_hit
-from .camera import pinhole_rays
-from .geometry import INVALID_REF, TRIANGLE, cylinder, pack_ref, sphere, triangle
-from .geometry.interaction import surface_interaction
-from .integrators.shading import shade_hit
-from .integrators.whitted import radiance
-from .scene.build import camera_frame
-from .scene.upload import float_array, uint_array
-from .types import T
+from .. import tolerances as tol
+from ..accel.traverse import PrelimHit, any_hit
+from ..camera import pinhole_rays
+from ..geometry import INVALID_REF, TRIANGLE, cylinder, pack_ref, sphere, triangle
+from ..geometry.interaction import surface_interaction
+from ..integrators.shading import shade_hit
+from ..integrators.whitted import radiance
+from ..scene.build import camera_frame
+from ..scene.upload import float_array, uint_array
+from ..types import T
 
 DEFAULT_EDGE_SAMPLES = 32.0  # samples per pixel of silhouette length on the screen (docs/derivatives.md: noise)
 MAX_EDGE_SAMPLES = 1 << 21   # at most this many per render (2 rays each)
@@ -780,7 +780,7 @@ def primary_edge_term(scene, feats, seed, density=DEFAULT_EDGE_SAMPLES, min_weig
     None when nothing applies. Also returns a stats dict."""
     t = T()
     if feats.lens:
-        return None, None      # a pinhole projection: tracer.chain_edges takes the thin lens
+        return None, None      # a pinhole projection: tracer.diff.chain_edges takes the thin lens
     shapes = getattr(scene, "_ad_shapes", None)
     smp = sample_edges(scene, feats, density, seed, shapes)
     if smp is None:

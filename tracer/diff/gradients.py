@@ -15,19 +15,19 @@ for its error. Entries:
 * "silhouettes": "interior" plus the edges the camera sees directly:
   silhouettes and boundary edges of triangles, planes and meshes, mesh
   creases (normal jumps), and sphere outlines, by edge sampling
-  (tracer.edges; with a thin lens, tracer.chain_edges' line sampling);
+  (tracer.diff.edges; with a thin lens, tracer.diff.chain_edges' line sampling);
   the edges seen in mirrors and through
-  glass, by line sampling (tracer.chain_edges); and the point lights'
+  glass, by line sampling (tracer.diff.chain_edges); and the point lights'
   shadow boundaries these values' occluders cast and their receivers
-  carry, on the surfaces the camera sees directly (tracer.shadow_edges)
-  and those seen in mirrors and through glass (tracer.chain_edges);
+  carry, on the surfaces the camera sees directly (tracer.diff.shadow_edges)
+  and those seen in mirrors and through glass (tracer.diff.chain_edges);
 * "shadows": "interior" plus the moving boundaries of point lights' hard
   shadows on the surfaces the camera sees directly, by edge sampling
-  (tracer.shadow_edges; thin lens: tracer.chain_edges), and those seen in mirrors and
-  through glass, by line sampling (tracer.chain_edges);
+  (tracer.diff.shadow_edges; thin lens: tracer.diff.chain_edges), and those seen in mirrors and
+  through glass, by line sampling (tracer.diff.chain_edges);
 * "refracted edges": "interior" plus the edges and shadow boundaries seen
   through glass, which the refractive index moves, by line sampling
-  (tracer.chain_edges);
+  (tracer.diff.chain_edges);
 * "no: ...": refused with that reason and what to use instead.
 """
 import warnings

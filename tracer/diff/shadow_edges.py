@@ -5,12 +5,12 @@ A point light's hard shadow on a receiver ends where the ray from the light
 grazes a silhouette edge of an occluder as seen from the light. Its image
 on the screen is a curve Γ across which the pixel integrand jumps, and
 Reynolds' theorem adds ``∫_{Γ∩P} (L⁻ − L⁺) v_n dl`` to the interior
-derivative, as for the silhouettes of tracer.edges. Per render (single-path
+derivative, as for the silhouettes of tracer.diff.edges. Per render (single-path
 integrator, pinhole camera, light positions or geometry carrying
 gradients) this module:
 
 * finds, per light, the occluders' candidate silhouette edges as seen from
-  the light (tracer.edges' triangle_edges and sphere circle with the light
+  the light (tracer.diff.edges' triangle_edges and sphere circle with the light
   as the eye), and draws N stratified samples e on them: a pilot of
   PILOT_SAMPLES uniform in 3-D edge length, then the final samples from a
   mixture of the pilot's per-piece image length (80%) and the 3-D length
@@ -22,7 +22,7 @@ gradients) this module:
   which also gives the Jacobian |dx/dl| from 3-D edge length to screen
   length;
 * takes the jump L⁻ − L⁺ from two detached camera rays at x ± eps n (the
-  Whitted radiance, as tracer.edges): a receiver hidden from the camera,
+  Whitted radiance, as tracer.diff.edges): a receiver hidden from the camera,
   an edge point itself in shadow or a light on the receiver's back side
   give L⁺ = L⁻ by themselves;
 * rebuilds the screen point differentiably: e(θ) from ``scene.tri_f`` /
@@ -34,7 +34,7 @@ gradients) this module:
   scatter-adds ``(L⁻ − L⁺) · n·(x − detach(x)) · weight`` into x's pixel.
 
 The term is 0 in value; render() adds it with ``dr.replace_grad`` next to
-tracer.edges' term, so the primal image is bit for bit unchanged.
+tracer.diff.edges' term, so the primal image is bit for bit unchanged.
 
 Measured (tests/test_shadow_edges.py: a sphere or a triangle over a
 diffuse floor, 64x64, 16 spp, the default 32 samples per pixel of shadow
@@ -52,23 +52,23 @@ light (which move with it) and both cap rims (creases: a silhouette where
 only one face sees the light; elsewhere a sample's jump is 0 by itself);
 measured within 0.1-4.5% for an upright and a tilted one (test01).
 
-Not covered here: the thin-lens camera (tracer.chain_edges takes it). Shadows seen in mirrors and through
-glass are tracer.chain_edges' part.
+Not covered here: the thin-lens camera (tracer.diff.chain_edges takes it). Shadows seen in mirrors and through
+glass are tracer.diff.chain_edges' part.
 """
 import math
 
 import drjit as dr
 import numpy as np
 
-from .accel.traverse import PrelimHit, any_hit, closest_hit
+from ..accel.traverse import PrelimHit, any_hit, closest_hit
 from .edges import (FAR_SIDE, PAST_EDGE, View, circle_points, ray_dirs, sphere_circle, concat,
                     edge_points, light_positions, splat, triangle_edges)
-from .scene.upload import float_array, uint_array
-from .geometry.interaction import surface_interaction
-from .integrators.shading import shade_hit, trace
-from .geometry import CYLINDER, INDEX_MASK, SPHERE, TRIANGLE, TYPE_SHIFT, cylinder, sphere, \
+from ..scene.upload import float_array, uint_array
+from ..geometry.interaction import surface_interaction
+from ..integrators.shading import shade_hit, trace
+from ..geometry import CYLINDER, INDEX_MASK, SPHERE, TRIANGLE, TYPE_SHIFT, cylinder, sphere, \
     triangle
-from .types import T
+from ..types import T
 
 PILOT_SAMPLES = 2048        # uniform samples that find where the shadow edges land on the screen
 MAX_SAMPLES = 1 << 20
@@ -291,7 +291,7 @@ def shadow_jump(scene, feats, view, Ls, recs, ok, r0, nr, x, nimg):
     # rays FAR_SIDE (radians) to either side of r0's: a light at the camera
     # puts each shadow boundary exactly behind the occluder's silhouette,
     # where the ray to r0 grazes the occluder and one side is hidden (the
-    # silhouette's own jump, which tracer.edges counts).
+    # silhouette's own jump, which tracer.diff.edges counts).
     m = len(E)
     step = FAR_SIDE[t.double] * view.sy
     D3 = np.concatenate([ray_dirs(view, x), ray_dirs(view, x + step * nimg),

@@ -14,22 +14,22 @@ import time
 import drjit as dr
 import numpy as np
 
-from .camera import camera_rays, pinhole_rays
-from . import gradients
-from .image import Image
-from .integrators.aov import primary_aov
-from .integrators.singlepath import radiance_singlepath
-from .integrators.whitted import radiance
-from . import schema
-from . import tolerances as tol
-from .llvm import check_llvm
-from .sampling import camera_samples, pcg
+from ..camera import camera_rays, pinhole_rays
+from ..diff import gradients
+from ..image import Image
+from ..integrators.aov import primary_aov
+from ..integrators.singlepath import radiance_singlepath
+from ..integrators.whitted import radiance
+from .. import schema
+from .. import tolerances as tol
+from ..llvm import check_llvm
+from ..sampling import camera_samples, pcg
 from . import launch
 from .adaptive import ADAPTIVE_MIN_SPP, FIRST_SPP, adaptive_sum, budget_sum
 from .launch import NoStats, frozen_call, tile_inverse_np, tile_order
-from .schema import INTEGRATORS  # noqa: F401  (re-exported)
-from .scene.upload import owned
-from .types import T
+from ..schema import INTEGRATORS  # noqa: F401  (re-exported)
+from ..scene.upload import owned
+from ..types import T
 
 # Rays per pass (a few million lanes; DESIGN.md "Memory"). 8M rather than 4M:
 # each pass pays its Python tracing (~15 ms for the showcase's kernel) and a
@@ -170,16 +170,16 @@ def render(scene, spp=None, seed=None, pattern=None, features=None, progress=Fal
     count_rays): ``stats["frozen"]`` says so there too.
     edge_samples : with integrator "singlepath" and geometry or camera
     values carrying gradients (pinhole camera), the derivatives of the
-    edges seen by the camera are added by edge sampling (:mod:`tracer.edges`):
+    edges seen by the camera are added by edge sampling (:mod:`tracer.diff.edges`):
     this many samples per pixel of edge length on the screen (default
     edges.DEFAULT_EDGE_SAMPLES = 32; both sides shaded at the edge point);
     0 turns the edge terms off (the shading's derivative only). With light positions or geometry carrying gradients the
     point lights' shadow boundaries on surfaces seen directly are added the
-    same way (:mod:`tracer.shadow_edges`: as many samples per pixel of
+    same way (:mod:`tracer.diff.shadow_edges`: as many samples per pixel of
     shadow edge on the screen, at least 2048; a ray from the light and two
     primary rays each). With geometry or a refractive index carrying
     gradients the edges seen in mirrors and through glass are added by line
-    sampling (:mod:`tracer.chain_edges`: edge_samples / 4 lines of each
+    sampling (:mod:`tracer.diff.chain_edges`: edge_samples / 4 lines of each
     direction across each pixel near such an edge). The image is bit for
     bit the same either way.
     """
@@ -234,7 +234,7 @@ def as_scene(scene, where):
     file's path (tracer.load_scene) or its dict (tracer.scene_from_dict);
     anything else is a TypeError naming `where` and what it got."""
     import os
-    from .scene import Scene, load_scene, scene_from_dict
+    from ..scene import Scene, load_scene, scene_from_dict
     if isinstance(scene, (str, os.PathLike)):
         scene = load_scene(scene)
     elif isinstance(scene, dict):
@@ -247,7 +247,7 @@ def as_scene(scene, where):
 
 
 def _add_edge_term(scene, feats, integrator, seed, edge_samples, min_weight):
-    """The edge terms (tracer.edges, shadow_edges, chain_edges) as {"term":
+    """The edge terms (tracer.diff.edges, shadow_edges, chain_edges) as {"term":
     Array3f in tile order, stats...}, or None where they do not apply.
 
     They are the boundary terms of pixel integrals (the box filter): a
@@ -255,7 +255,7 @@ def _add_edge_term(scene, feats, integrator, seed, edge_samples, min_weight):
     scene's pixeljitter off) is a point sample of each pixel, whose
     derivative is the interior one (an edge moving across a pixel changes
     it only where it crosses the centre), so it gets none."""
-    from . import edges
+    from ..diff import edges
     density = edges.DEFAULT_EDGE_SAMPLES if edge_samples is None else float(edge_samples)
     # (binary mode too: its image is 1 on every shape, so its derivative is
     # all silhouette; without this term it had none, and backward() raised)
@@ -274,18 +274,19 @@ def _add_edge_term(scene, feats, integrator, seed, edge_samples, min_weight):
     eta = dr.grad_enabled(scene.mat["refractiveindex"])
     if not (geometry or eta or dr.grad_enabled(scene.light_p)):
         return None
-    from . import chain_edges, shadow_edges
+    from ..diff import chain_edges
+    from ..diff import shadow_edges
     cam = scene.camera
     t0 = time.perf_counter()
     tile_order(cam)
     term, st = None, None
-    # (with a thin lens the line sampling of tracer.chain_edges takes the
+    # (with a thin lens the line sampling of tracer.diff.chain_edges takes the
     # edges seen directly too: these two project through a pinhole)
     if geometry and not feats.lens:
         term, st = edges.primary_edge_term(scene, feats, seed, density, min_weight,
                                            tile_inverse=tile_inverse_np(cam))
     # shadow boundaries of point lights on the surfaces seen directly
-    # (tracer.shadow_edges): they move with the lights and the occluders
+    # (tracer.diff.shadow_edges): they move with the lights and the occluders
     if not feats.lens:
         s_term, s_st = shadow_edges.shadow_edge_term(scene, feats, seed, density, min_weight,
                                                      tile_inverse=tile_inverse_np(cam))
@@ -293,7 +294,7 @@ def _add_edge_term(scene, feats, integrator, seed, edge_samples, min_weight):
             term = s_term if term is None else term + s_term
             st = dict(st or {}, **s_st)
     # edges and shadow boundaries seen in mirrors and through glass, and with
-    # a thin lens those seen directly too (tracer.chain_edges): they move with
+    # a thin lens those seen directly too (tracer.diff.chain_edges): they move with
     # the geometry, the refractive index and the lights
     lines = max(1, math.ceil(density * chain_edges.DEFAULT_LINES /
                              edges.DEFAULT_EDGE_SAMPLES))
@@ -351,7 +352,7 @@ def _render_frozen(scene, feats, spp, seed, pattern, integrator, min_weight, pas
 
 def _render_adaptive(scene, feats, spp, seed, integrator, min_weight, pass_lanes, count_rays,
                      progress, time_budget=None, planned_spp=None):
-    """pattern="adaptive" (tracer.adaptive): spp is the average budget per
+    """pattern="adaptive" (tracer.renderer.adaptive): spp is the average budget per
     pixel; with a time_budget (render_progressive decides), spp is the most
     samples a pixel may get, the rounds are planned for planned_spp and run
     while the time lasts (adaptive.budget_sum)."""
@@ -533,7 +534,7 @@ def render_progressive(scene, time_budget=None, target_error=None, batch_spp=Non
     the budget (the slowest yet, as before, stopped renders on a shared
     machine at half the samples the budget held: one slow batch ruled).
     pattern "adaptive" (time_budget only): the first batch times the rate;
-    where the budget affords tracer.adaptive.ADAPTIVE_MIN_SPP samples per
+    where the budget affords tracer.renderer.adaptive.ADAPTIVE_MIN_SPP samples per
     pixel or more, the rest of it goes to adaptive rounds
     (adaptive.budget_sum: stats["adapted"]), otherwise the batches go on
     (stats["adaptive_fallback"] says why).
@@ -586,7 +587,7 @@ def render_progressive(scene, time_budget=None, target_error=None, batch_spp=Non
     cam = scene.camera
     n_pix = cam.width * cam.height
     mode, exposure = feats.mode, cam.exposure_h
-    # a pixel's Sobol sequence: the adaptive pattern's sampler (tracer.adaptive)
+    # a pixel's Sobol sequence: the adaptive pattern's sampler (tracer.renderer.adaptive)
     sampler = "random" if pattern == "random" else "adaptive"
     # Each batch replays a dr.freeze recording (frozen_call: its kernels
     # without tracing them again; the same image bit for bit) where nothing
@@ -755,7 +756,7 @@ CHAINS = 2               # a progressive render to a target error: two independe
 
 def _no_adapting(afford, least):
     return (f"the budget affords about {afford:.0f} samples per pixel; adaptive sampling "
-            f"pays from {least} on (tracer.adaptive.ADAPTIVE_MIN_SPP): uniform samples (each "
+            f"pays from {least} on (tracer.renderer.adaptive.ADAPTIVE_MIN_SPP): uniform samples (each "
             f"pixel's Sobol sequence continued)")
 
 
@@ -839,7 +840,7 @@ def save_aov(name_or_array, path, scene=None, name=None):
     render_aov returned, (H, W, 1) or (H, W, 3), with its AOV `name`.
     ValueError for a wrong AOV, array shape or extension (checked before
     rendering). Returns the path."""
-    from .image import AOV_EXTENSIONS, check_output_path, write_aov
+    from ..image import AOV_EXTENSIONS, check_output_path, write_aov
     if not isinstance(name_or_array, str):
         return write_aov(name_or_array, path, name)
     if name is not None and name != name_or_array:

@@ -60,12 +60,12 @@ import time
 import drjit as dr
 import numpy as np
 
-from .errors import SceneError
-from .image import Image
-from .params import traverse
-from .render import render
-from .scene.geoparams import load_texture_value, texture_source
-from .types import T, variant
+from ..errors import SceneError
+from ..image import Image
+from ..params import traverse
+from ..renderer.render import render
+from ..scene.geoparams import load_texture_value, texture_source
+from ..types import T, variant
 
 # Keys that are not parameters but re-load the scene (load_scene overrides).
 STRUCTURAL = {"camera.width": "width", "camera.height": "height", "nbounces": "nbounces",
@@ -233,8 +233,8 @@ class _Source:
         self.backend, self.double = backend, double
 
     def load(self, overrides):
-        from .scene import load_scene, scene_from_dict
-        from .scene.parse import apply_overrides
+        from ..scene import load_scene, scene_from_dict
+        from ..scene.parse import apply_overrides
         if self.path is not None:
             return load_scene(self.path, camera_relative=self.camera_relative, **overrides)
         data = apply_overrides(copy.deepcopy(self.data), overrides, "<dict>")
@@ -253,7 +253,7 @@ class _Source:
 
 def _open(scene):
     """(Scene, _Source or None) of what the user passed."""
-    from .scene import Scene, load_scene, scene_from_dict
+    from ..scene import Scene, load_scene, scene_from_dict
     if isinstance(scene, dict):
         s = scene_from_dict(scene)
         t = s.types

@@ -2,7 +2,7 @@
 recordings of a render's passes (frozen renders, progressive batches,
 adaptive rounds) replayed without tracing Python again.
 
-Used by tracer.render and tracer.adaptive (its own module so that neither
+Used by tracer.render and tracer.renderer.adaptive (its own module so that neither
 imports the other's internals).
 """
 import collections
@@ -13,7 +13,7 @@ import gc
 import drjit as dr
 import numpy as np
 
-from .types import T
+from ..types import T
 
 
 TILE = 4      # lanes trace 4x4 pixel tiles: 16 lanes (one AVX-512 packet) see nearby rays

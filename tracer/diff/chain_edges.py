@@ -2,7 +2,7 @@
 through glass, by line sampling in the image with a search for the
 discontinuities.
 
-tracer.edges projects silhouette edges onto the screen, which a pinhole
+tracer.diff.edges projects silhouette edges onto the screen, which a pinhole
 camera makes easy for the surfaces it sees directly. Seen through a
 specular chain (a mirror, a glass sphere) an edge's image is the solution
 of a specular path problem; instead of solving it, this module finds the
@@ -18,8 +18,8 @@ edges' images where they cut sample lines:
 * K_POINTS + 1 points along the line are walked (detached) and each
   vertex's record kept: its shape id and which point lights are hidden
   from it (a shadow ray per light, the first SHADOW_LIGHTS lights). Where
-  two neighbours first differ at vertex k >= 1 (k = 0 is tracer.edges'
-  and tracer.shadow_edges' part: what the camera sees directly) the
+  two neighbours first differ at vertex k >= 1 (k = 0 is tracer.diff.edges'
+  and tracer.diff.shadow_edges' part: what the camera sees directly) the
   interval is bisected BISECT times on the host;
 * at the bracket [a, b] the crossing's jump is ``W_k (L(r_k(a)) -
   L(r_k(b)))``: W_k the chain's weight up to vertex k and L the Whitted
@@ -60,8 +60,8 @@ cylinder's shadow corners motions 10-400x too large.
 
 With a thin lens (features.lens) every line gets one lens point (uniform
 on the disk, as the renderer's) and the term also takes the edges and
-shadow boundaries seen directly (k = 0), which tracer.edges and
-tracer.shadow_edges project through a pinhole; every pixel gets lines
+shadow boundaries seen directly (k = 0), which tracer.diff.edges and
+tracer.diff.shadow_edges project through a pinhole; every pixel gets lines
 then (a defocused edge lies elsewhere for every lens point, so no pilot
 finds it).
 
@@ -70,20 +70,20 @@ Measured: tests/test_chain_edges.py.
 import drjit as dr
 import numpy as np
 
-from .camera import camera_rays
+from ..camera import camera_rays
 from .edges import concat, splat
-from .scene.upload import float_array, uint_array
-from .sampling import concentric_disk
-from .accel.traverse import PrelimHit, closest_hit
-from .geometry import CYLINDER, INDEX_MASK, SPHERE, TRIANGLE, TYPE_SHIFT, cylinder, sphere, \
+from ..scene.upload import float_array, uint_array
+from ..sampling import concentric_disk
+from ..accel.traverse import PrelimHit, closest_hit
+from ..geometry import CYLINDER, INDEX_MASK, SPHERE, TRIANGLE, TYPE_SHIFT, cylinder, sphere, \
     triangle
-from .geometry.quadratic import quadric_roots
-from .geometry.interaction import surface_interaction
-from .geometry.offset import spawn_to
-from .integrators.shading import shade_hit, trace
-from .integrators.whitted import radiance
-from . import tolerances as tol
-from .types import T
+from ..geometry.quadratic import quadric_roots
+from ..geometry.interaction import surface_interaction
+from ..geometry.offset import spawn_to
+from ..integrators.shading import shade_hit, trace
+from ..integrators.whitted import radiance
+from .. import tolerances as tol
+from ..types import T
 
 K_POINTS = 8          # intervals per line of the coarse search
 BISECT = 12           # the bracket ends 2^-BISECT / K_POINTS px apart
@@ -434,8 +434,8 @@ def chain_edge_term(scene, feats, seed, lines=None, min_weight=None,
     t = T()
     nb = feats.nbounces
     # With a thin lens this term also takes what the camera sees directly
-    # (vertex 0: silhouettes and shadow boundaries), which tracer.edges and
-    # tracer.shadow_edges project through a pinhole only.
+    # (vertex 0: silhouettes and shadow boundaries), which tracer.diff.edges and
+    # tracer.diff.shadow_edges project through a pinhole only.
     k_min = 0 if feats.lens else 1
     chains = nb > 0 and (feats.reflection or feats.refraction)
     if feats.mode == "binary" or scene.n_prims == 0 or not (chains or feats.lens):

@@ -24,12 +24,12 @@ import drjit as dr
 import numpy as np
 
 from . import launch
-from . import tolerances as tol
-from .camera import camera_rays
-from .integrators.whitted import radiance
-from .sampling import camera_samples
-from .scene.upload import owned
-from .types import T
+from .. import tolerances as tol
+from ..camera import camera_rays
+from ..integrators.whitted import radiance
+from ..sampling import camera_samples
+from ..scene.upload import owned
+from ..types import T
 
 FIRST_SPP = tol.ADAPTIVE_FIRST_SPP   # the fewest samples a pixel gets (spp must be at least this)
 # Rounds the remaining budget is split into. The rounds replay a recorded
@@ -148,7 +148,7 @@ class _State:
         # The rounds refine budget // (rounds left * k) pixels each, which
         # differs by one pixel at most from round to round: their pixel
         # lists are padded to one width (`pad`), so every round replays one
-        # recording (tracer.launch.frozen_call; a list of another width
+        # recording (tracer.renderer.launch.frozen_call; a list of another width
         # made Dr.Jit record the pass again).
         n_pix = self.n_pix
         pad = min(n_pix, budget // (rounds * k) + 1)

@@ -235,7 +235,7 @@ def render_mitsuba(scene, spp=64, batches=8, seed=0):
 
 def render_ours(scene, spp=64, batches=8, seed=0):
     """Our image as (mean, standard error) over `batches` seeds, like render_mitsuba."""
-    from .render import render
+    from ..renderer.render import render
     per = max(1, spp // batches)
     pattern = "stratified" if per > 1 else "random"
     imgs = np.stack([render(scene, spp=per, seed=seed * 1000 + b, pattern=pattern).numpy()
@@ -305,7 +305,7 @@ def check_batches(spp, batches):
     an integer >= batches). Returns (samples per batch, spp rendered =
     batches * samples per batch, which is `spp` rounded down to a multiple
     of `batches`). ValueError naming the argument."""
-    from . import schema
+    from .. import schema
     spp = schema.check_arg("spp", spp)
     if isinstance(batches, bool) or not isinstance(batches, int) or batches < 2:
         raise ValueError(f"batches must be an integer >= 2 (the z-test estimates each pixel's "
@@ -358,8 +358,8 @@ def compare(scene, spp=64, batches=8, out_dir=None, seed=0, quiet=True):
 
 
 def _write(scene, ours, ref, out_dir):
-    from .image import Image
-    from .types import T
+    from ..image import Image
+    from ..types import T
     os.makedirs(out_dir, exist_ok=True)
     t = T()
     exp = scene.camera.exposure_h

@@ -48,9 +48,9 @@ import time
 
 import numpy as np
 
-from .render import render
-from .sampling import PATTERNS
-from .types import variant
+from ..renderer.render import render
+from ..sampling import PATTERNS
+from ..types import variant
 
 ROBUSTNESS = ("precise_quadrics", "edge_fallback", "triangle_t_bound")
 BASE = {"spp": 16, "pattern": "stratified", "min_weight": 1e-4, "precision": "float32",
@@ -132,7 +132,7 @@ def make_grid(nbounces, max_spp=1024, patterns=None):
 
 def _first_adaptive_spp():
     try:
-        from .adaptive import FIRST_SPP
+        from ..renderer.adaptive import FIRST_SPP
         return FIRST_SPP
     except ImportError:
         return 1
@@ -257,7 +257,7 @@ def render_reference(scene_path, width, height, target, max_spp, time_budget=Non
     """Float64 stratified progressive render to `target` (RMS error of the
     displayed image), at most max_spp samples or time_budget seconds."""
     with variant(double=True):
-        from .scene import load_scene
+        from ..scene import load_scene
         scene = load_scene(scene_path, width=width, height=height)
         t0 = time.perf_counter()
         img = render(scene, spp=max_spp, target_error=target, time_budget=time_budget,
@@ -328,7 +328,7 @@ def study(scene_path, out_dir, budget=None, width=None, height=None, max_spp=102
     report and the singlepath setting's equal time (CLOCKS).
     """
     from tqdm import tqdm
-    from .scene import load_scene, parse_scene_file
+    from ..scene import load_scene, parse_scene_file
     if clock not in CLOCKS:
         raise ValueError(f"clock must be one of {sorted(CLOCKS)}, got {clock!r}")
     key = CLOCKS[clock][0]
@@ -565,7 +565,7 @@ def write_report(path, rows, front, knee, costs, info):
     key, what = CLOCKS[info["clock"]]
     L = [f"# Error vs. time: {os.path.basename(info['scene'])} at {info['width']}x{info['height']}",
          "",
-         "Written by `tracer study` (tracer/study.py). Base setting: 16 spp stratified, "
+         "Written by `tracer study` (tracer/workflows/study.py). Base setting: 16 spp stratified, "
          f"nbounces {rows[0]['nbounces']}, min_weight 1e-4, float32, every robustness switch on, "
          "Whitted; each axis varies one value from it. Time is " + what + ": "
          + ("the median wall time of warm tracer.render calls of the setting (its kernels "
