@@ -218,3 +218,16 @@ def test13_compare_reports_the_spp_it_rendered_the_times_and_the_background_cave
     assert "'physical' mode only" not in out                  # --mode physical took effect
     assert "render time: tracer" in out and "Mitsuba" in out
     assert (tmp_path / "out" / "side_by_side.png").exists()
+
+
+def test13_a_width_alone_keeps_the_aspect(tmp_path):
+    """--width alone had kept the file's height (the showcase at --width 480
+    came out 480x640, its view cropped); now the height follows the aspect
+    (960x640 -> 480x320), and --height alone the width."""
+    from PIL import Image as PILImage
+    show = os.path.join(SCENES, "showcase.json")
+    r = run("render", show, "-o", str(tmp_path / "w.png"), "--width", "48", "--spp", "1", "-q")
+    assert r.returncode == 0, r.stderr
+    assert PILImage.open(tmp_path / "w.png").size == (48, 32)
+    r = run("render", show, "-o", str(tmp_path / "h.png"), "--height", "16", "--spp", "1", "-q")
+    assert r.returncode == 0 and PILImage.open(tmp_path / "h.png").size == (24, 16), r.stderr

@@ -51,9 +51,8 @@ def _render(args):
     from tracer.image import check_output_path
     from tracer.scene import load_scene
     check_output_path(args.output)            # before the render, not after
-    overrides = {k: v for k, v in (("width", args.width), ("height", args.height),
-                                   ("rendermode", args.mode), ("nbounces", args.nbounces))
-                 if v is not None}
+    overrides = {k: v for k, v in (*_size(args), ("rendermode", args.mode),
+                                   ("nbounces", args.nbounces)) if v is not None}
     t0 = time.perf_counter()
     scene = load_scene(args.scene, **overrides)
     t_load = time.perf_counter() - t0
@@ -77,13 +76,27 @@ def _render(args):
     print(f"wrote {out}")
 
 
+def _size(args):
+    """(("width", w), ("height", h)) of --width/--height: one of them alone
+    keeps the scene's aspect (a width alone had kept the file's height and
+    cropped the view: the showcase at --width 480 was 480x640)."""
+    w, h = args.width, args.height
+    if (w is None) != (h is None):
+        from tracer.scene import parse_scene_file
+        cam = parse_scene_file(args.scene).camera
+        if h is None:
+            h = max(1, round(cam.height * w / cam.width))
+        else:
+            w = max(1, round(cam.width * h / cam.height))
+    return (("width", w), ("height", h))
+
+
 def _compare(args):
     from tracer import reference
     from tracer.scene import load_scene
     _check_folder(args.output)
     per, actual = reference.check_batches(args.spp, args.batches)
-    overrides = {k: v for k, v in (("width", args.width), ("height", args.height),
-                                   ("rendermode", args.mode)) if v is not None}
+    overrides = {k: v for k, v in (*_size(args), ("rendermode", args.mode)) if v is not None}
     scene = load_scene(args.scene, **overrides)
     say = (lambda *a: None) if args.quiet else print
     if actual != args.spp:
@@ -144,7 +157,7 @@ def _sweep(args):
             raise ValueError(f"--set {k}: given twice; list all its values in one --set")
         changes[k] = v
     _check_folder(args.output)
-    overrides = {k: v for k, v in (("width", args.width), ("height", args.height)) if v is not None}
+    overrides = {k: v for k, v in _size(args) if v is not None}
     t0 = time.perf_counter()
     scene = load_scene(args.scene, **overrides)
     client = None
@@ -195,7 +208,8 @@ def main(argv=None):
                    "1 if absent)")
     r.add_argument("--seed", type=int, help="random seed of the samples (default: the scene's "
                    "sampling.seed, 0 if absent)")
-    r.add_argument("--width", type=int, help="image width (overrides camera.width)")
+    r.add_argument("--width", type=int, help="image width (overrides camera.width; alone, the "
+                   "height follows the scene's aspect)")
     r.add_argument("--height", type=int, help="image height (overrides camera.height)")
     r.add_argument("--mode", choices=RENDER_MODES, help="render mode (default: the scene's "
                    "rendermode)")
@@ -220,7 +234,8 @@ def main(argv=None):
                    "at least --batches; rounded down to a multiple of it")
     c.add_argument("--batches", type=int, default=16, help="independent batches (for the z-test), "
                    "at least 2")
-    c.add_argument("--width", type=int, help="image width (overrides camera.width)")
+    c.add_argument("--width", type=int, help="image width (overrides camera.width; alone, the "
+                   "height follows the scene's aspect)")
     c.add_argument("--height", type=int, help="image height (overrides camera.height)")
     c.add_argument("--mode", choices=RENDER_MODES, help="render mode (overrides rendermode; "
                    "Mitsuba's images are 'physical')")
