@@ -7,7 +7,6 @@ checks values keeps a limit of its own (they are named in tracer.tolerances).
 """
 import ast
 import copy
-import re
 import os
 
 import pytest
@@ -118,9 +117,7 @@ def _render_error(**kw):
 def _explanation(e):
     """The file's explanation as render() words it: the same rule, with a
     rejected value quoted as Python writes it (True, None: JSON's true, null)."""
-    d = e.detail
-    d = re.sub(r"got (null|true|false)$",
-               lambda m: "got " + {"null": "None", "true": "True", "false": "False"}[m[1]], d)
+    d = schema.python_words(e.detail)
     return d[len("expected "):] if d.startswith("expected ") else d
 
 

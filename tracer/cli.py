@@ -78,16 +78,11 @@ def _render(args):
 
 def _size(args):
     """(("width", w), ("height", h)) of --width/--height: one of them alone
-    keeps the scene's aspect (a width alone had kept the file's height and
-    cropped the view: the showcase at --width 480 was 480x640)."""
+    keeps the scene's aspect (tracer.scene.image_size)."""
     w, h = args.width, args.height
     if (w is None) != (h is None):
-        from tracer.scene import parse_scene_file
-        cam = parse_scene_file(args.scene).camera
-        if h is None:
-            h = max(1, round(cam.height * w / cam.width))
-        else:
-            w = max(1, round(cam.width * h / cam.height))
+        from tracer.scene import image_size
+        w, h = image_size(args.scene, w, h)
     return (("width", w), ("height", h))
 
 

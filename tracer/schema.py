@@ -267,6 +267,13 @@ class Reader:
         return s
 
 
+def python_words(msg):
+    """A rejection message with its rejected value quoted as Python writes
+    it (``got None``, not JSON's ``got null``): for Python arguments."""
+    return re.sub(r"got (null|true|false)$",
+                  lambda m: "got " + {"null": "None", "true": "True", "false": "False"}[m[1]], msg)
+
+
 class ArgReader(Reader):
     """A Reader for render() arguments: raises ValueError naming the
     argument (``spp must be an integer >= 1 ..., got 0``)."""
@@ -275,10 +282,7 @@ class ArgReader(Reader):
         super().__init__("<arguments>", double)
 
     def fail(self, path, msg):
-        # (a Python argument is quoted as Python writes it: None, not JSON's null)
-        msg = re.sub(r"got (null|true|false)$",
-                     lambda m: "got " + {"null": "None", "true": "True", "false": "False"}[m[1]],
-                     msg)
+        msg = python_words(msg)
         if msg.startswith("expected "):
             raise ValueError(f"{path} must be {msg[len('expected '):]}")
         raise ValueError(f"{path}: {msg}")

@@ -620,6 +620,15 @@ def render_progressive(scene, time_budget=None, target_error=None, batch_spp=Non
         # GROW_BATCH_SPP from the start (a first batch of 4 was less
         # efficient: 8 spp of the refraction scene in the time of 16 stratified
         # spp), and pattern "adaptive" goes to the rounds with no batch spent.
+        def to_rounds(left, planned, **stats):
+            """The rest of the budget to adaptive rounds planned for `planned` spp."""
+            if bar is not None:
+                bar.close()
+            img = _render_adaptive(scene, feats, max_spp, seed, integrator, min_weight,
+                                   pass_lanes, count_rays, progress,
+                                   time_budget=max(left, 0.0), planned_spp=int(planned))
+            img.stats.update(stats)
+            return img
         rates = scene.__dict__.setdefault("_batch_seconds", {})
         rate_key = (feats, sampler, integrator, min_weight, pass_lanes, n_pix)
         known = [(kk, rates[(rate_key, kk)]) for kk in (GROW_BATCH_SPP, batch_spp)
@@ -627,13 +636,7 @@ def render_progressive(scene, time_budget=None, target_error=None, batch_spp=Non
         if known:
             afford = known[0][0] * time_budget / max(known[0][1], 1e-9)
             if want_adaptive and afford >= ADAPTIVE_MIN_SPP:
-                if bar is not None:
-                    bar.close()
-                img = _render_adaptive(scene, feats, max_spp, seed, integrator, min_weight,
-                                       pass_lanes, count_rays, progress, time_budget=time_budget,
-                                       planned_spp=int(afford))
-                img.stats.update(affordable_spp=afford)
-                return img
+                return to_rounds(time_budget, afford, affordable_spp=afford)
             if want_adaptive:
                 adaptive_fallback = _no_adapting(afford, ADAPTIVE_MIN_SPP)
             if grow and afford >= GROW_SPP and max_spp >= GROW_BATCH_SPP:
@@ -700,15 +703,9 @@ def render_progressive(scene, time_budget=None, target_error=None, batch_spp=Non
             if want_adaptive or grow:           # (at the first batch timed without recording)
                 afford = k * time_budget / max(took, 1e-9)
                 if want_adaptive and afford >= ADAPTIVE_MIN_SPP:
-                    if bar is not None:
-                        bar.close()
                     left = time_budget - (time.perf_counter() - t0 - ks.compile_s - setup_s)
-                    img = _render_adaptive(scene, feats, max_spp, seed, integrator, min_weight,
-                                           pass_lanes, count_rays, progress,
-                                           time_budget=max(left, 0.0),
-                                           planned_spp=int(k * left / took))
-                    img.stats.update(first_batch_seconds=took, affordable_spp=afford)
-                    return img
+                    return to_rounds(left, k * left / took, first_batch_seconds=took,
+                                     affordable_spp=afford)
                 if want_adaptive:
                     adaptive_fallback = _no_adapting(afford, ADAPTIVE_MIN_SPP)
                 if grow and afford >= GROW_SPP:

@@ -30,3 +30,17 @@ def scene_from_dict(data, file="<dict>", scene_dir=None, camera_relative=True):
     d = T().double
     return Scene(build_host_scene(parse_scene_dict(data, file=file, scene_dir=scene_dir, double=d),
                                   d, camera_relative))
+
+
+def image_size(path, width=None, height=None):
+    """(width, height) for scene file `path`: the ones given, and for one
+    given alone the other by the file's aspect (a width alone must not keep
+    the file's height: the view would be cropped); neither: the file's."""
+    cam = parse_scene_file(path).camera          # its size only: nothing uploaded
+    if width is None and height is None:
+        return cam.width, cam.height
+    if height is None:
+        height = max(1, round(cam.height * width / cam.width))
+    elif width is None:
+        width = max(1, round(cam.width * height / cam.height))
+    return width, height

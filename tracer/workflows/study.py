@@ -328,20 +328,15 @@ def study(scene_path, out_dir, budget=None, width=None, height=None, max_spp=102
     report and the singlepath setting's equal time (CLOCKS).
     """
     from tqdm import tqdm
-    from ..scene import load_scene, parse_scene_file
+    from ..scene import image_size, load_scene
     if clock not in CLOCKS:
         raise ValueError(f"clock must be one of {sorted(CLOCKS)}, got {clock!r}")
     key = CLOCKS[clock][0]
     t_start = time.perf_counter()
     os.makedirs(out_dir, exist_ok=True)
-    cam = parse_scene_file(scene_path).camera          # its size only: nothing uploaded
-    w0, h0 = cam.width, cam.height
     if width is None and height is None:
-        width = min(w0, DEFAULT_WIDTH)
-    if height is None:
-        height = max(1, round(h0 * width / w0))
-    elif width is None:
-        width = max(1, round(w0 * height / h0))
+        width = min(image_size(scene_path)[0], DEFAULT_WIDTH)
+    width, height = image_size(scene_path, width, height)
     scene = load_scene(scene_path, width=width, height=height)
     nb = scene.features.nbounces
     grid = make_grid(nb, max_spp, patterns)
