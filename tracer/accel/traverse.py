@@ -380,7 +380,11 @@ def _traverse(scene, features, o, d, tmax, any_hit: bool, active, step=_step):
     st = TraversalState.start(n, tmax, active)       # traversal state of each lane's ray
     live = t.Bool(active) | dr.zeros(t.Bool, n)      # lanes still traversing
 
-    while dr.hint(live, label="tracer_traverse"):
+    # (ray and inv_d are read-only: as loop state, Dr.Jit 1.5 found them
+    # loop-invariant after tracing the body and traced it a second time
+    # without them, "re-recording loop ... to eliminate 9/20 redundant loop
+    # state variables"; the traversal is detached, so no AD state is lost)
+    while dr.hint(live, label="tracer_traverse", exclude=[ray, inv_d]):
         done, st = step(scene, features, ray, inv_d, stack, st, live, any_hit)
         live &= ~done
     return st.t_best, st.ref_best, st.b1, st.b2

@@ -141,15 +141,25 @@ def _light_sum(scene, features, p, p_err, ng, nf, v, kd_cd, ks_cs, exponent, act
     # image; 640x480 16 spp, paired: showcase 0.95x, glass 0.94x, dragon
     # 0.98x the time (Zen 5 EPYC).
     live = t.Bool(active) & (li < scene.n_lights)
-    while dr.hint(live, label="tracer_lights", max_iterations=-1):
-        dl, sl, traced = _one_light(scene, features, li, p, p_err, ng, nf, v, kd_cd, ks_cs,
-                                    exponent, active)
-        D += dl
-        S += sl
-        ns += traced
-        li += 1
-        live = li < scene.n_lights
+    hit = (p, p_err, ng, nf, v, kd_cd, ks_cs, exponent, active)
+    if dr.hint(dr.grad_enabled(hit), mode="scalar"):
+        # (the hit's values as loop state: Dr.Jit 1.5 drops the forward-mode
+        # derivatives of values a loop reads from outside its state)
+        while dr.hint(live, label="tracer_lights", max_iterations=-1):
+            D, S, ns, li, live = _next_light(scene, features, hit, D, S, ns, li)
+    else:
+        # Without derivatives they stay out of the state: as read-only loop
+        # state, Dr.Jit 1.5 finds them loop-invariant after tracing the body
+        # and traces it (and its shadow rays' traversal) a second time.
+        while dr.hint(live, label="tracer_lights", max_iterations=-1, exclude=[hit]):
+            D, S, ns, li, live = _next_light(scene, features, hit, D, S, ns, li)
     return D, S, ns
+
+
+def _next_light(scene, features, hit, D, S, ns, li):
+    """One iteration of _light_sum's loop: light `li` added."""
+    dl, sl, traced = _one_light(scene, features, li, *hit)
+    return D + dl, S + sl, ns + traced, li + 1, li + 1 < scene.n_lights
 
 
 def _local_shows(scene, features, mat):

@@ -26,12 +26,36 @@ def radiance_singlepath(scene, features, o, d, rng, active=True):
     n = dr.width(o)
     if features.mode == "binary":             # nothing to estimate: the tree's answer
         return radiance(scene, features, o, d, active)
+    if not (features.reflection or features.refraction) or features.nbounces == 0:
+        # No child ray can follow the first hit: no loop (as in whitted.radiance).
+        # As a loop, d and the weight would be loop-invariant state, and
+        # Dr.Jit 1.5 traces a body again without those (the body holds the
+        # traversal and shading: twice the Python time of the render).
+        u_light, _, _ = _two_uniforms(rng.state, rng.inc)
+        hit, _, sh = trace_and_shade(scene, features, o, d, active, moving=True,
+                                     light=_light_index(scene, u_light))
+        return dr.select(hit.valid, sh.contrib, scene.background)
     o, d = t.Array3f(o), t.Array3f(d)
     if scene.carries_gradients():
         # A loop variable is differentiable only if it is at entry: without
         # this the direction's dependence on eta (refraction) was dropped.
         dr.enable_grad(o, d)
     return _path(scene, features, o, d, rng, t.Bool(active) | dr.zeros(t.Bool, n))
+
+
+def _two_uniforms(state, inc):
+    """Two float32 uniforms of the PCG32 (state, inc) and its next state."""
+    t = T()
+    g = t.PCG32()
+    g.state, g.inc = state, inc
+    a = t.Float(g.next_float32())
+    b = t.Float(g.next_float32())
+    return a, b, g.state
+
+
+def _light_index(scene, u):
+    """The light a uniform u picks (each with probability 1 / n_lights)."""
+    return dr.minimum(T().UInt32(u * scene.n_lights), max(scene.n_lights - 1, 0))
 
 
 @dr.syntax
@@ -49,13 +73,18 @@ def _path(scene, features, o, d, rng, active):
     depth = dr.select(active, t.UInt32(0), t.UInt32(DONE))
     L = dr.zeros(t.Array3f, n)               # radiance gathered so far
 
-    while dr.hint(depth < DONE, label="tracer_singlepath", max_iterations=nb + 1):
+    # The generator's state is loop state, its increment (a constant) is not:
+    # Dr.Jit 1.5 traces a loop body a second time when it finds a
+    # loop-invariant state variable, and this body holds the traversal and
+    # shading (tracing twice doubled the Python time of every render).
+    state, inc = rng.state, rng.inc
+    while dr.hint(depth < DONE, label="tracer_singlepath", max_iterations=nb + 1,
+                  exclude=[inc]):
         live = depth < DONE
         # --- pick a light, trace, shade ---
-        u_light = t.Float(rng.next_float32())
-        u_child = t.Float(rng.next_float32())
-        light = dr.minimum(t.UInt32(u_light * scene.n_lights), max(scene.n_lights - 1, 0))
-        hit, _, sh = trace_and_shade(scene, features, o, d, live, moving=True, light=light)
+        u_light, u_child, state = _two_uniforms(state, inc)
+        hit, _, sh = trace_and_shade(scene, features, o, d, live, moving=True,
+                                     light=_light_index(scene, u_light))
         L += w * dr.select(hit.valid, sh.contrib, scene.background)
 
         # --- follow one child (reflected with probability kr / (kr + kt)) ---

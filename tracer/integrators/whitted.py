@@ -70,9 +70,13 @@ def _tree(scene, features, Pending, o, d, active, min_weight, depth):
     depth = t.UInt32(depth)                  # its depth in the tree (primary = 0)
     L = dr.zeros(t.Array3f, n)               # radiance gathered so far
     live = t.Bool(active)                    # lanes with a ray to trace
-    rays = dr.zeros(t.UInt32, n)             # rays traced (features.count_rays)
+    # rays traced (features.count_rays; else None: a count that stays 0 and
+    # min_weight are loop-invariant, and Dr.Jit 1.5 traces the body again
+    # without loop-invariant state, the traversal and shading in it too)
+    rays = dr.zeros(t.UInt32, n) if features.count_rays else None
 
-    while dr.hint(live, label="tracer_whitted", max_iterations=-1 if _grads(scene) else None):
+    while dr.hint(live, label="tracer_whitted", max_iterations=-1 if _grads(scene) else None,
+                  exclude=[min_weight]):
         # --- trace and shade the current ray ---
         hit, _, sh = trace_and_shade(scene, features, o, d, live)
         L += w * dr.select(hit.valid, sh.contrib, scene.background)
