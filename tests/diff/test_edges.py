@@ -71,6 +71,20 @@ def cylinder_scene():
         lights=LIGHT, width=64, height=64, position=(0, 0.9, -3)))
 
 
+def mirror_triangle_scene():
+    """A half-mirror triangle reflecting a sphere beside the camera: its
+    outline's jump is shaded with the children (face_jump's Whitted launch,
+    which passed its opaque min_weight where a number was taken: a
+    TypeError until tests/integrators/test_loops.py met it)."""
+    return tracer.scene_from_dict(scene_dict(
+        [{"type": "triangle", "v0": [-0.8, -0.6, 0.2], "v1": [0.9, -0.5, 0.2], "v2": [0.1, 0.8, 0.2],
+          "material": mat((0.3, 0.7, 0.5), ks=0.0, isreflective=True, reflectivity=0.5)},
+         {"type": "sphere", "center": [0.0, 0.0, -6.0], "radius": 1.5,
+          "material": mat((0.9, 0.8, 0.2), ks=0.0)}],
+        lights=[{"type": "pointlight", "position": [0, 2, -3.5], "intensity": [1, 1, 1]}] + LIGHT,
+        width=64, height=64))
+
+
 CASES = [(sphere_scene, "scene.shapes[0].radius", 0),
          (sphere_at_border, "scene.shapes[0].center", 0),
          (sphere_scene, "scene.shapes[0].center", 2),
@@ -91,7 +105,9 @@ CASES = [(sphere_scene, "scene.shapes[0].radius", 0),
          (binary_scene, "camera.position", 2),
          (cylinder_scene, "scene.shapes[0].radius", 0),
          (cylinder_scene, "scene.shapes[0].height", 0),
-         (cylinder_scene, "scene.shapes[0].axis", 0)]
+         (cylinder_scene, "scene.shapes[0].axis", 0),
+         (mirror_triangle_scene, "scene.shapes[0].v0", 0),
+         (mirror_triangle_scene, "camera.fov", 0)]
 
 
 @pytest.mark.parametrize("maker,key,comp", CASES, ids=[f"{m.__name__}-{k.split('.', 1)[1]}-{c}"

@@ -435,16 +435,18 @@ def _traverse_persistent(scene, features, O, D, TMAX, any_hit: bool):
     live = t.Bool(ok)                           # the queue still had a ray for this lane
     k = dr.zeros(t.UInt32, W)                   # iteration count (the same in every lane)
 
-    while dr.hint(live, label="tracer_traverse_persistent"):
+    # (the ray tables are read-only and out/queue are written by scatters:
+    # as loop state Dr.Jit 1.5 traced the body twice, see _traverse)
+    while dr.hint(live, label="tracer_traverse_persistent", exclude=[O, D, TMAX, out, queue]):
         k += 1
-        if busy:
+        if dr.hint(busy, exclude=[out]):
             ray = (o, d, RayShear.from_fields(o, *shear) if shear else None)
             done, st = _step(scene, features, ray, inv_d, stack, st, busy, any_hit)
-            if done:
+            if dr.hint(done, exclude=[out]):
                 for a, v in zip(out, (st.t_best, st.ref_best, st.b1, st.b2)):
                     dr.scatter(a, v, rid)
                 busy = t.Bool(False)
-        if ~busy & ((k & (REFILL_EVERY - 1)) == 0):
+        if dr.hint(~busy & ((k & (REFILL_EVERY - 1)) == 0), exclude=[O, D, TMAX, queue]):
             rid = dr.scatter_inc(queue, t.UInt32(0))
             ok, o, d, shear, inv_d, st = _fetch(features, O, D, TMAX, rid)
             busy = t.Bool(ok)

@@ -50,7 +50,10 @@ def radiance(scene, features, o, d, active=True, min_weight=None, depth=None):
         if features.count_rays:
             return L, t.UInt32(t.Bool(active) | dr.zeros(t.Bool, n)) + sh.n_shadow
         return L
-    mw = dr.opaque(t.Float, tol.MIN_RAY_WEIGHT if min_weight is None else float(min_weight))
+    if isinstance(min_weight, t.Float):          # already opaque (tracer.diff.edges.face_jump)
+        mw = min_weight
+    else:
+        mw = dr.opaque(t.Float, tol.MIN_RAY_WEIGHT if min_weight is None else float(min_weight))
     depth = dr.zeros(t.UInt32, n) if depth is None else t.UInt32(depth)
     L, rays = _tree(scene, features, _pending_type(t), o, d,
                     t.Bool(active) | dr.zeros(t.Bool, n), mw, depth)

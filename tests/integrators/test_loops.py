@@ -1,0 +1,95 @@
+"""Each symbolic loop's body is traced once per render.
+
+Dr.Jit 1.5 traces a loop body a second time when, after the first trace, it
+finds loop-invariant state ("re-recording loop ... to eliminate k/n redundant
+loop state variables", at LogLevel.Debug), and @dr.syntax makes every
+variable a loop reads part of its state. The traversal sits inside the
+shading and integrator loops, so each redundant variable doubled the Python
+time of all the loops inside it (a fit step of examples/fit_camera.py:
+141-173 -> 86-89 ms). These renders read Dr.Jit's log and fail on any
+re-trace; with derivatives, only the lights loop may re-trace (it keeps the
+hit's values in its state: as values read from outside, Dr.Jit 1.5 drops
+their forward-mode derivatives) and Dr.Jit's backward replay of the
+single-path loop.
+
+test02 also renders the camera's edge terms on a scene with mirrors and
+glass: face_jump's Whitted launch passed its opaque min_weight to
+whitted.radiance, which took it for a Python number (TypeError); fixed with
+this test, its derivative checked in tests/diff/test_edges.py."""
+import os
+
+import drjit as dr
+import numpy as np
+import pytest
+
+import tracer
+from tracer.accel.traverse import closest_hit
+
+from conftest import SCENES
+
+RETRACE = "re-recording loop"
+
+
+def traced_log(capfd, fn):
+    """What Dr.Jit logs at LogLevel.Debug (to stdout) while fn() runs."""
+    capfd.readouterr()
+    dr.set_log_level(dr.LogLevel.Debug)
+    try:
+        fn()
+    finally:
+        dr.set_log_level(dr.LogLevel.Warn)
+    return capfd.readouterr().out
+
+
+@pytest.mark.parametrize("integrator", ["whitted", "singlepath"])
+@pytest.mark.parametrize("name", ["showcase.json", "05_blinn_phong.json", "06_reflection.json",
+                                  "07_refraction.json"])
+def test01_renders_trace_each_loop_once(capfd, name, integrator):
+    s = tracer.load_scene(os.path.join(SCENES, name), width=24, height=18)
+    log = traced_log(capfd, lambda: tracer.render(s, spp=2, integrator=integrator).numpy())
+    assert "jit_var_loop" in log          # the log was read: the loops were traced
+    assert RETRACE not in log, [l for l in log.splitlines() if RETRACE in l]
+
+
+def test02_with_derivatives_only_the_lights_loop_retraces(capfd):
+    """A reverse-mode step w.r.t. the camera (edge terms: their walks and
+    jumps trace the traversal too) and a material colour."""
+    s = tracer.load_scene(os.path.join(SCENES, "showcase.json"), width=24, height=18)
+    p = tracer.traverse(s)
+    opt = tracer.opt.Adam(lr=0.01)
+    opt["camera.position"] = np.ravel(p["camera.position"]).tolist()
+    opt["scene.shapes[0].material.diffusecolor"] = p["scene.shapes[0].material.diffusecolor"]
+    p.update(opt)
+
+    def step():
+        img = tracer.render(s, spp=2, integrator="singlepath")
+        dr.backward(dr.mean(img.tensor.array, axis=None))
+        dr.eval(dr.grad(opt["camera.position"]))
+    log = traced_log(capfd, step)
+    assert "jit_var_loop" in log
+    retraced = {l.split('"')[1] for l in log.splitlines() if RETRACE in l}
+    # (and Dr.Jit's own replay of the single-path loop in the backward pass,
+    # whose state it makes itself: 3/27 variables there are invariant)
+    assert retraced <= {"tracer_lights", "tracer_singlepath [ad, bwd, replay]"}, retraced
+    assert np.all(np.isfinite(dr.grad(opt["camera.position"]).numpy()))
+
+
+def test03_the_persistent_traversal_traces_once(capfd, rng):
+    s = tracer.load_scene(os.path.join(SCENES, "showcase.json"), width=24, height=18)
+    t = tracer.T()
+    n = 70000                                 # above PERSISTENT_MIN
+    d = rng.normal(size=(3, n))
+    d /= np.linalg.norm(d, axis=0)
+    o = t.Array3f(0.0, 0.5, 0.0) + dr.zeros(t.Array3f, n)
+    D = t.Array3f(*(t.Float(x) for x in d))
+    hits = {}
+
+    def trace():
+        hits["h"] = closest_hit(s, s.features, o, D, schedule="persistent")
+        dr.eval(hits["h"].t)
+    log = traced_log(capfd, trace)
+    assert "tracer_traverse_persistent" in log
+    assert RETRACE not in log, [l for l in log.splitlines() if RETRACE in l]
+    packet = closest_hit(s, s.features, o, D, schedule="packet")
+    assert np.array_equal(hits["h"].t.numpy(), packet.t.numpy())
+    assert 0 < np.isfinite(packet.t.numpy()).sum() < n
