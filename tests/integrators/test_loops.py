@@ -74,22 +74,32 @@ def test02_with_derivatives_only_the_lights_loop_retraces(capfd):
     assert np.all(np.isfinite(dr.grad(opt["camera.position"]).numpy()))
 
 
-def test03_the_persistent_traversal_traces_once(capfd, rng):
+@pytest.mark.parametrize("coherent", [False, True])
+def test03_top_level_traversals_trace_once(capfd, rng, coherent):
+    """The persistent schedule (random directions) and the while-while
+    packet step (coherent rays: its two inner loops) at top level, above
+    PERSISTENT_MIN rays; both give the plain packet schedule's hits."""
     s = tracer.load_scene(os.path.join(SCENES, "showcase.json"), width=24, height=18)
     t = tracer.T()
-    n = 70000                                 # above PERSISTENT_MIN
-    d = rng.normal(size=(3, n))
-    d /= np.linalg.norm(d, axis=0)
-    o = t.Array3f(0.0, 0.5, 0.0) + dr.zeros(t.Array3f, n)
-    D = t.Array3f(*(t.Float(x) for x in d))
+    n = 70000
+    cam = s.camera
+    if coherent:                 # a fan of rays from the camera across the image
+        x = t.Float(np.linspace(-0.5, 0.5, n))
+        D = dr.normalize(cam.forward + x * cam.right + 0.2 * x * cam.up)
+    else:
+        d = rng.normal(size=(3, n))
+        D = t.Array3f(*(t.Float(x) for x in d / np.linalg.norm(d, axis=0)))
+    o = cam.origin + dr.zeros(t.Array3f, n)
     hits = {}
 
     def trace():
-        hits["h"] = closest_hit(s, s.features, o, D, schedule="persistent")
+        hits["h"] = closest_hit(s, s.features, o, D)
         dr.eval(hits["h"].t)
     log = traced_log(capfd, trace)
-    assert "tracer_traverse_persistent" in log
+    assert "jit_var_loop" in log
+    assert ("tracer_traverse_persistent" in log) is not coherent
     assert RETRACE not in log, [l for l in log.splitlines() if RETRACE in l]
     packet = closest_hit(s, s.features, o, D, schedule="packet")
     assert np.array_equal(hits["h"].t.numpy(), packet.t.numpy())
+    assert np.array_equal(hits["h"].prim_ref.numpy(), packet.prim_ref.numpy())
     assert 0 < np.isfinite(packet.t.numpy()).sum() < n

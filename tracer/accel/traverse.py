@@ -343,7 +343,8 @@ def _step_while_while(scene, features, ray, inv_d, stack, st, active, any_hit: b
     direct = scene.tri_leaf_order and not (features.spheres or features.cylinders)
     done = dr.zeros(t.Bool, dr.width(pi))
     searching = t.Bool(active) & (pi >= pe)
-    while searching:
+    # (the read-only values out of both inner loops' state: see _traverse)
+    while dr.hint(searching, exclude=[o, inv_d, t_best]):
         go, child, sp, exhausted = _next_child(scene, node, has_node, o, inv_d, t_best, stack, sp)
         done |= exhausted
         has_node = go & ((child & LEAF_BIT) == 0)
@@ -353,13 +354,18 @@ def _step_while_while(scene, features, ray, inv_d, stack, st, active, any_hit: b
         pi = dr.select(leaf, first, pi)
         pe = dr.select(leaf, first + (child & COUNT_MASK), pe)
         searching = ~done & ~leaf
-    while pi < pe:
-        hit, t_best, ref_best, b1, b2 = _leaf_test(scene, features, ray, direct, pi, t_best,
-                                                   ref_best, b1, b2, active)
-        if dr.hint(any_hit, mode="scalar"):
+    if dr.hint(any_hit, mode="scalar"):
+        while dr.hint(pi < pe, exclude=[ray, active]):
+            hit, t_best, ref_best, b1, b2 = _leaf_test(scene, features, ray, direct, pi, t_best,
+                                                       ref_best, b1, b2, active)
             done |= hit
             pe = dr.select(hit, pi + 1, pe)
-        pi += 1
+            pi += 1
+    else:
+        while dr.hint(pi < pe, exclude=[ray, active, done, pe]):
+            _, t_best, ref_best, b1, b2 = _leaf_test(scene, features, ray, direct, pi, t_best,
+                                                     ref_best, b1, b2, active)
+            pi += 1
     return done, TraversalState(sp, node, has_node, pi, pe, t_best, ref_best, b1, b2)
 
 
