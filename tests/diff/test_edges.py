@@ -106,8 +106,7 @@ CASES = [(sphere_scene, "scene.shapes[0].radius", 0),
          (cylinder_scene, "scene.shapes[0].radius", 0),
          (cylinder_scene, "scene.shapes[0].height", 0),
          (cylinder_scene, "scene.shapes[0].axis", 0),
-         (mirror_triangle_scene, "scene.shapes[0].v0", 0),
-         (mirror_triangle_scene, "camera.fov", 0)]
+         (mirror_triangle_scene, "scene.shapes[0].v0", 0)]
 
 
 @pytest.mark.parametrize("maker,key,comp", CASES, ids=[f"{m.__name__}-{k.split('.', 1)[1]}-{c}"

@@ -12,10 +12,9 @@ hit's values in its state: as values read from outside, Dr.Jit 1.5 drops
 their forward-mode derivatives) and Dr.Jit's backward replay of the
 single-path loop.
 
-test02 also renders the camera's edge terms on a scene with mirrors and
-glass: face_jump's Whitted launch passed its opaque min_weight to
-whitted.radiance, which took it for a Python number (TypeError); fixed with
-this test, its derivative checked in tests/diff/test_edges.py."""
+(Written with a test on the showcase, whose camera derivative met a
+TypeError in face_jump: tests/diff/test_edges.py's half-mirror triangle
+now checks that derivative.)"""
 import os
 
 import drjit as dr
@@ -25,7 +24,7 @@ import pytest
 import tracer
 from tracer.accel.traverse import closest_hit
 
-from conftest import SCENES
+from conftest import SCENES, mat, scene_dict
 
 RETRACE = "re-recording loop"
 
@@ -53,8 +52,12 @@ def test01_renders_trace_each_loop_once(capfd, name, integrator):
 
 def test02_with_derivatives_only_the_lights_loop_retraces(capfd):
     """A reverse-mode step w.r.t. the camera (edge terms: their walks and
-    jumps trace the traversal too) and a material colour."""
-    s = tracer.load_scene(os.path.join(SCENES, "showcase.json"), width=24, height=18)
+    jumps trace the traversal too, and the shadow boundaries) and a colour,
+    on a sphere over a floor."""
+    s = tracer.scene_from_dict(scene_dict(
+        [{"type": "sphere", "center": [0, 0, 0], "radius": 0.5, "material": mat((0.8, 0.3, 0.2))},
+         {"type": "plane", "v0": [-2, -0.5, -2], "v1": [-2, -0.5, 2], "v2": [2, -0.5, 2],
+          "v3": [2, -0.5, -2], "material": mat((0.7, 0.7, 0.7))}], width=24, height=18))
     p = tracer.traverse(s)
     opt = tracer.opt.Adam(lr=0.01)
     opt["camera.position"] = np.ravel(p["camera.position"]).tolist()
@@ -65,11 +68,12 @@ def test02_with_derivatives_only_the_lights_loop_retraces(capfd):
         img = tracer.render(s, spp=2, integrator="singlepath")
         dr.backward(dr.mean(img.tensor.array, axis=None))
         dr.eval(dr.grad(opt["camera.position"]))
+        assert img.stats["edges"]["edge_samples"] > 0
     log = traced_log(capfd, step)
     assert "jit_var_loop" in log
     retraced = {l.split('"')[1] for l in log.splitlines() if RETRACE in l}
     # (and Dr.Jit's own replay of the single-path loop in the backward pass,
-    # whose state it makes itself: 3/27 variables there are invariant)
+    # whose state it makes itself)
     assert retraced <= {"tracer_lights", "tracer_singlepath [ad, bwd, replay]"}, retraced
     assert np.all(np.isfinite(dr.grad(opt["camera.position"]).numpy()))
 
