@@ -16,10 +16,11 @@ def pinhole_rays(camera, i, j, u, v):
     t = T()
     # (the size from opaque device values: one kernel for every resolution;
     # times 1 / W, as the literal W was compiled, tracer.scene.upload.Camera)
-    x = (2.0 * (t.Float(i) + u) * camera.inv_width - 1.0) * camera.tan_half * camera.aspect
-    y = (1.0 - 2.0 * (t.Float(j) + v) * camera.inv_height) * camera.tan_half
-    d = dr.normalize(camera.forward + x * camera.right + y * camera.up)
-    o = camera.origin + dr.zeros(t.Array3f, dr.width(d))
+    origin, forward, right, up, tan_half = camera.frame(dr.width(i, j, u, v))
+    x = (2.0 * (t.Float(i) + u) * camera.inv_width - 1.0) * tan_half * camera.aspect
+    y = (1.0 - 2.0 * (t.Float(j) + v) * camera.inv_height) * tan_half
+    d = dr.normalize(forward + x * right + y * up)
+    o = origin + dr.zeros(t.Array3f, dr.width(d))
     return o, d
 
 

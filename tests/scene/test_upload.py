@@ -67,3 +67,45 @@ def test03_device_array_casts_to_the_arrays_type():
     assert list(a.numpy()) == [3, 1, 2]
     assert a.numpy().dtype == np.uint32
     assert ALIGN >= 128                    # 16 doubles: the widest packet
+
+
+def test04_camera_derivatives_take_no_reduction_per_use(monkeypatch):
+    """A reverse-mode step w.r.t. the camera's position and fov. The device
+    camera's frame reaches the camera rays and every edge term's projection
+    through Camera.frame(n), gathered per lane from one packed array, so the
+    backward pass scatter-adds into it inside its kernels: a width-1 value
+    used at width n took a reduction launch per use and component (this
+    scene: 72 block reductions, now 11; examples/fit_camera.py: 166 and 522
+    launches a step, now 15 and 257). The gradient is the same as through the width-1 values
+    (float32 sums in another order), and the image bit for bit."""
+    s = tracer.scene_from_dict(scene_dict(
+        [{"type": "sphere", "center": [0, 0, 0], "radius": 0.5, "material": mat((0.8, 0.3, 0.2))},
+         {"type": "triangle", "v0": [-1, -0.4, 0.5], "v1": [1, -0.4, 0.5], "v2": [0, 0.9, 0.6],
+          "material": mat((0.2, 0.6, 0.3))}], width=32, height=24))
+    plain = tracer.render(s, spp=2, integrator="singlepath").numpy()
+    p = tracer.traverse(s)
+    opt = tracer.opt.Adam(lr=0.01)
+    opt["camera.position"] = np.ravel(p["camera.position"]).tolist()
+    opt["camera.fov"] = float(np.ravel(p["camera.fov"])[0])
+    dr.set_flag(dr.JitFlag.KernelHistory, True)
+    grads = []
+    for packed in (True, False):
+        if not packed:                 # the width-1 values, as before Camera.frame
+            monkeypatch.setattr(type(s.camera), "frame", lambda c, n: (
+                c.origin, c.forward, c.right, c.up, c.tan_half))
+        p.update(opt)
+        img = tracer.render(s, spp=2, integrator="singlepath")
+        assert np.array_equal(img.numpy(), plain)
+        dr.kernel_history()
+        dr.backward(dr.mean(img.tensor.array, axis=None))
+        g = [np.ravel(dr.grad(opt[k]).numpy()) for k in ("camera.position", "camera.fov")]
+        reductions = sum(k["type"] == dr.KernelType.BlockReduce for k in dr.kernel_history())
+        grads.append(np.concatenate(g))
+        for k in ("camera.position", "camera.fov"):
+            dr.clear_grad(opt[k])
+        if packed:
+            assert reductions <= 16, reductions
+        else:
+            assert reductions > 40, reductions
+    assert np.all(grads[0] != 0)
+    np.testing.assert_allclose(grads[0], grads[1], rtol=1e-3, atol=1e-4 * np.abs(grads[1]).max())

@@ -129,11 +129,12 @@ class View:
         """The same for an Array3f that may carry gradients, through the
         device camera `cam` (whose values may carry gradients too: a moving
         camera moves every point on the screen)."""
-        q = P - cam.origin
-        z = dr.dot(q, cam.forward)
-        s = cam.height_f / (2.0 * cam.tan_half)    # = self.sx = self.sy (the size opaque)
-        return (dr.dot(q, cam.right) / z * s + cam.width_f * 0.5,
-                cam.height_f * 0.5 - dr.dot(q, cam.up) / z * s)
+        origin, forward, right, up, tan_half = cam.frame(dr.width(P))
+        q = P - origin
+        z = dr.dot(q, forward)
+        s = cam.height_f / (2.0 * tan_half)    # = self.sx = self.sy (the size opaque)
+        return (dr.dot(q, right) / z * s + cam.width_f * 0.5,
+                cam.height_f * 0.5 - dr.dot(q, up) / z * s)
 
 
 def _clip_box(a, b, W, H):

@@ -168,6 +168,7 @@ class Camera:
                                       else focus_distance)
         self.aperture = float_array([self.aperture_h])
         self.focus_distance = float_array([self.focus_distance_h])
+        self._packed = None                      # the frame's values for lanes (attach, frame)
 
     def attach(self, ad):
         """Carry the gradients of Dr.Jit camera values into the device
@@ -192,10 +193,30 @@ class Camera:
         self.right = dr.replace_grad(self.right, r)
         self.up = dr.replace_grad(self.up, u)
         self.tan_half = dr.replace_grad(self.tan_half, dr.tan(fov * (dr.pi / 360.0)))
+        packed = dr.zeros(t.Float, 13)
+        values = [*self.origin, *self.forward, *self.right, *self.up, self.tan_half]
+        for k, v in enumerate(values):
+            dr.scatter(packed, v, t.UInt32(k))
+        self._packed = packed
         if "aperture" in ad:
             self.aperture = dr.replace_grad(self.aperture, t.Float(ad["aperture"]))
         if "focusdistance" in ad:
             self.focus_distance = dr.replace_grad(self.focus_distance, t.Float(ad["focusdistance"]))
+
+    def frame(self, n):
+        """(origin, forward, right, up, tan_half) for n lanes. Where the
+        camera carries gradients they are gathered per lane from one packed
+        array, so the backward pass scatter-adds into it inside its kernels:
+        a width-1 value used at width n takes a reduction launch (two
+        kernels) per use and component in Dr.Jit's backward pass (a step of
+        examples/fit_camera.py: 166 reductions)."""
+        if self._packed is None:
+            return self.origin, self.forward, self.right, self.up, self.tan_half
+        t = T()
+        idx = dr.zeros(t.UInt32, n)
+        g = lambda k: dr.gather(t.Float, self._packed, idx + k)
+        v = lambda k: t.Array3f(g(k), g(k + 1), g(k + 2))
+        return v(0), v(3), v(6), v(9), g(12)
 
     def grad_enabled(self):
         """Whether any device camera value carries gradients."""
