@@ -21,7 +21,8 @@ from .whitted import radiance
 
 
 def radiance_singlepath(scene, features, o, d, rng, active=True):
-    """One-path radiance estimate per lane; rng : PCG32 of width(o)."""
+    """One-path radiance estimate per lane; rng : PCG32 of width(o), whose
+    numbers it draws from a copy (rng itself is not advanced)."""
     t = T()
     n = dr.width(o)
     if features.mode == "binary":             # nothing to estimate: the tree's answer
