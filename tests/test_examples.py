@@ -128,7 +128,7 @@ def test10d_fit_pose(tmp_path):
     """A chair's rotation (14, -22, 11 degrees) and translation recovered
     from the identity, through its silhouettes, creases and shadow: within
     1 degree and 1% of its size (issue 21's bar; at 64x64, 100 steps it
-    ended at 0.11 degrees and 0.14%)."""
+    ended at 0.14 degrees and 0.14%)."""
     out = run("fit_pose.py", "--width", "48", "--steps", "100", "--out", str(tmp_path))
     line = next(l for l in out.strip().splitlines() if l.startswith("rotation error"))
     e_rot = float(line.split("rotation error ")[1].split()[0])
@@ -141,7 +141,7 @@ def test10d_fit_pose(tmp_path):
 def test10e_fit_camera(tmp_path):
     """A camera's position and fov recovered from an image of a known scene
     (every edge moves with the camera): from 0.49 units and 6 degrees away
-    to within 0.02 units and 0.3 degrees (at 64x64, 100 steps: 0.0036 and
+    to within 0.02 units and 0.3 degrees (at 64x64, 100 steps: 0.0037 and
     0.067; position and fov nearly trade off, a dolly against a zoom, so a
     smaller image converges slower: 0.035 and 0.48 at 48x48)."""
     out = run("fit_camera.py", "--width", "64", "--steps", "100", "--out", str(tmp_path))
