@@ -68,6 +68,7 @@ from ..integrators.whitted import radiance
 from ..scene.build import camera_frame
 from ..scene.upload import float_array, uint_array
 from ..types import T
+from . import replay
 
 DEFAULT_EDGE_SAMPLES = 32.0  # samples per pixel of silhouette length on the screen (docs/derivatives.md: noise)
 MAX_EDGE_SAMPLES = 1 << 21   # at most this many per render (2 rays each)
@@ -549,18 +550,35 @@ def jump_across(scene, feats, x, nrm, min_weight):
     jumps are 0."""
     t = T()
     m = len(x)
-    xs = np.concatenate([x + EPS_PX * nrm, x - EPS_PX * nrm])
+    w = replay.bucket(m)
+    # the -n sides then the +n sides, each group padded to w (replay.bucket)
+    xs = np.concatenate([replay.padded(x + EPS_PX * nrm, w), replay.padded(x - EPS_PX * nrm, w)])
+    f = feats.replace(count_rays=False)
+    mw = dr.opaque(t.Float, tol.MIN_RAY_WEIGHT if min_weight is None else float(min_weight))
     with dr.suspend_grad():
-        zero = dr.zeros(t.UInt32, 2 * m)
-        o, d = pinhole_rays(scene.camera, zero, zero, float_array(xs[:, 0]), float_array(xs[:, 1]))
-        Lr = radiance(scene, feats.replace(count_rays=False), o, d, min_weight=min_weight)
+        jump = replay.stage(scene, ("jump across", f), _jump_across_body(f),
+                            replay.scalar(xs[:, 0], 2 * w), replay.scalar(xs[:, 1], 2 * w), mw)
+        return replay.head(jump, m)
+
+
+def _jump_across_body(f):
+    """jump_across's device stage: (sc, x, y, min_weight) -> the far side's
+    radiance minus the near side's for the w samples whose 2w lanes are the
+    camera rays through (x, y): the far sides, then the near sides."""
+    def body(sc, X, Y, mw):
+        t = T()
+        w = dr.width(X) // 2
+        zero = dr.zeros(t.UInt32, 2 * w)
+        o, d = pinhole_rays(sc.camera, zero, zero, X, Y)
+        Lr = radiance(sc, f, o, d, min_weight=mw)
         dr.eval(Lr)     # once: each gather below would otherwise trace it again per channel
-        idx = dr.arange(t.UInt32, m)
-        jump = dr.gather(t.Array3f, Lr, idx + dr.opaque(t.UInt32, m)) - dr.gather(t.Array3f, Lr, idx)
+        idx = dr.arange(t.UInt32, w)
+        jump = dr.gather(t.Array3f, Lr, idx + dr.opaque(t.UInt32, w)) - dr.gather(t.Array3f, Lr, idx)
         jump = dr.select(dr.isfinite(jump.x) & dr.isfinite(jump.y) & dr.isfinite(jump.z),
                          jump, 0.0)
         dr.eval(jump)
-    return jump
+        return jump
+    return body
 
 
 def ray_dirs(view, x):
@@ -679,43 +697,60 @@ def face_jump(scene, feats, s, nrm, min_weight):
     rows = np.concatenate([pos[0], neg[0]])
     mw = dr.opaque(t.Float, tol.MIN_RAY_WEIGHT if min_weight is None else float(min_weight))
     f = feats.replace(count_rays=False)
+    (b1p, b2p), (b1n, b2n) = _barycentrics(h, pos, s["s"]), _barycentrics(h, neg, s["s"])
+    # both sides' lanes, each group padded to w (replay.bucket)
+    w = replay.bucket(m)
+    pair = lambda a, b: np.concatenate([replay.padded(a, w), replay.padded(b, w)])
+    tri_ref = pack_ref(TRIANGLE, 0) + np.maximum(rows, 0)
     with dr.suspend_grad():
-        P2 = np.concatenate([P, P])
-        Pd = t.Array3f(*[float_array(P2[:, c]) for c in range(3)])
-        o = scene.camera.origin + dr.zeros(t.Array3f, 2 * m)
+        jump = replay.stage(
+            scene, ("face jump", f), _face_jump_body(f),
+            replay.vec3(pair(P, P), 2 * w), replay.mask(pair(pos[0] >= 0, neg[0] >= 0), 2 * w),
+            replay.index(pair(tri_ref[:m], tri_ref[m:]), 2 * w),
+            replay.scalar(pair(b1p, b1n), 2 * w), replay.scalar(pair(b2p, b2n), 2 * w),
+            replay.vec3(pair(far[:m], far[m:]), 2 * w), mw)
+        return replay.head(jump, m)
+
+
+def _face_jump_body(f):
+    """face_jump's device stage: (sc, P, has, ref, b1, b2, far, min_weight)
+    -> the jump of each of the w samples, whose 2w lanes are the +n sides
+    then the -n sides: P the edge point, has whether the side has a face
+    (its triangle ref and barycentrics of P), far the ray past P."""
+    def body(sc, Pd, has, ref_rows, b1, b2, dfar, mw):
+        t = T()
+        w2 = dr.width(Pd)
+        w = w2 // 2
+        o = sc.camera.origin + dr.zeros(t.Array3f, w2)
         q = Pd - o
         tP = dr.norm(q)
         d = q / tP
-        has = uint_array(rows >= 0) > 0
         # --- is P in view? (one shadow-like ray per sample) ---
-        idx = dr.arange(t.UInt32, m)
+        idx = dr.arange(t.UInt32, w)
         o1, d1, t1 = dr.gather(t.Array3f, o, idx), dr.gather(t.Array3f, d, idx), \
             dr.gather(t.Float, tP, idx)
-        hidden = any_hit(scene, f, o1, d1, t1 * (1.0 - past))
+        hidden = any_hit(sc, f, o1, d1, t1 * (1.0 - PAST_EDGE[t.double]))
         # --- each side's own triangle, shaded at P ---
-        ref = dr.select(has, uint_array(pack_ref(TRIANGLE, 0) + np.maximum(rows, 0)), INVALID_REF)
-        (b1p, b2p), (b1n, b2n) = _barycentrics(h, pos, s["s"]), _barycentrics(h, neg, s["s"])
-        hit = PrelimHit(dr.select(has, tP, dr.inf), ref,
-                        float_array(np.concatenate([b1p, b1n])), float_array(np.concatenate([b2p, b2n])))
-        si = surface_interaction(scene, f, o, d, hit)
-        sh = shade_hit(scene, f, si, d, has)
+        ref = dr.select(has, ref_rows, INVALID_REF)
+        hit = PrelimHit(dr.select(has, tP, dr.inf), ref, b1, b2)
+        si = surface_interaction(sc, f, o, d, hit)
+        sh = shade_hit(sc, f, si, d, has)
         kids = (f.reflection or f.refraction) and f.nbounces > 0
         # --- one Whitted launch: the rays past P, and the faces' children ---
-        n2 = dr.opaque(t.UInt32, 2 * m)
+        n2 = dr.opaque(t.UInt32, w2)
         groups = 3 if kids else 1
         dr.eval(sh.contrib, sh.kr, sh.kt, sh.o_r, sh.d_r, sh.o_t, sh.d_t, d, tP)
-        i = dr.arange(t.UInt32, groups * 2 * m)
+        i = dr.arange(t.UInt32, groups * w2)
         g = i // n2
         j = i - g * n2
         # the ray past P: from the camera, FAR_SIDE (radians) beside P on the
         # far side, where the edge's own triangles do not reach (it started
         # at (1 + PAST_EDGE) |P| before, and skipped a bumpy mesh's surface
         # right behind its silhouettes: a bunny's derivative 60% off at 1e-3)
-        dfar = t.Array3f(*[float_array(c) for c in far.T])
         rd = dr.gather(t.Array3f, dfar, j)
-        ro = scene.camera.origin + dr.zeros(t.Array3f, groups * 2 * m)
+        ro = sc.camera.origin + dr.zeros(t.Array3f, groups * w2)
         act = ~dr.gather(t.Bool, has, j)
-        depth = dr.zeros(t.UInt32, groups * 2 * m)
+        depth = dr.zeros(t.UInt32, groups * w2)
         if kids:
             hj = dr.gather(t.Bool, has, j)
             kr, kt = dr.gather(t.Float, sh.kr, j), dr.gather(t.Float, sh.kt, j)
@@ -726,13 +761,13 @@ def face_jump(scene, feats, s, nrm, min_weight):
                            dr.select(is_t, dr.gather(t.Array3f, sh.d_t, j), rd))
             act = dr.select(g == 0, act, hj & (dr.select(is_r, kr, kt) > mw))
             depth = dr.select(g == 0, depth, 1)
-        Lr = radiance(scene, f, ro, rd, active=act, min_weight=mw, depth=depth)
+        Lr = radiance(sc, f, ro, rd, active=act, min_weight=mw, depth=depth)
         Lr = dr.select(act, Lr, 0.0)
         dr.eval(Lr)
-        k2 = dr.arange(t.UInt32, 2 * m)
+        k2 = dr.arange(t.UInt32, w2)
         L = dr.gather(t.Array3f, Lr, k2)
         if f.mode == "binary":                    # a hit is 1 (the coursework's mode)
-            L_face = dr.full(t.Array3f, 1.0, 2 * m)
+            L_face = dr.full(t.Array3f, 1.0, w2)
         elif kids:
             L_face = sh.contrib + sh.kr * dr.gather(t.Array3f, Lr, k2 + n2) + \
                 sh.kt * dr.gather(t.Array3f, Lr, k2 + 2 * n2)
@@ -740,12 +775,13 @@ def face_jump(scene, feats, s, nrm, min_weight):
             L_face = sh.contrib
         L = dr.select(has, L_face, L)
         dr.eval(L)
-        m_o = dr.opaque(t.UInt32, m)
-        jump = dr.gather(t.Array3f, L, idx + m_o) - dr.gather(t.Array3f, L, idx)
+        w_o = dr.opaque(t.UInt32, w)
+        jump = dr.gather(t.Array3f, L, idx + w_o) - dr.gather(t.Array3f, L, idx)
         ok = ~hidden & dr.isfinite(jump.x) & dr.isfinite(jump.y) & dr.isfinite(jump.z)
         jump = dr.select(ok, jump, 0.0)
         dr.eval(jump)
-    return jump
+        return jump
+    return body
 
 
 def splat(term, x, W, H, tile_inverse=None):
@@ -794,18 +830,15 @@ def primary_edge_term(scene, feats, seed, density=DEFAULT_EDGE_SAMPLES, min_weig
         if s is None or len(s["w"]) == 0:
             continue
         kinds.append(kind)
-        m = len(s["w"])
         tan = s["tangent"] / np.linalg.norm(s["tangent"], axis=1)[:, None]
-        nrm = np.stack([-tan[:, 1], tan[:, 0]], axis=1)
-        x = s["x"]
-        P = edge_points(scene, s, scene.camera.origin)
-        px, py = view.project_ad(P, scene.camera)
-        vn = (px - dr.detach(px)) * float_array(nrm[:, 0]) + (py - dr.detach(py)) * float_array(nrm[:, 1])
-        parts.append((m, x, nrm, s["w"], vn))
+        parts.append((s, s["x"], np.stack([-tan[:, 1], tan[:, 0]], axis=1), s["w"]))
     if not parts:
         return None, None
     # --- the jump: the triangles' own faces at their edge points; two
     # detached primary rays across a sphere's outline ---
+    # (before the differentiable screen positions below: replayed stages
+    # (tracer.diff.replay) record at a fit's first step, and values created
+    # before a recording fused into other kernels then than at later steps)
     x = np.concatenate([p[1] for p in parts])
     m = len(x)
     # (the triangles' part comes first, then every curve in one launch)
@@ -817,7 +850,14 @@ def primary_edge_term(scene, feats, seed, density=DEFAULT_EDGE_SAMPLES, min_weig
                                  np.concatenate([p[2] for p in curves]), min_weight))
     jump = jumps[0] if len(jumps) == 1 else t.Array3f(*[concat([j[c] for j in jumps])
                                                         for c in range(3)])
-    vn = concat([p[4] for p in parts])
+    # --- each sample's screen position, differentiably ---
+    vns = []
+    for s, _, nrm, _ in parts:
+        P = edge_points(scene, s, scene.camera.origin)
+        px, py = view.project_ad(P, scene.camera)
+        vns.append((px - dr.detach(px)) * float_array(nrm[:, 0]) +
+                   (py - dr.detach(py)) * float_array(nrm[:, 1]))
+    vn = concat(vns)
     wts = np.concatenate([p[3] for p in parts])
     out = splat(jump * (vn * float_array(wts)), x, W, H, tile_inverse)
     stats = {"edge_samples": m, "edge_length_px": smp["total_length"],

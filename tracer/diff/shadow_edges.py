@@ -69,6 +69,7 @@ from ..integrators.shading import shade_hit, trace
 from ..geometry import CYLINDER, INDEX_MASK, SPHERE, TRIANGLE, TYPE_SHIFT, cylinder, sphere, \
     triangle
 from ..types import T
+from . import replay
 
 PILOT_SAMPLES = 2048        # uniform samples that find where the shadow edges land on the screen
 MAX_SAMPLES = 1 << 20
@@ -188,18 +189,16 @@ def _receivers(scene, feats, view, Ls, recs):
     # self-shadow derivative came out 3x short (0.009 against 0.028).
     O = E + (PAST_EDGE[T().double] * dist)[:, None] * D
     O += np.concatenate([r.get("out", np.zeros_like(r["e"])) for r in recs])
+    m, f = len(O), feats.replace(count_rays=False)
+    w = replay.bucket(m)
     with dr.suspend_grad():
-        o = t.Array3f(float_array(O[:, 0]), float_array(O[:, 1]), float_array(O[:, 2]))
-        d = t.Array3f(float_array(D[:, 0]), float_array(D[:, 1]), float_array(D[:, 2]))
-        hit, si = trace(scene, feats.replace(count_rays=False), o, d)
-        valid = hit.valid
-        P = dr.select(valid, si.p, 0.0)
-        N = dr.select(valid, si.n, 0.0)
-        dr.eval(valid, P, N)
-        ok = np.asarray(valid.numpy(), bool)
-        ref = np.asarray(hit.prim_ref.numpy(), np.uint32)
-        r0 = np.stack([np.asarray(P[k].numpy(), np.float64) for k in range(3)], 1)
-        nr = np.stack([np.asarray(N[k].numpy(), np.float64) for k in range(3)], 1)
+        valid, P, N, ref = replay.stage(scene, ("shadow receivers", f), _receiver_hits(f),
+                                        replay.vec3(O, w), replay.vec3(D, w),
+                                        replay.mask(np.ones(m, bool), w))
+        ok = np.asarray(valid.numpy(), bool)[:m]
+        ref = np.asarray(ref.numpy(), np.uint32)[:m]
+        r0 = np.stack([np.asarray(P[k].numpy(), np.float64)[:m] for k in range(3)], 1)
+        nr = np.stack([np.asarray(N[k].numpy(), np.float64)[:m] for k in range(3)], 1)
 
     def onto_plane(e):
         den = np.einsum("ij,ij->i", e - L, nr)
@@ -220,6 +219,19 @@ def _receivers(scene, feats, view, Ls, recs):
     ok &= (x[:, 0] >= 0) & (x[:, 0] < view.W) & (x[:, 1] >= 0) & (x[:, 1] < view.H)
     nimg = np.stack([-tan[:, 1], tan[:, 0]], 1)
     return ok, r0, nr, x, nimg, jac, ref
+
+
+def _receiver_hits(f):
+    """_receivers' device stage: (sc, o, d, active) -> (hit, point, normal,
+    primitive) of the rays from the light past the edge points."""
+    def body(sc, o, d, active):
+        hit, si = trace(sc, f, o, d, active)
+        valid = hit.valid
+        P = dr.select(valid, si.p, 0.0)
+        N = dr.select(valid, si.n, 0.0)
+        dr.eval(valid, P, N, hit.prim_ref)
+        return valid, P, N, hit.prim_ref
+    return body
 
 
 def _receiver_plane(scene, ref, r0, nr):
@@ -301,39 +313,56 @@ def shadow_jump(scene, feats, view, Ls, recs, ok, r0, nr, x, nimg):
     with np.errstate(divide="ignore", invalid="ignore"):
         t3 = np.einsum("ij,ij->i", r3 - view.o, n3) / np.einsum("ij,ij->i", D3, n3)
     ok &= np.all(np.isfinite(t3.reshape(3, m)), 0) & np.all(t3.reshape(3, m) > 0, 0)
+    w = replay.bucket(m)
+    group = lambda a: np.concatenate([replay.padded(a[k * m:(k + 1) * m], w) for k in range(3)])
+    tt3 = np.where(np.isfinite(t3), t3, 0.0)
     with dr.suspend_grad():
-        ok3 = uint_array(np.concatenate([ok] * 3)) > 0
-        d3 = t.Array3f(*[float_array(D3[:, c]) for c in range(3)])
-        o3 = scene.camera.origin + dr.zeros(t.Array3f, 3 * m)
-        tt3 = float_array(np.where(np.isfinite(t3), t3, 0.0))
-        hit3 = closest_hit(scene, f, o3, d3, active=ok3)
+        jump = replay.stage(
+            scene, ("shadow jump", f), _jump_body(f),
+            replay.mask(np.concatenate([ok] * 3), 3 * w) if w == m else
+            uint_array(np.concatenate([np.r_[ok, np.zeros(w - m, bool)]] * 3).astype(np.uint32)) > 0,
+            replay.vec3(group(D3), 3 * w), replay.scalar(group(tt3), 3 * w),
+            replay.vec3(L, w), replay.vec3(E + out, w), replay.index(light, w),
+            replay.mask(dark_pos, w))
+        return replay.head(jump, m)
+
+
+def _jump_body(f):
+    """shadow_jump's device stage, (sc, ok3, d3, tt3, L, E, light, dark) ->
+    the jump of each of the w samples: the 3w camera rays (the sample's and
+    its two beside it, each group w wide) must see the receiver's plane,
+    nothing may lie between the light and the edge point, and the receiver
+    is shaded with the light and without it."""
+    def body(sc, ok3, d3, tt3, Lp, Et, li, dark):
+        t = T()
+        w = dr.width(Lp)
+        o3 = sc.camera.origin + dr.zeros(t.Array3f, 3 * w)
+        hit3 = closest_hit(sc, f, o3, d3, active=ok3)
         # each ray's first hit is on the receiver's plane (any primitive: r0
         # may lie on an edge between two of the receiver's triangles)
         seen3 = ok3 & hit3.valid & (dr.abs(hit3.t - tt3) <= SEEN_TOL * FAR_SIDE[t.double] * tt3)
         dr.eval(seen3, hit3.t, hit3.prim_ref, hit3.b1, hit3.b2)
-        idx = dr.arange(t.UInt32, m)
-        mo = dr.opaque(t.UInt32, m)
-        live = dr.gather(t.Bool, seen3, idx) & dr.gather(t.Bool, seen3, idx + mo) & \
-            dr.gather(t.Bool, seen3, idx + 2 * mo)
+        idx = dr.arange(t.UInt32, w)
+        wo = dr.opaque(t.UInt32, w)
+        live = dr.gather(t.Bool, seen3, idx) & dr.gather(t.Bool, seen3, idx + wo) & \
+            dr.gather(t.Bool, seen3, idx + 2 * wo)
         o = dr.gather(t.Array3f, o3, idx)
         d = dr.gather(t.Array3f, d3, idx)
         hit = PrelimHit(dr.gather(t.Float, hit3.t, idx), dr.gather(t.UInt32, hit3.prim_ref, idx),
                         dr.gather(t.Float, hit3.b1, idx), dr.gather(t.Float, hit3.b2, idx))
         # nothing between the light and the edge point
-        Lp = t.Array3f(*[float_array(L[:, c]) for c in range(3)])
-        Et = t.Array3f(*[float_array(E[:, c] + out[:, c]) for c in range(3)])
         de = dr.norm(Et - Lp)
-        live &= ~any_hit(scene, f, Lp, (Et - Lp) / de, de * (1.0 - past), live)
-        si = surface_interaction(scene, f, o, d, hit)
-        li = uint_array(light)
-        on = shade_hit(scene, f, si, d, live, light=li, occluded=dr.zeros(t.Bool, len(E)))
-        off = shade_hit(scene, f, si, d, live, light=li, occluded=dr.full(t.Bool, True, len(E)))
-        jump = (on.contrib - off.contrib) / scene.n_lights
-        jump = dr.select(uint_array(dark_pos) > 0, jump, -jump)
+        live &= ~any_hit(sc, f, Lp, (Et - Lp) / de, de * (1.0 - PAST_EDGE[t.double]), live)
+        si = surface_interaction(sc, f, o, d, hit)
+        on = shade_hit(sc, f, si, d, live, light=li, occluded=dr.zeros(t.Bool, w))
+        off = shade_hit(sc, f, si, d, live, light=li, occluded=dr.full(t.Bool, True, w))
+        jump = (on.contrib - off.contrib) / sc.n_lights
+        jump = dr.select(dark, jump, -jump)
         ok_j = live & dr.isfinite(jump.x) & dr.isfinite(jump.y) & dr.isfinite(jump.z)
         jump = dr.select(ok_j, jump, 0.0)
         dr.eval(jump)
-    return jump
+        return jump
+    return body
 
 
 def shadow_edge_term(scene, feats, seed, density, min_weight=None, tile_inverse=None):
@@ -365,6 +394,10 @@ def shadow_edge_term(scene, feats, seed, density, min_weight=None, tile_inverse=
     recs = _draw(pieces, p, n, rng)
     ok, r0, nr, x, nimg, jac, ref = _receivers(scene, feats, view, Ls, recs)
     w = np.concatenate([r["w3"] for r in recs]) * jac
+    # --- the jump: the receiver shaded at r0 with the light and without ---
+    # (before the differentiable part: see tracer.diff.edges.primary_edge_term)
+    xs = np.where(ok[:, None], x, 0.5)
+    jump = shadow_jump(scene, feats, view, Ls, recs, ok, r0, nr, xs, nimg)
     # --- the differentiable screen position of each sample ---
     vns = []
     base = 0
@@ -383,9 +416,6 @@ def shadow_edge_term(scene, feats, seed, density, min_weight=None, tile_inverse=
         vn = dr.select(dr.isfinite(vn) & t.Bool(uint_array(ok[sl].astype(np.uint32)) > 0), vn, 0.0)
         vns.append(vn)
     vn = concat(vns)
-    # --- the jump: the receiver shaded at r0 with the light and without ---
-    xs = np.where(ok[:, None], x, 0.5)
-    jump = shadow_jump(scene, feats, view, Ls, recs, ok, r0, nr, xs, nimg)
     out = splat(jump * (vn * float_array(np.where(ok, w, 0.0))), xs, W, H, tile_inverse)
     stats = {"shadow_samples": n, "shadow_length_px": total, "shadow_on_screen": int(ok.sum())}
     return out, stats

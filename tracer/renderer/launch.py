@@ -54,7 +54,8 @@ def tile_inverse_np(camera):
     return camera._tile_order[4]
 
 
-FROZEN_PER_SCENE = 8     # frozen functions kept per scene (each holds its recordings' kernels)
+FROZEN_PER_SCENE = 16    # frozen functions kept per scene (each holds its recordings' kernels;
+                         # an edge-term fit keeps 4-8: tracer.diff.replay, a function per width)
 # Recordings one frozen function keeps: inputs that change in kind make a
 # new one (an adaptive round over every pixel, whose pixel list is as wide as
 # the image, and the later rounds over fewer; Dr.Jit groups inputs by width)
