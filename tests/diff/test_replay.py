@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 import tracer
-from tracer.diff import edges, replay, shadow_edges
+from tracer.diff import chain_edges, edges, replay, shadow_edges
 
 from conftest import mat, scene_dict
 
@@ -36,13 +36,30 @@ def _scene():
         width=40, height=30))
 
 
-def _steps(monkeypatch, plain, n=3):
-    """n reverse-mode steps w.r.t. the camera and the light; returns each
-    step's jumps (face_jump, jump_across, shadow_jump) as numpy, and the scene."""
+def _glass_scene():
+    # a glass sphere over stripes: the chain edges' walks (a stage per vertex)
+    stripes = [{"type": "plane", "v0": [x, -1, 1.5], "v1": [x, 1, 1.5], "v2": [x + 0.25, 1, 1.5],
+                "v3": [x + 0.25, -1, 1.5], "material": mat(((x + 1) % 1, 0.4, 0.6))}
+               for x in (-1.0, -0.5, 0.0, 0.5)]
+    return tracer.scene_from_dict(scene_dict(
+        [{"type": "sphere", "center": [0, 0, 0], "radius": 0.5,
+          "material": mat((1, 1, 1), kd=0.0, ks=0.0, isrefractive=True, refractiveindex=1.4)}]
+        + stripes, width=32, height=32, nbounces=3))
+
+
+JUMPS = ((edges, "face_jump"), (edges, "jump_across"), (shadow_edges, "shadow_jump"))
+
+
+def _steps(monkeypatch, plain, n=3, make=None, keys=("camera.position",
+                                                     "scene.lightsources[0].position"),
+           jumps=JUMPS):
+    """n reverse-mode steps w.r.t. the camera and the light (seeds 0..n-1:
+    the sample counts change); returns each step's jumps (face_jump,
+    jump_across, shadow_jump) as numpy, the scene and what each compiled."""
     if plain:              # every stage traced in Python, as before tracer.diff.replay
         monkeypatch.setattr(replay, "stage", lambda sc, key, body, *args: body(sc, *args))
     got = []
-    for mod, name in ((edges, "face_jump"), (edges, "jump_across"), (shadow_edges, "shadow_jump")):
+    for mod, name in jumps:
         fn = getattr(mod, name)
 
         def wrapped(*a, _fn=fn, _name=name, **k):
@@ -50,11 +67,15 @@ def _steps(monkeypatch, plain, n=3):
             got.append((_name, np.array([j[c].numpy() for c in range(3)])))
             return j
         monkeypatch.setattr(mod, name, wrapped)
-    s = _scene()
+    s = (make or _scene)()
     p = tracer.traverse(s)
-    opt = tracer.opt.Adam(lr=0.02)
-    opt["camera.position"] = np.ravel(p["camera.position"]).tolist()
-    opt["scene.lightsources[0].position"] = [0.5, 2.0, -1.5]
+    # (lr 0: the values stay put, opaque after the first step as in a fit;
+    # moved, they would differ in their last digits from run to run, since
+    # the backward pass adds its gradients with atomics in thread order)
+    opt = tracer.opt.Adam(lr=0.0)
+    for k in keys:
+        v = np.ravel(p[k])
+        opt[k] = v.tolist() if len(v) > 1 else float(v[0])
     compiled = []
     for step in range(n):
         p.update(opt)
@@ -79,4 +100,18 @@ def test02_replayed_stages_give_the_traced_jumps_bit_for_bit(monkeypatch):
     assert {k[0][1] for k in stages} >= {"face jump", "jump across", "shadow receivers",
                                          "shadow jump"}
     assert all(fn.n_recordings == 1 for fn in stages.values())
+    assert compiled[1:] == [0] * (len(compiled) - 1), compiled
+
+
+def test03_the_chain_walks_replay_the_traced_jumps_too(monkeypatch):
+    kw = dict(make=_glass_scene, keys=("scene.shapes[0].material.refractiveindex",),
+              jumps=((chain_edges, "_jump"),))
+    traced, _, _ = _steps(monkeypatch, plain=True, **kw)
+    replayed, s, compiled = _steps(monkeypatch, plain=False, **kw)
+    assert len(traced) == len(replayed) == 3
+    for (_, a), (_, b) in zip(traced, replayed):
+        assert a.shape == b.shape and np.any(a != 0)
+        assert np.array_equal(a, b)
+    walks = [fn for k, fn in s._frozen_renders.items() if k[0][:2] == ("edge stage", "chain walk")]
+    assert len(walks) >= 4 and all(fn.n_recordings == 1 for fn in walks)
     assert compiled[1:] == [0] * (len(compiled) - 1), compiled

@@ -87,6 +87,7 @@ from ..integrators.shading import shade_hit, trace
 from ..integrators.whitted import radiance
 from .. import tolerances as tol
 from ..types import T
+from . import replay
 
 K_POINTS = 8          # intervals per line of the coarse search
 BISECT = 12           # the bracket ends 2^-BISECT / K_POINTS px apart
@@ -163,66 +164,111 @@ def _walk(scene, f, X, Y, bits, q_r, min_weight, keep=False, U=None, n_lights=0,
     Floats, the probability of the reflected child at each vertex. With
     U (list of Floats) instead the choices are drawn here (bit k = U[k] <
     q_r[k], q_r from this walk's own kr / (kr + kt), clamped to
-    [Q_MIN, 1 - Q_MIN], 1/2 where the vertex has no child) and returned."""
+    [Q_MIN, 1 - Q_MIN], 1/2 where the vertex has no child) and returned.
+
+    Each vertex is one device stage replayed from a recording
+    (tracer.diff.replay): the lanes padded to a bucketed width w (the
+    padded ones not alive), the records read back and kept for the n lanes."""
     t = T()
     nb = f.nbounces
     n = dr.width(X)
-    zero = dr.zeros(t.UInt32, n)
+    w = replay.bucket(n)
     out = _Walk()
+    drawn = U is not None
+    lens_on = lens[0] is not None
+    last_lane = dr.opaque(t.UInt32, n - 1)
+    pad = lambda x: dr.gather(type(x), x, dr.minimum(dr.arange(t.UInt32, w), last_lane))
+    idx = dr.arange(t.UInt32, n)
+    take = lambda x: dr.gather(type(x), x, idx)
     with dr.suspend_grad():
-        o, d = camera_rays(scene.camera, f, zero, zero, t.Float(X), t.Float(Y), *lens)
-        alive = dr.full(t.Bool, True, n)
-        W = dr.full(t.Float, 1.0, n)         # chain weight / choice probability
-        Wt = dr.full(t.Float, 1.0, n)        # the tree's weight (its min_weight cut)
-        if U is not None:
-            bits, q_r = zero, []
+        o, d = pad(t.Float(X)), pad(t.Float(Y))             # vertex 0 starts from (X, Y)
+        lx, ly = (pad(t.Float(lens[0])), pad(t.Float(lens[1]))) if lens_on else \
+            (dr.zeros(t.Float, 1), dr.zeros(t.Float, 1))
+        alive = dr.arange(t.UInt32, w) < dr.opaque(t.UInt32, n)
+        W = dr.full(t.Float, 1.0, w)         # chain weight / choice probability
+        Wt = dr.full(t.Float, 1.0, w)        # the tree's weight (its min_weight cut)
+        bits = dr.zeros(t.UInt32, w) if drawn else pad(bits)
+        q_out = []
         for k in range(nb + 1):
-            hit, si = trace(scene, f, o, d, alive)
-            shp = dr.select(alive, dr.select(hit.valid, si.shape, MISS), DEAD)
-            hidden, occluders = _shadows(scene, f, si, alive & hit.valid, n_lights)
+            last = k == nb
+            q_k = dr.zeros(t.Float, 1) if last else pad(t.Float(U[k] if drawn else q_r[k]))
+            r = replay.stage(scene, ("chain walk", f, k, n_lights, lens_on, drawn, last),
+                             _vertex(f, k, n_lights, lens_on, drawn, last),
+                             o, d, lx, ly, alive, W, Wt, bits, q_k, min_weight)
+            shp, hidden, occ, hit, ray, W_in = r[:6]
             if keep:
-                out.shadow.append(occluders)
-                out.hits.append(PrelimHit(t.Float(hit.t), t.UInt32(hit.prim_ref),
-                                          t.Float(hit.b1), t.Float(hit.b2)))
-                out.rays.append((t.Array3f(o), t.Array3f(d)))
-                out.W.append(t.Float(W))
-            if k == nb:
-                dr.eval(shp, hidden, _fields(out))
-                out.record(shp, hidden)
+                kept = ([take(a) for a in hit], [take(a) for a in ray], take(W_in),
+                        [[take(a) for a in h] for h in occ])
+                dr.eval(kept)
+                out.hits.append(PrelimHit(*kept[0]))
+                out.rays.append(tuple(kept[1]))
+                out.W.append(kept[2])
+                out.shadow.append([PrelimHit(*h) for h in kept[3]])
+            out.record(take(shp), take(hidden))
+            if last:
                 break
-            sh = shade_hit(scene, f, si, d, alive & hit.valid)
-            if U is not None:
-                tot = sh.kr + sh.kt
-                p = dr.select(tot > 0, sh.kr / dr.select(tot > 0, tot, 1.0), 0.5)
-                qk = dr.clip(p, Q_MIN, 1.0 - Q_MIN)
-                take = t.Float(U[k]) < qk
-                bits = bits | dr.select(take, t.UInt32(1 << k), 0)
-                q_r.append(qk)
-            else:
-                take = ((bits >> k) & 1) == 1
-                qk = q_r[k]
-            prob = dr.select(take, qk, 1.0 - qk)
-            kw = dr.select(take, sh.kr, sh.kt)
-            alive = alive & hit.valid & (kw > 0) & (Wt * kw > min_weight)
-            W = W * kw / prob
-            Wt = Wt * kw
-            o = dr.select(take, sh.o_r, sh.o_t)
-            d = dr.select(take, sh.d_r, sh.d_t)
-            dr.eval(shp, hidden, o, d, alive, W, Wt, bits, q_r, _fields(out))
-            out.record(shp, hidden)
+            o, d, alive, W, Wt, bits, qk = r[6:]
+            q_out.append(qk)
             if not dr.any(alive):             # every chain has ended: the rest is DEAD
                 for j in range(k + 1, nb + 1):
                     out.record(None, None, n)
                     if keep:
                         out.shadow.append([PrelimHit.miss(n)] * n_lights)
                         out.hits.append(PrelimHit.miss(n))
-                        out.rays.append((o, d))
+                        out.rays.append((take(o), take(d)))
                         out.W.append(dr.zeros(t.Float, n))
-                    if U is not None and j < nb:
-                        q_r.append(dr.full(t.Float, 0.5, n))
+                    if drawn and j < nb:
+                        q_out.append(dr.full(t.Float, 0.5, w))
                 break
-    out.bits, out.q_r = bits, q_r
+        out.bits = take(bits)
+        out.q_r = [take(q) for q in q_out] if drawn else q_r
     return out
+
+
+def _vertex(f, k, n_lights, lens_on, drawn, last):
+    """_walk's device stage at vertex k: (sc, o, d, lx, ly, alive, W, Wt,
+    bits, q_k, min_weight) -> (shape record, hidden-light bits, each light's
+    occluder hit fields, the hit's fields, the ray, W) and but at the last
+    vertex (o, d, alive, W, Wt, bits, q_k) of the next one; at vertex 0 (o,
+    d) are the image positions (X, Y) (and lx, ly the lens points). q_k :
+    the reflected child's probability, or with `drawn` the uniform that
+    picks the child (the probability then comes from the hit)."""
+    def body(sc, o, d, lx, ly, alive, W, Wt, bits, q_k, mw):
+        t = T()
+        n = dr.width(alive)
+        if k == 0:
+            zero = dr.zeros(t.UInt32, n)
+            o, d = camera_rays(sc.camera, f, zero, zero, o, d, *((lx, ly) if lens_on else ()))
+        hit, si = trace(sc, f, o, d, alive)
+        shp = dr.select(alive, dr.select(hit.valid, si.shape, MISS), DEAD)
+        hidden, occluders = _shadows(sc, f, si, alive & hit.valid, n_lights)
+        rec = (shp, hidden, [(h.t, h.prim_ref, h.b1, h.b2) for h in occluders],
+               (t.Float(hit.t), t.UInt32(hit.prim_ref), t.Float(hit.b1), t.Float(hit.b2)),
+               (t.Array3f(o), t.Array3f(d)), t.Float(W))
+        if last:
+            dr.eval(rec)
+            return rec
+        sh = shade_hit(sc, f, si, d, alive & hit.valid)
+        if drawn:
+            tot = sh.kr + sh.kt
+            p = dr.select(tot > 0, sh.kr / dr.select(tot > 0, tot, 1.0), 0.5)
+            qk = dr.clip(p, Q_MIN, 1.0 - Q_MIN)
+            choose = q_k < qk
+            bits = bits | dr.select(choose, t.UInt32(1 << k), 0)
+        else:
+            choose = ((bits >> k) & 1) == 1
+            qk = q_k
+        prob = dr.select(choose, qk, 1.0 - qk)
+        kw = dr.select(choose, sh.kr, sh.kt)
+        alive = alive & hit.valid & (kw > 0) & (Wt * kw > mw)
+        W = W * kw / prob
+        Wt = Wt * kw
+        o = dr.select(choose, sh.o_r, sh.o_t)
+        d = dr.select(choose, sh.d_r, sh.d_t)
+        nxt = (o, d, alive, W, Wt, bits, t.Float(qk))
+        dr.eval(rec, nxt)
+        return rec + nxt
+    return body
 
 
 def _fields(w):

@@ -54,8 +54,9 @@ def tile_inverse_np(camera):
     return camera._tile_order[4]
 
 
-FROZEN_PER_SCENE = 16    # frozen functions kept per scene (each holds its recordings' kernels;
-                         # an edge-term fit keeps 4-8: tracer.diff.replay, a function per width)
+FROZEN_PER_SCENE = 64    # frozen functions kept per scene (each holds its recordings' kernels;
+                         # a fit keeps one per edge-term stage and width, tracer.diff.replay:
+                         # 4-8 without mirrors or glass, ~30 with (a stage per chain vertex))
 # Recordings one frozen function keeps: inputs that change in kind make a
 # new one (an adaptive round over every pixel, whose pixel list is as wide as
 # the image, and the later rounds over fewer; Dr.Jit groups inputs by width)
