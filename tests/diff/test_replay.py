@@ -57,7 +57,8 @@ def _steps(monkeypatch, plain, n=3, make=None, keys=("camera.position",
     the sample counts change); returns each step's jumps (face_jump,
     jump_across, shadow_jump) as numpy, the scene and what each compiled."""
     if plain:              # every stage traced in Python, as before tracer.diff.replay
-        monkeypatch.setattr(replay, "stage", lambda sc, key, body, *args: body(sc, *args))
+        monkeypatch.setattr(replay, "stage",
+                            lambda sc, key, body, *args, state=None: body(sc, *args))
     got = []
     for mod, name in jumps:
         fn = getattr(mod, name)

@@ -189,12 +189,13 @@ def _walk(scene, f, X, Y, bits, q_r, min_weight, keep=False, U=None, n_lights=0,
         Wt = dr.full(t.Float, 1.0, w)        # the tree's weight (its min_weight cut)
         bits = dr.zeros(t.UInt32, w) if drawn else pad(bits)
         q_out = []
+        state = replay.state_of(scene)       # (one scene for every vertex)
         for k in range(nb + 1):
             last = k == nb
             q_k = dr.zeros(t.Float, 1) if last else pad(t.Float(U[k] if drawn else q_r[k]))
             r = replay.stage(scene, ("chain walk", f, k, n_lights, lens_on, drawn, last),
                              _vertex(f, k, n_lights, lens_on, drawn, last),
-                             o, d, lx, ly, alive, W, Wt, bits, q_k, min_weight)
+                             o, d, lx, ly, alive, W, Wt, bits, q_k, min_weight, state=state)
             shp, hidden, occ, hit, ray, W_in = r[:6]
             if keep:
                 kept = ([take(a) for a in hit], [take(a) for a in ray], take(W_in),

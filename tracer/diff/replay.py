@@ -71,12 +71,19 @@ def head(x, m):
     return y
 
 
-def stage(scene, key, body, *args):
+def state_of(scene):
+    """The scene's device state as a stage reads it (detached), for callers
+    that run several stages on an unchanged scene (stage(state=...))."""
+    return _detached(launch.device_state(scene))
+
+
+def stage(scene, key, body, *args, state=None):
     """body(sc, *args) replayed from a recording kept on `scene`
     (launch.frozen_call) with the scene's arrays detached, or run plainly
     where a recording cannot take the scene (a texture carrying gradients).
-    key : what body bakes in (its features and Python constants)."""
-    state = _detached(launch.device_state(scene))
+    key : what body bakes in (its features and Python constants); state :
+    state_of(scene), where the caller has it."""
+    state = state_of(scene) if state is None else state
     if launch.grad_enabled(state):
         with dr.suspend_grad():
             return body(scene, *args)

@@ -47,18 +47,34 @@ class Features:
             raise TypeError(f"unknown feature(s): {', '.join(sorted(unknown))}")
         for k, v in self.FIELDS.items():
             object.__setattr__(self, k, kw.get(k, v))
+        object.__setattr__(self, "_cached", None)
 
     def __setattr__(self, k, v):
         raise AttributeError("Features is frozen; use .replace(...)")
 
     def _key(self):
-        return tuple(getattr(self, k) for k in self.FIELDS)
+        # (kept once made: recording keys hash the features thousands of
+        # times a fit step with edge terms, tracer.diff.replay)
+        if self._cached is None:
+            k = tuple(getattr(self, f) for f in self.FIELDS)
+            object.__setattr__(self, "_cached", (k, hash(k)))
+        return self._cached[0]
 
     def __eq__(self, other):
         return isinstance(other, Features) and self._key() == other._key()
 
     def __hash__(self):
-        return hash(self._key())
+        self._key()
+        return self._cached[1]
+
+    def __getstate__(self):
+        # (not the cached hash: a str's hash differs from process to process)
+        return {k: getattr(self, k) for k in self.FIELDS}
+
+    def __setstate__(self, state):
+        for k, v in state.items():
+            object.__setattr__(self, k, v)
+        object.__setattr__(self, "_cached", None)
 
     def __repr__(self):
         return f"Features(mode={self.mode!r}, nbounces={self.nbounces}, {', '.join(self.names())})"
