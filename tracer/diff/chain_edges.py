@@ -84,8 +84,7 @@ from ..geometry.quadratic import quadric_roots
 from ..geometry.interaction import surface_interaction
 from ..geometry.offset import spawn_to
 from ..integrators.shading import shade_hit, trace
-from ..integrators.whitted import radiance
-from .. import tolerances as tol
+from ..integrators.whitted import opaque_min_weight, radiance
 from ..types import T
 from . import replay
 
@@ -585,7 +584,7 @@ def _setup(scene, feats, seed, lines, min_weight):
     if feats.mode == "binary" or scene.n_prims == 0 or not (chains or feats.lens):
         return None
     f = feats.replace(count_rays=False, shadows=False)
-    mw = dr.opaque(t.Float, tol.MIN_RAY_WEIGHT if min_weight is None else float(min_weight))
+    mw = opaque_min_weight(min_weight)
     cam = scene.camera
     rng = np.random.default_rng([int(seed) & 0xFFFFFFFF, 0xC4A1])
     lines = int(DEFAULT_LINES if lines is None else lines)

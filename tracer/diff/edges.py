@@ -64,7 +64,7 @@ from ..camera import pinhole_rays
 from ..geometry import INVALID_REF, TRIANGLE, cylinder, pack_ref, sphere, triangle
 from ..geometry.interaction import surface_interaction
 from ..integrators.shading import shade_hit
-from ..integrators.whitted import radiance
+from ..integrators.whitted import opaque_min_weight, radiance
 from ..scene.build import camera_frame
 from ..scene.upload import float_array, uint_array
 from ..types import T
@@ -554,7 +554,7 @@ def jump_across(scene, feats, x, nrm, min_weight):
     # the -n sides then the +n sides, each group padded to w (replay.bucket)
     xs = np.concatenate([replay.padded(x + EPS_PX * nrm, w), replay.padded(x - EPS_PX * nrm, w)])
     f = feats.replace(count_rays=False)
-    mw = dr.opaque(t.Float, tol.MIN_RAY_WEIGHT if min_weight is None else float(min_weight))
+    mw = opaque_min_weight(min_weight)
     with dr.suspend_grad():
         jump = replay.stage(scene, ("jump across", f), _jump_across_body(f),
                             replay.scalar(xs[:, 0], 2 * w), replay.scalar(xs[:, 1], 2 * w), mw)
@@ -695,7 +695,7 @@ def face_jump(scene, feats, s, nrm, min_weight):
     far = ray_dirs(view, np.concatenate([s["x"] + step * nrm, s["x"] - step * nrm]))
     far /= np.linalg.norm(far, axis=1)[:, None]
     rows = np.concatenate([pos[0], neg[0]])
-    mw = dr.opaque(t.Float, tol.MIN_RAY_WEIGHT if min_weight is None else float(min_weight))
+    mw = opaque_min_weight(min_weight)
     f = feats.replace(count_rays=False)
     (b1p, b2p), (b1n, b2n) = _barycentrics(h, pos, s["s"]), _barycentrics(h, neg, s["s"])
     # both sides' lanes, each group padded to w (replay.bucket)

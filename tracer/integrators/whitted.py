@@ -30,6 +30,16 @@ def _pending_type(t):
                                          ("w", t.Array3f), ("depth", t.UInt32)])
 
 
+def opaque_min_weight(min_weight):
+    """The tree's child cut as an opaque Float (changing it compiles nothing):
+    min_weight as given (a number, None for tolerances.MIN_RAY_WEIGHT, or a
+    Float already made by this function)."""
+    t = T()
+    if isinstance(min_weight, t.Float):
+        return min_weight
+    return dr.opaque(t.Float, tol.MIN_RAY_WEIGHT if min_weight is None else float(min_weight))
+
+
 def radiance(scene, features, o, d, active=True, min_weight=None, depth=None):
     """Whitted radiance (display values in phong/binary mode) of rays (o, d).
 
@@ -50,10 +60,7 @@ def radiance(scene, features, o, d, active=True, min_weight=None, depth=None):
         if features.count_rays:
             return L, t.UInt32(t.Bool(active) | dr.zeros(t.Bool, n)) + sh.n_shadow
         return L
-    if isinstance(min_weight, t.Float):          # already opaque (tracer.diff.edges.face_jump)
-        mw = min_weight
-    else:
-        mw = dr.opaque(t.Float, tol.MIN_RAY_WEIGHT if min_weight is None else float(min_weight))
+    mw = opaque_min_weight(min_weight)
     depth = dr.zeros(t.UInt32, n) if depth is None else t.UInt32(depth)
     L, rays = _tree(scene, features, _pending_type(t), o, d,
                     t.Bool(active) | dr.zeros(t.Bool, n), mw, depth)
