@@ -297,7 +297,6 @@ def shadow_jump(scene, feats, view, Ls, recs, ok, r0, nr, x, nimg):
         q = view.o + d1 * (dot(r0 - view.o, nr) / dot(d1, nr))[:, None]
     dark_pos = np.sign(dot(plane, q - L)) == occ
     ok &= np.all(np.isfinite(q), 1) & (occ != 0)
-    past = PAST_EDGE[t.double]
     f = feats.replace(count_rays=False)
     # The camera must see the receiver on both sides of the shadow curve, on
     # rays FAR_SIDE (radians) to either side of r0's: a light at the camera
@@ -319,8 +318,7 @@ def shadow_jump(scene, feats, view, Ls, recs, ok, r0, nr, x, nimg):
     with dr.suspend_grad():
         jump = replay.stage(
             scene, ("shadow jump", f), _jump_body(f),
-            replay.mask(np.concatenate([ok] * 3), 3 * w) if w == m else
-            uint_array(np.concatenate([np.r_[ok, np.zeros(w - m, bool)]] * 3).astype(np.uint32)) > 0,
+            replay.mask(np.concatenate([replay.padded(ok, w) & (np.arange(w) < m)] * 3), 3 * w),
             replay.vec3(group(D3), 3 * w), replay.scalar(group(tt3), 3 * w),
             replay.vec3(L, w), replay.vec3(E + out, w), replay.index(light, w),
             replay.mask(dark_pos, w))
