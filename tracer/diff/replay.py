@@ -74,7 +74,7 @@ def head(x, m):
 def state_of(scene):
     """The scene's device state as a stage reads it (detached), for callers
     that run several stages on an unchanged scene (stage(state=...))."""
-    return _detached(launch.device_state(scene))
+    return launch.detached(launch.device_state(scene))
 
 
 def stage(scene, key, body, *args, state=None):
@@ -90,10 +90,3 @@ def stage(scene, key, body, *args, state=None):
     out, _ = launch.frozen_call(scene, ("edge stage",) + tuple(key), body, *args, state=state)
     return out
 
-
-def _detached(x):
-    if isinstance(x, dict):
-        return {k: _detached(v) for k, v in x.items()}
-    if isinstance(x, list):
-        return [_detached(v) for v in x]
-    return dr.detach(x) if dr.is_array_v(x) else x

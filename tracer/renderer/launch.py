@@ -101,9 +101,20 @@ def device_state(scene):
             "order": order, "inverse": inverse}
 
 
+def _map_tree(fn, v):
+    """The PyTree of dicts and lists `v` with fn applied to each leaf."""
+    return {k: _map_tree(fn, x) for k, x in v.items()} if isinstance(v, dict) else \
+        [_map_tree(fn, x) for x in v] if isinstance(v, list) else fn(v)
+
+
 def _copy_tree(v):
-    return {k: _copy_tree(x) for k, x in v.items()} if isinstance(v, dict) else \
-        [_copy_tree(x) for x in v] if isinstance(v, list) else v
+    return _map_tree(lambda x: x, v)
+
+
+def detached(state):
+    """A device_state with its arrays detached (no gradients), its textures as
+    they are."""
+    return _map_tree(lambda x: dr.detach(x) if dr.is_array_v(x) else x, state)
 
 
 def _proxy(scene, state):
