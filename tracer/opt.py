@@ -372,7 +372,7 @@ class Fit:
     def step(self, seed=0, *args):
         """One step (see the class); returns the loss (a width-1 Dr.Jit Float)."""
         from .params import recorded_attach
-        from .renderer.render import decorrelated, recorded_gradients
+        from .renderer.render import recorded_gradients, step_image
         from .renderer.render import render as render_
         opt, params = self.opt, self.params
         seed = schema.check_arg("seed", seed)
@@ -409,13 +409,7 @@ class Fit:
             img = lambda s: render_(self.scene, self.spp, s % 2**32, integrator="singlepath",
                                     edge_samples=self.edge_samples,
                                     min_weight=self.min_weight).tensor
-            if self.decorrelate:
-                with dr.suspend_grad():
-                    first = img(2 * seed)
-                im = decorrelated(first, img(2 * seed + 1))
-            else:
-                im = img(seed)
-            loss = self.loss(im, *args)
+            loss = self.loss(step_image(img, seed, self.decorrelate), *args)
             dr.backward(loss)
         opt.step()
         return loss

@@ -426,6 +426,18 @@ def decorrelated(value_img, grad_img):
     return dr.detach(value_img) + (grad_img - dr.detach(grad_img))
 
 
+def step_image(img, seed, decorrelate):
+    """The image a gradient step's loss sees, img(s) being a render with seed
+    s: img(seed), or with `decorrelate` the :func:`decorrelated` image of
+    img(seed * 2) (detached) and img(seed * 2 + 1). The plain and the
+    recorded steps of tracer.opt.Fit both take it from here."""
+    if not decorrelate:
+        return img(seed)
+    with dr.suspend_grad():
+        first = img(seed * 2)
+    return decorrelated(first, img(seed * 2 + 1))
+
+
 def recorded_gradients(scene, attach, values, loss, args=(), spp=None, seed=None,
                        min_weight=None, pass_lanes=PASS_LANES, decorrelate=False):
     """loss(image, *args) of a single-path render and its gradients w.r.t.
@@ -458,13 +470,8 @@ def recorded_gradients(scene, attach, values, loss, args=(), spp=None, seed=None
         for v in vals.values():
             dr.enable_grad(v)
         attach(sc, vals)
-        img = lambda s: _frame(sc, feats, spp, s, pattern, "singlepath", min_weight, pass_lanes)
-        if decorrelate:
-            with dr.suspend_grad():
-                first = img(seed_o * 2)
-            im = decorrelated(first, img(seed_o * 2 + 1))
-        else:
-            im = img(seed_o)
+        im = step_image(lambda s: _frame(sc, feats, spp, s, pattern, "singlepath", min_weight,
+                                         pass_lanes), seed_o, decorrelate)
         lv = loss(im, *a)
         dr.backward(lv)
         return dr.detach(lv), {k: dr.grad(v) for k, v in vals.items()}
