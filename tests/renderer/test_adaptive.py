@@ -138,3 +138,29 @@ def test11_the_largest_errors_are_chosen_ties_by_the_lowest_pixel(values):
         got = _largest(e, m)
         assert got.dtype == bool and np.count_nonzero(got) == min(m, n)
         assert np.array_equal(got, want), m
+
+
+def test12_each_pixels_error_travels_with_its_sums(thin_scene, monkeypatch):
+    """The error a round selects by is updated in the kernel that adds the
+    traced pixels' new samples: after a render it equals the error computed
+    afresh from every pixel's sums and count, bit for bit, and the device's
+    counts the host's; catches a pixel whose sums changed and whose error
+    did not (a padded entry, a stale one) or a count counted twice."""
+    import importlib
+    import drjit as dr
+    A = importlib.import_module("tracer.renderer.adaptive")
+    states = []
+
+    class Kept(A._State):
+        def __init__(self, scene):
+            super().__init__(scene)
+            states.append(self)
+    monkeypatch.setattr(A, "_State", Kept)
+    s, _ = thin_scene
+    im = tracer.render(s, spp=24, pattern="adaptive", seed=5)
+    (st,) = states
+    assert np.array_equal(st.N.numpy(), st.count.astype(np.float32))
+    assert st.count.max() > st.count.min()                   # rounds refined some pixels
+    fresh = A._pixel_error(st.D, st.Q, dr.detach(type(st.N)(st.count.astype(np.float32))))
+    assert np.array_equal(st.error(), fresh.numpy())
+    assert im.stats["estimated_error"] == float(np.sqrt(np.mean(st.error().astype(np.float64) ** 2)))

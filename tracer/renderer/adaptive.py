@@ -67,7 +67,7 @@ def adaptive_sum(scene, feats, spp, seed, min_weight, pass_lanes, ks, bar, displ
     st.trace(feats, st.order_np, k, seed, min_weight, pass_lanes, display, ks, bar)
     st.refine(feats, k, (spp - k) * st.n_pix, ROUNDS, seed, min_weight, pass_lanes, display,
               ks, bar)
-    return st.S, st.count, _pixel_error(st.D, st.Q, st.count).astype(np.float64)
+    return st.S, st.count, st.error().astype(np.float64)
 
 
 # A time-budget render with pattern "adaptive" adapts only where the budget
@@ -105,13 +105,14 @@ def budget_sum(scene, feats, time_budget, spp, max_spp, seed, min_weight, pass_l
     guess = first * min(1.0, budget / (ROUNDS * k) / st.n_pix)
     st.refine(feats, k, budget, ROUNDS, seed, min_weight, pass_lanes, display, ks, bar,
               deadline=deadline, slowest=guess, max_spp=max_spp)
-    return st.S, st.count, _pixel_error(st.D, st.Q, st.count).astype(np.float64)
+    return st.S, st.count, st.error().astype(np.float64)
 
 
 class _State:
     """The running sums of an adaptive render: S (linear), D (display) and
     Q (squared display) per pixel (Array3f, row-major), the sample counts
-    (numpy) and the tile order."""
+    (numpy, and on the device as N, a Float), each pixel's estimated error
+    E (Float, updated with the sums, :func:`_trace`) and the tile order."""
 
     def __init__(self, scene):
         t = T()
@@ -122,20 +123,31 @@ class _State:
         order, _ = launch.tile_order(cam)
         # what the rounds' recordings read (the scene does not change during a render)
         self.state = launch.device_state(scene)
+        self.frozen = not launch.grad_enabled(self.state)
         self.order_np = np.asarray(order.numpy(), dtype=np.uint32)
         self.S = dr.zeros(t.Array3f, n_pix)              # sum of linear samples
         self.D = dr.zeros(t.Array3f, n_pix)              # sum of display values
         self.Q = dr.zeros(t.Array3f, n_pix)              # sum of squared display values
+        self.N = dr.zeros(t.Float, n_pix)                # samples (as count)
+        self.E = dr.zeros(t.Float, n_pix)                # estimated error (_pixel_error)
         self.count = np.zeros(n_pix, dtype=np.int64)
 
     def trace(self, feats, pixels, k, seed, min_weight, pass_lanes, display, ks, bar, width=None):
         """k more samples of `pixels` (tile order) into the sums."""
-        self.S, self.D, self.Q = _trace(self.scene, feats, pixels, self.count[pixels], k, seed,
-                                        min_weight, pass_lanes, self.S, self.D, self.Q, display,
-                                        ks, width=width or len(pixels), state=self.state)
+        sums = (self.S, self.D, self.Q, self.N, self.E)
+        self.S, self.D, self.Q, self.N, self.E = _trace(
+            self.scene, feats, pixels, self.count[pixels], k, seed, min_weight, pass_lanes, sums,
+            display, ks, width=width or len(pixels), state=self.state, frozen=self.frozen)
         self.count[pixels] += k
         if bar is not None:
             bar.update(len(pixels) * k)
+        ks.collect()          # (after the host work above: the kernels run meanwhile)
+
+    def error(self):
+        """Each pixel's estimated error, :func:`_pixel_error` (numpy, the
+        variant's precision: the selection sorts and compares it as it is,
+        float32 twice as fast)."""
+        return np.asarray(self.E.numpy())
 
     def refine(self, feats, k, budget, rounds, seed, min_weight, pass_lanes, display, ks, bar,
                deadline=None, slowest=0.0, max_spp=None):
@@ -169,7 +181,7 @@ class _State:
             # spread misses a thin object that none of its samples hit, so each
             # pixel takes the largest estimate of its 3x3 neighbourhood.
             tb, cb = time.perf_counter(), ks.compile_s
-            err = _dilate(_pixel_error(self.D, self.Q, self.count), self.width, self.height)
+            err = _dilate(self.error(), self.width, self.height)
             if max_spp is not None:
                 err[self.count + k > max_spp] = -1.0       # full: never chosen
             chosen = _largest(err, m)
@@ -222,14 +234,10 @@ def _dilate(err, width, height):
     return v.reshape(-1)
 
 
-def _pixel_error(D, Q, count):
-    """Standard error of each pixel's mean display value, mean over channels
-    of the variance: sqrt(var / n) with the unbiased sample variance; on the
-    device, one array back (numpy (n_pix,), in the variant's precision: the
-    selection sorts and compares it as it is, float32 twice as fast)."""
-    t = T()
-    # (an aligned upload: see upload.device_array)
-    n = device_array(t.Float, count)
+def _pixel_error(D, Q, n):
+    """Standard error of each pixel's mean display value from its sums D and
+    Q (Array3f) of n samples (Float), mean over channels of the variance:
+    sqrt(var / n) with the unbiased sample variance (Float)."""
     d, q = D / n, Q / n
     v = dr.maximum(q - d * d, 0.0)
     var = (v.x + v.y + v.z) * (1.0 / 3.0) * n / dr.maximum(n - 1, 1)
@@ -238,15 +246,19 @@ def _pixel_error(D, Q, count):
     # would most likely have been missed. That floor keeps every pixel in
     # the running, with less weight the more samples it has.
     p = 1.0 / (n + 2)
-    return np.asarray(dr.sqrt(dr.maximum(var, p * (1 - p)) / n).numpy())
+    return dr.sqrt(dr.maximum(var, p * (1 - p)) / n)
 
 
-def _trace(scene, feats, pixels, first, k, seed, min_weight, pass_lanes, S, D, Q, display, ks,
-           width=None, state=None):
+def _trace(scene, feats, pixels, first, k, seed, min_weight, pass_lanes, sums, display, ks,
+           width=None, state=None, frozen=None):
     """Samples first .. first + k - 1 (numpy, per pixel) of the pixels
     `pixels` (numpy uint32, unique): the pixel's own Sobol sequence
     (sampling.sobol_2d), so its samples stay stratified however many rounds
-    it gets; added into S, D, Q; in passes of at most pass_lanes lanes.
+    it gets; added into the sums (S, D, Q, N, E: _State's), each pixel's
+    error E computed anew from its new sums, in the same kernel (a kernel
+    over every pixel and an upload of the counts a round before); in passes
+    of at most pass_lanes lanes. Returns the new sums, their kernels
+    launched (not waited for).
 
     display : (linear Array3f, exposure) -> display values. Each pass
     replays one dr.freeze recording (launch.frozen_call: a round costs its
@@ -255,13 +267,14 @@ def _trace(scene, feats, pixels, first, k, seed, min_weight, pass_lanes, S, D, Q
     either way. width : the pixel list is padded to this many entries (the
     last pixel repeated; its padded lanes are traced but not added), so
     that lists of nearly the same length replay one recording. state :
-    launch.device_state(scene), where the caller has it."""
+    launch.device_state(scene), where the caller has it; frozen : whether
+    the passes replay a recording (no gradients on the scene), likewise."""
     t = T()
     cam = scene.camera
     seed_o = dr.opaque(t.UInt32, seed)
     exposure_o = dr.opaque(t.Float, cam.exposure_h)
     state = launch.device_state(scene) if state is None else state
-    frozen = not launch.grad_enabled(state)
+    frozen = not launch.grad_enabled(state) if frozen is None else frozen
     step = max(1, pass_lanes // k)
     n = len(pixels)
     if width is not None and width > n and width <= step:
@@ -276,21 +289,29 @@ def _trace(scene, feats, pixels, first, k, seed, min_weight, pass_lanes, S, D, Q
         base = device_array(t.UInt32, first[p0:p0 + step])
         args = (pix, base, seed_o, exposure_o)
         if frozen:
-            sums, _ = launch.frozen_call(scene, ("adaptive pass", feats, k, min_weight, display),
-                                         body, *args, state=state)
+            out, _ = launch.frozen_call(scene, ("adaptive pass", feats, k, min_weight, display),
+                                        body, *args, state=state)
         else:
-            sums = body(scene, *args)
+            out = body(scene, *args)
         # into the sums of the pixels counted (not the padding): the pixels
         # are unique, so a gather, an add and a scatter give scatter_reduce's
         # sums bit for bit (S[p] + x)
-        # (the count opaque: a literal compiled this small kernel anew for
-        # every image size and round size)
-        counted = dr.arange(t.UInt32, dr.width(pix)) < dr.opaque(t.UInt32, max(0, min(step, n - p0)))
-        for acc, x in zip((S, D, Q), sums):
-            dr.scatter(acc, dr.gather(t.Array3f, acc, pix, counted) + x, pix, counted)
-        dr.eval(S, D, Q)
-        ks.collect()
-    return S, D, Q
+        # (the count and k opaque: a literal compiled this small kernel anew
+        # for every image size, round size and k)
+        m = dr.width(pix)
+        counted = dr.arange(t.UInt32, m) < dr.opaque(t.UInt32, max(0, min(step, n - p0)))
+        S, D, Q, N, E = sums
+        new = []
+        for i, acc in enumerate((S, D, Q)):
+            x = dr.gather(t.Array3f, acc, pix, counted) + out[i]
+            dr.scatter(acc, x, pix, counted)
+            new.append(x)
+        n_new = dr.gather(t.Float, N, pix, counted) + dr.opaque(t.Float, k)
+        dr.scatter(N, n_new, pix, counted)
+        dr.scatter(E, _pixel_error(new[1], new[2], n_new), pix, counted)
+        dr.eval(S, D, Q, N, E)
+        sums = (S, D, Q, N, E)
+    return sums
 
 
 def _pass_body(feats, k, min_weight, display):
