@@ -68,7 +68,7 @@ from ..integrators.whitted import opaque_min_weight, radiance
 from ..scene.build import camera_frame
 from ..scene.upload import float_array, uint_array
 from ..types import T
-from . import replay
+from . import replay, rowwise
 
 DEFAULT_EDGE_SAMPLES = 32.0  # samples per pixel of silhouette length on the screen (docs/derivatives.md: noise)
 MAX_EDGE_SAMPLES = 1 << 21   # at most this many per render (2 rays each)
@@ -173,7 +173,7 @@ def _hidden_closed(h, rows, V, inv, counts, order, start, swap, shape3, view):
     good = paired & (shape3[second] == g_shape) & (swap[first] != swap[second])
     tri_shape = np.asarray(h.tri_shape)[rows]
     dot = lambda x, y: np.einsum("ij,ij->i", x, y)
-    fn = np.cross(V[:, 1] - V[:, 0], V[:, 2] - V[:, 0])
+    fn = rowwise.cross(V[:, 1] - V[:, 0], V[:, 2] - V[:, 0])
     front = dot(fn, view.o - V[:, 0]) > 0                         # by the winding
     for sid in np.unique(g_shape):
         mine = g_shape == sid
@@ -181,14 +181,14 @@ def _hidden_closed(h, rows, V, inv, counts, order, start, swap, shape3, view):
             continue                                              # open or not manifold
         Vs = V[tri_shape == sid]
         a, b, c = (Vs[:, k] - view.o for k in range(3))
-        la, lb, lc = (np.linalg.norm(x, axis=1) for x in (a, b, c))
-        num = dot(a, np.cross(b, c))
+        la, lb, lc = (rowwise.norm(x) for x in (a, b, c))
+        num = dot(a, rowwise.cross(b, c))
         den = la * lb * lc + dot(a, b) * lc + dot(a, c) * lb + dot(b, c) * la
         winding = np.sum(2 * np.arctan2(num, den)) / (4 * math.pi)
         if abs(winding) > 0.5:
             continue                                              # the view point is inside
         # outward normals have a positive signed volume; flip for inward ones
-        outward = np.sum(dot(Vs[:, 0], np.cross(Vs[:, 1], Vs[:, 2]))) > 0
+        outward = np.sum(dot(Vs[:, 0], rowwise.cross(Vs[:, 1], Vs[:, 2]))) > 0
         faces = front if outward else ~front
         vis = faces[first // 3] | faces[second // 3]
         hidden |= mine & ~vis
@@ -228,7 +228,7 @@ def triangle_edges(scene, view, shapes, creases=True, mates=False, lights=(), cu
     # lies on (independent of the winding): an edge is a silhouette where
     # both triangles lie on the same side, i.e. one faces the camera and
     # the other away.
-    f = np.sign(np.einsum("ij,ij->i", np.cross(a - view.o, b - view.o), c - view.o))
+    f = np.sign(np.einsum("ij,ij->i", rowwise.cross(a - view.o, b - view.o), c - view.o))
     fmin = np.full(len(counts), np.inf)
     fmax = np.full(len(counts), -np.inf)
     np.minimum.at(fmin, inv, f)
@@ -240,8 +240,8 @@ def triangle_edges(scene, view, shapes, creases=True, mates=False, lights=(), cu
     # the surface like a silhouette, and the same sampling covers it.
     N = np.asarray(h.tri_n[rows], np.float64)
     flat = ~np.any(N != 0, axis=(1, 2))
-    fn = np.cross(V[:, 1] - V[:, 0], V[:, 2] - V[:, 0])
-    nrm_unit = fn / np.maximum(np.linalg.norm(fn, axis=1), 1e-300)[:, None]
+    fn = rowwise.cross(V[:, 1] - V[:, 0], V[:, 2] - V[:, 0])
+    nrm_unit = fn / np.maximum(rowwise.norm(fn), 1e-300)[:, None]
     na = np.where(swap[:, None], N[:, sb].reshape(-1, 3), N[:, sa].reshape(-1, 3))
     nb = np.where(swap[:, None], N[:, sa].reshape(-1, 3), N[:, sb].reshape(-1, 3))
     flat3 = np.repeat(flat, 3)
@@ -261,7 +261,7 @@ def triangle_edges(scene, view, shapes, creases=True, mates=False, lights=(), cu
         # at an angle are creases already) the side the light's shadow ray
         # cannot reach is still shaded by its normal, so the image jumps
         # there (issue 21: 44% of a smooth mesh's shadow derivative was this)
-        fl = np.sign(np.einsum("ij,ij->i", np.cross(a - Lp, b - Lp), c - Lp))
+        fl = np.sign(np.einsum("ij,ij->i", rowwise.cross(a - Lp, b - Lp), c - Lp))
         differ |= ~both_flat & (fl[i] == fl[j]) & (fl[i] != 0)
     if creases:
         keep_group[pair[differ]] = True
@@ -336,7 +336,7 @@ def sample_edges(scene, feats, density=DEFAULT_EDGE_SAMPLES, seed=0, shapes=None
             V = np.asarray(h.tri_v[rows], np.float64)
             A, B = V[np.arange(len(rows)), sa], V[np.arange(len(rows)), sb]
             keep, s0, s1, xa, xb, t0, t1, za, zb = _segments_of_edges(view, A, B)
-            L = np.linalg.norm(xb - xa, axis=1) * (t1 - t0)
+            L = rowwise.norm(xb - xa) * (t1 - t0)
             keep &= L > 0
             if keep.any():
                 k = np.flatnonzero(keep)
@@ -366,7 +366,7 @@ def sample_edges(scene, feats, density=DEFAULT_EDGE_SAMPLES, seed=0, shapes=None
                 x = np.where(front[:, None], view.project(P), 0.0)
             xa, xb = x[:-1], x[1:]
             t0, t1 = _clip_box(xa, xb, W, H)
-            chord = np.linalg.norm(xb - xa, axis=1)
+            chord = rowwise.norm(xb - xa)
             L = chord * np.maximum(t1 - t0, 0.0)
             keep = (L > 0) & front[:-1] & front[1:]
             if keep.any():
@@ -428,7 +428,7 @@ def sample_edges(scene, feats, density=DEFAULT_EDGE_SAMPLES, seed=0, shapes=None
             dl = 1e-6 * np.maximum(np.abs(rec["dp"][e]), 1e-300)
             dx = (view.project(point(param + dl)) - view.project(point(param - dl))) / \
                 (2 * dl)[:, None]
-            speed = np.linalg.norm(dx, axis=1)
+            speed = rowwise.norm(dx)
             w = w * speed * np.abs(rec["dp"][e]) / rec["chord"][e]  # arc / chord Jacobian
             inside = (x[:, 0] >= 0) & (x[:, 0] < W) & (x[:, 1] >= 0) & (x[:, 1] < H)
             d = dict(rec["fields"](e, param), x=x, tangent=dx, w=w)
@@ -469,7 +469,7 @@ def _cylinder_piece(view, pc):
         xa = np.where(front[:, None], view.project(A), 0.0)
         xb = np.where(front[:, None], view.project(B), 0.0)
     t0, t1 = _clip_box(xa, xb, view.W, view.H)
-    chord = np.linalg.norm(xb - xa, axis=1)
+    chord = rowwise.norm(xb - xa)
     L = chord * np.maximum(t1 - t0, 0.0)
     keep = front & (L > 0)
     if not keep.any():
@@ -492,7 +492,7 @@ def sphere_circle(view, c, r):
     a[int(np.argmin(np.abs(w)))] = 1.0
     e1 = a - (a @ w) * w
     e1 /= np.linalg.norm(e1)
-    e2 = np.cross(w, e1)
+    e2 = rowwise.cross(w, e1)
     circ = dict(cs=c - (r * r / d) * w, rho=r * math.sqrt(1 - (r / d) ** 2), e1=e1, e2=e2, a=a)
     circ["phi"] = np.linspace(0.0, 2 * math.pi, SPHERE_CHORDS + 1)
     circ["points"] = circle_points(circ, circ["phi"])
@@ -609,9 +609,9 @@ def face_sides(scene, view, rec):
     P = A + (0.5 * (rec["s0"] + rec["s1"]))[:, None] * (B - A)      # a point of the edge
     x = view.project(P)
     tan = rec["xb"] - rec["xa"]
-    tan = tan / np.maximum(np.linalg.norm(tan, axis=1), 1e-300)[:, None]
+    tan = tan / np.maximum(rowwise.norm(tan), 1e-300)[:, None]
     nrm = np.stack([-tan[:, 1], tan[:, 0]], axis=1)
-    plane = np.cross(A - view.o, B - view.o)     # normal of the plane through camera and edge
+    plane = rowwise.cross(A - view.o, B - view.o)     # normal of the plane through camera and edge
     dot = lambda a, b: np.einsum("ij,ij->i", a, b)
     screen_side = np.sign(dot(plane, ray_dirs(view, x + nrm)))
     mates = []
@@ -621,7 +621,7 @@ def face_sides(scene, view, rec):
         C = F[ar, np.maximum(opp, 0)]
         slot_a = np.argmax(np.all(F == A[:, None, :], axis=2), axis=1)
         slot_b = np.argmax(np.all(F == B[:, None, :], axis=2), axis=1)
-        N = np.cross(F[:, 1] - F[:, 0], F[:, 2] - F[:, 0])
+        N = rowwise.cross(F[:, 1] - F[:, 0], F[:, 2] - F[:, 0])
         # the side of the camera-edge plane its third vertex lies on, on the screen
         mates.append((row, opp, slot_a, slot_b, N, np.sign(dot(plane, C - view.o)) * screen_side))
     out = []
@@ -657,9 +657,9 @@ def _barycentrics(h, side, s):
     V = np.asarray(h.tri_v[np.maximum(side[0], 0)], np.float64)          # (m, 3, 3)
     A, B, C = V[ar, side[1]], V[ar, side[2]], V[ar, side[3]]
     e = B - A
-    height = np.linalg.norm(np.cross(e, C - A), axis=1) / np.maximum(np.linalg.norm(e, axis=1),
-                                                                      1e-300)
-    bound = tol.gamma(7, T().double) * np.abs(V).sum(axis=2).max(axis=1)
+    height = rowwise.norm(rowwise.cross(e, C - A)) / np.maximum(rowwise.norm(e), 1e-300)
+    a = np.abs(V)                                         # |V| summed per vertex, its largest
+    bound = tol.gamma(7, T().double) * rowwise.largest(a[:, :, 0] + a[:, :, 1] + a[:, :, 2])
     with np.errstate(divide="ignore", invalid="ignore"):
         inward = np.clip(INSIDE_ERRORS * bound / height, 0.0, 0.5)
     inward = np.where(np.isfinite(inward), inward, 0.5)
@@ -693,7 +693,7 @@ def face_jump(scene, feats, s, nrm, min_weight):
     past = PAST_EDGE[t.double]
     step = FAR_SIDE[t.double] * view.sy          # FAR_SIDE radians, in pixels
     far = ray_dirs(view, np.concatenate([s["x"] + step * nrm, s["x"] - step * nrm]))
-    far /= np.linalg.norm(far, axis=1)[:, None]
+    far /= rowwise.norm(far)[:, None]
     rows = np.concatenate([pos[0], neg[0]])
     mw = opaque_min_weight(min_weight)
     f = feats.replace(count_rays=False)
@@ -830,7 +830,7 @@ def primary_edge_term(scene, feats, seed, density=DEFAULT_EDGE_SAMPLES, min_weig
         if s is None or len(s["w"]) == 0:
             continue
         kinds.append(kind)
-        tan = s["tangent"] / np.linalg.norm(s["tangent"], axis=1)[:, None]
+        tan = s["tangent"] / rowwise.norm(s["tangent"])[:, None]
         parts.append((s, s["x"], np.stack([-tan[:, 1], tan[:, 0]], axis=1), s["w"]))
     if not parts:
         return None, None

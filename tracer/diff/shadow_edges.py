@@ -61,6 +61,7 @@ import drjit as dr
 import numpy as np
 
 from ..accel.traverse import PrelimHit, any_hit, closest_hit
+from . import rowwise
 from .edges import (FAR_SIDE, PAST_EDGE, View, circle_points, ray_dirs, sphere_circle, concat,
                     edge_points, light_positions, splat, triangle_edges)
 from ..scene.upload import float_array, uint_array
@@ -105,7 +106,7 @@ def _pieces(scene):
                 V = np.asarray(h.tri_v[rows], np.float64)
                 A, B = V[k, sa], V[k, sb]
                 C = V[k, 3 - sa - sb]            # the vertex opposite: the occluder's side
-                ln = np.linalg.norm(B - A, axis=1)
+                ln = rowwise.norm(B - A)
                 k = ln > 0
                 out.append(dict(light=li, kind="tri", rows=rows[k], sa=sa[k], sb=sb[k],
                                 A=A[k], B=B[k], C=C[k], len=ln[k]))
@@ -179,7 +180,7 @@ def _receivers(scene, feats, view, Ls, recs):
     TAU = np.concatenate([r["tau"] for r in recs])
     L = Ls[np.concatenate([r["light"] for r in recs])]
     D = E - L
-    dist = np.linalg.norm(D, axis=1)
+    dist = rowwise.norm(D)
     D /= dist[:, None]
     # (relative to the distance alone: `max(dist, 1)` before put a scene of
     # size 1e-4 a whole scene size past its edges). Tried: a ray from the
@@ -213,7 +214,7 @@ def _receivers(scene, feats, view, Ls, recs):
         xp = view.project(onto_plane(E + h[:, None] * TAU))
         xm = view.project(onto_plane(E - h[:, None] * TAU))
         dx = (xp - xm) / (2 * h[:, None])
-        jac = np.linalg.norm(dx, axis=1)
+        jac = rowwise.norm(dx)
         tan = dx / jac[:, None]
     ok &= np.all(np.isfinite(r0), 1) & np.all(np.isfinite(x), 1) & np.isfinite(jac) & (jac > 0) & (view.depth(r0) > 0)
     ok &= (x[:, 0] >= 0) & (x[:, 0] < view.W) & (x[:, 1] >= 0) & (x[:, 1] < view.H)
@@ -290,7 +291,7 @@ def shadow_jump(scene, feats, view, Ls, recs, ok, r0, nr, x, nimg):
     out = np.concatenate([r.get("out", np.zeros_like(r["e"])) for r in recs])
     ok = ok & np.concatenate([r.get("silhouette", np.ones(len(r["e"]), bool)) for r in recs])
     L = Ls[light]
-    plane = np.cross(E - L, TAU)
+    plane = rowwise.cross(E - L, TAU)
     occ = np.sign(dot(plane, inside - L))
     d1 = ray_dirs(view, x + 1e-3 * nimg)      # a camera ray just on the +n side
     with np.errstate(divide="ignore", invalid="ignore"):
@@ -307,7 +308,7 @@ def shadow_jump(scene, feats, view, Ls, recs, ok, r0, nr, x, nimg):
     step = FAR_SIDE[t.double] * view.sy
     D3 = np.concatenate([ray_dirs(view, x), ray_dirs(view, x + step * nimg),
                          ray_dirs(view, x - step * nimg)])
-    D3 /= np.linalg.norm(D3, axis=1)[:, None]
+    D3 /= rowwise.norm(D3)[:, None]
     r3, n3 = np.concatenate([r0] * 3), np.concatenate([nr] * 3)
     with np.errstate(divide="ignore", invalid="ignore"):
         t3 = np.einsum("ij,ij->i", r3 - view.o, n3) / np.einsum("ij,ij->i", D3, n3)
