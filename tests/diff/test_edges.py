@@ -291,3 +291,53 @@ def test09_rotation_cylinder_and_camera_derivatives_at_any_scale(scale, offset, 
         with tracer.variant(double=double):
             g = placed_derivative(key, comp, scale, off) * scale ** power
         assert abs(g - ref) <= 0.05 * abs(ref), (key, g, ref)
+
+
+def _barycentrics_by_slot(h, side, s):
+    """The one-sided barycentrics as first written: a weight per slot,
+    accumulated, from each sample's whole triangle (the oracle of test12)."""
+    from tracer import tolerances as tol
+    from tracer.diff.edges import INSIDE_ERRORS
+    m = len(s)
+    w = np.zeros((m, 3))
+    ar = np.arange(m)
+    w[ar, side[1]] += 1.0 - s
+    w[ar, side[2]] += s
+    V = np.asarray(h.tri_v[np.maximum(side[0], 0)], np.float64)
+    A, B, C = V[ar, side[1]], V[ar, side[2]], V[ar, side[3]]
+    e = B - A
+    height = np.linalg.norm(np.cross(e, C - A), axis=1) / np.maximum(np.linalg.norm(e, axis=1),
+                                                                      1e-300)
+    bound = tol.gamma(7, tracer.T().double) * np.abs(V).sum(axis=2).max(axis=1)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        inward = np.clip(INSIDE_ERRORS * bound / height, 0.0, 0.5)
+    inward = np.where(np.isfinite(inward), inward, 0.5)
+    w = (1 - inward)[:, None] * w
+    w[ar, side[3]] += inward
+    return w[:, 1], w[:, 2]
+
+
+@pytest.mark.parametrize("n_tri,m", [(50, 4000), (4000, 300)])
+def test12_one_sided_barycentrics_are_the_accumulated_ones(n_tri, m):
+    """face_jump's one-sided barycentrics, built per slot from three
+    gathered vertices, are those of the weight-per-slot accumulation over
+    the whole triangle bit for bit: on triangles of every scale (some
+    degenerate, with repeated vertices), samples with distinct slots in any
+    order, repeated slots and no triangle (row -1, slots 0), at s = 0, 1
+    and between; with fewer and with more triangles than samples."""
+    import types
+    from tracer.diff.edges import _barycentrics
+    rng = np.random.default_rng(n_tri)
+    tv = rng.normal(size=(n_tri, 3, 3)) * 10.0 ** rng.integers(-4, 5, size=(n_tri, 1, 1))
+    tv[::7, 1] = tv[::7, 0]                              # degenerate: a repeated vertex
+    h = types.SimpleNamespace(tri_v=tv)
+    row = rng.integers(-1, n_tri, m)
+    perm = np.array([rng.permutation(3) for _ in range(m)])
+    rep = rng.random(m) < 0.1                            # some slots repeated
+    perm[rep, 1] = perm[rep, 0]
+    perm[row < 0] = 0
+    s = rng.random(m)
+    s[::11], s[5::11] = 0.0, 1.0
+    side = [row, perm[:, 0], perm[:, 1], perm[:, 2]]
+    for mine, theirs in zip(_barycentrics(h, side, s), _barycentrics_by_slot(h, side, s)):
+        assert np.array_equal(mine.view(np.uint64), theirs.view(np.uint64))

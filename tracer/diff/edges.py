@@ -648,24 +648,35 @@ def _barycentrics(h, side, s):
     fraction of the triangle inside it (1e-4 before), the shadow ray's
     spawn offset reached across the edge on small triangles, and a face's
     shadow ray found the neighbour (issue 21: a bunny's self-shadow
-    derivative 7% short)."""
-    m = len(s)
-    w = np.zeros((m, 3))
-    ar = np.arange(m)
-    w[ar, side[1]] += 1.0 - s
-    w[ar, side[2]] += s
-    V = np.asarray(h.tri_v[np.maximum(side[0], 0)], np.float64)          # (m, 3, 3)
-    A, B, C = V[ar, side[1]], V[ar, side[2]], V[ar, side[3]]
+    derivative 7% short).
+
+    Per sample only its three vertices are gathered and the weights of
+    slots 1 and 2 built from the slot comparisons, in the order of the
+    accumulation into a weight per slot (which gathered each sample's
+    whole triangle and took 60-100 ms for a bunny's 488,606 samples; the
+    same numbers bit for bit, tests/diff/test_edges.py test12)."""
+    row, sa, sb, so = np.maximum(side[0], 0), side[1], side[2], side[3]
+    tv = np.asarray(h.tri_v, np.float64)
+    # (np.take of the flattened vertices: tv[row, slot] took 5x the time)
+    A, B, C = (np.take(tv.reshape(-1, 3), 3 * row + k, axis=0) for k in (sa, sb, so))
     e = B - A
     height = rowwise.norm(rowwise.cross(e, C - A)) / np.maximum(rowwise.norm(e), 1e-300)
-    a = np.abs(V)                                         # |V| summed per vertex, its largest
-    bound = tol.gamma(7, T().double) * rowwise.largest(a[:, :, 0] + a[:, :, 1] + a[:, :, 2])
+    # the largest vertex magnitude of each sample's triangle, per triangle
+    # where there are fewer triangles than samples
+    V = tv if len(tv) <= len(s) else np.take(tv, row, axis=0)
+    a = np.abs(V)
+    mag = rowwise.largest(a[:, :, 0] + a[:, :, 1] + a[:, :, 2])
+    bound = tol.gamma(7, T().double) * (mag[row] if V is tv else mag)
     with np.errstate(divide="ignore", invalid="ignore"):
         inward = np.clip(INSIDE_ERRORS * bound / height, 0.0, 0.5)
     inward = np.where(np.isfinite(inward), inward, 0.5)
-    w = (1 - inward)[:, None] * w
-    w[ar, side[3]] += inward
-    return w[:, 1], w[:, 2]
+    out = []
+    for j in (1, 2):
+        w = np.where(sa == j, 0.0 + (1.0 - s), 0.0)
+        w = np.where(sb == j, w + s, w)
+        w = (1 - inward) * w
+        out.append(np.where(so == j, w + inward, w))
+    return out[0], out[1]
 
 
 def face_jump(scene, feats, s, nrm, min_weight):
