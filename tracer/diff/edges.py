@@ -333,8 +333,7 @@ def sample_edges(scene, feats, density=DEFAULT_EDGE_SAMPLES, seed=0, shapes=None
         rows, sa, sb, mrows, mopp = triangle_edges(scene, view, shapes, mates=True, lights=lights,
                                                    cull=True)
         if len(rows):
-            V = np.asarray(h.tri_v[rows], np.float64)
-            A, B = V[np.arange(len(rows)), sa], V[np.arange(len(rows)), sb]
+            A, B = tri_vertices(h, rows, sa, sb)
             keep, s0, s1, xa, xb, t0, t1, za, zb = _segments_of_edges(view, A, B)
             L = rowwise.norm(xb - xa) * (t1 - t0)
             keep &= L > 0
@@ -604,8 +603,7 @@ def face_sides(scene, view, rec):
     h = scene.host
     k = len(rec["rows"])
     ar = np.arange(k)
-    V = np.asarray(h.tri_v[rec["rows"]], np.float64)
-    A, B = V[ar, rec["sa"]], V[ar, rec["sb"]]
+    A, B = tri_vertices(h, rec["rows"], rec["sa"], rec["sb"])
     P = A + (0.5 * (rec["s0"] + rec["s1"]))[:, None] * (B - A)      # a point of the edge
     x = view.project(P)
     tan = rec["xb"] - rec["xa"]
@@ -639,6 +637,15 @@ def face_sides(scene, view, rec):
     return out[0], out[1]
 
 
+def tri_vertices(h, rows, *slots):
+    """The vertices `slots` (0-2, one per row) of the host triangles `rows`:
+    an (n, 3) float64 array per slot, np.take of the flattened table
+    (gathering each row's whole triangle and indexing it, V[arange, slot],
+    took 3-5x the time; the same numbers)."""
+    flat = np.asarray(h.tri_v, np.float64).reshape(-1, 3)
+    return [np.take(flat, 3 * rows + k, axis=0) for k in slots]
+
+
 def _barycentrics(h, side, s):
     """(b1, b2) of the points A + s (B - A) of each sample's triangle `side`
     (row, slot_a, slot_b, slot_opp), moved towards the third vertex by
@@ -657,8 +664,7 @@ def _barycentrics(h, side, s):
     same numbers bit for bit, tests/diff/test_edges.py test12)."""
     row, sa, sb, so = np.maximum(side[0], 0), side[1], side[2], side[3]
     tv = np.asarray(h.tri_v, np.float64)
-    # (np.take of the flattened vertices: tv[row, slot] took 5x the time)
-    A, B, C = (np.take(tv.reshape(-1, 3), 3 * row + k, axis=0) for k in (sa, sb, so))
+    A, B, C = tri_vertices(h, row, sa, sb, so)
     e = B - A
     height = rowwise.norm(rowwise.cross(e, C - A)) / np.maximum(rowwise.norm(e), 1e-300)
     # the largest vertex magnitude of each sample's triangle, per triangle
@@ -696,9 +702,7 @@ def face_jump(scene, feats, s, nrm, min_weight):
     view = View(scene.camera)
     h = scene.host
     m = len(s["rows"])
-    V = np.asarray(h.tri_v[s["rows"]], np.float64)
-    ar = np.arange(m)
-    A, B = V[ar, s["sa"]], V[ar, s["sb"]]
+    A, B = tri_vertices(h, s["rows"], s["sa"], s["sb"])
     P = A + s["s"][:, None] * (B - A)
     pos, neg = s["pos"], s["neg"]
     past = PAST_EDGE[t.double]

@@ -63,7 +63,8 @@ import numpy as np
 from ..accel.traverse import PrelimHit, any_hit, closest_hit
 from . import rowwise
 from .edges import (FAR_SIDE, PAST_EDGE, View, circle_points, ray_dirs, sphere_circle, concat,
-                    edge_points, light_positions, splat, triangle_edges)
+                    edge_points, light_positions, splat, tri_vertices,
+                    triangle_edges)
 from ..scene.upload import float_array, uint_array
 from ..geometry.interaction import surface_interaction
 from ..integrators.shading import shade_hit, trace
@@ -102,10 +103,8 @@ def _pieces(scene):
             # and boundary edges; issue 21: creases took 95% of the samples)
             rows, sa, sb = triangle_edges(scene, lv, None, creases=False)
             if len(rows):
-                k = np.arange(len(rows))
-                V = np.asarray(h.tri_v[rows], np.float64)
-                A, B = V[k, sa], V[k, sb]
-                C = V[k, 3 - sa - sb]            # the vertex opposite: the occluder's side
+                # C: the vertex opposite, the occluder's side
+                A, B, C = tri_vertices(h, rows, sa, sb, 3 - sa - sb)
                 ln = rowwise.norm(B - A)
                 k = ln > 0
                 out.append(dict(light=li, kind="tri", rows=rows[k], sa=sa[k], sb=sb[k],
