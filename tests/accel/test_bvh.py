@@ -157,6 +157,46 @@ def test01d_coherent_rays_use_while_while_step_with_the_same_hits(rng):
         assert np.array_equal(x.b1.numpy(), y.b1.numpy())
 
 
+@pytest.mark.parametrize("seed", range(6))
+def test01f_small_scenes_traced_without_the_bvh_give_its_hits(seed, monkeypatch):
+    """Scenes of at most UNROLL_MAX primitives are traced without their BVH
+    (each primitive in turn behind the root's box): closest_hit's auto
+    schedule gives the BVH's hits bit for bit (t, primitive, barycentrics),
+    with inactive lanes and a finite tmax, and any_hit its occlusion, on
+    1-8 primitives of every type (a quad is two triangles); a scene of
+    more than UNROLL_MAX takes the BVH."""
+    rng = np.random.default_rng(100 + seed)
+    n_sph, n_cyl, n_quad = (int(x) for x in rng.integers(0, 3, 3))
+    n_quad = min(n_quad, 1)
+    n_tri = int(rng.integers(0 if n_sph + n_cyl + n_quad else 1,
+                             8 - n_sph - 2 * n_cyl - 2 * n_quad + 1))     # (a cylinder counts twice)
+    scene = random_scene(rng, n_sph, n_cyl, n_tri, n_quad)
+    assert traverse_mod.unrolls(scene) and scene.n_prims == n_sph + n_cyl + n_tri + 2 * n_quad
+    n = 20_000
+    t = tracer.T()
+    # rays from around the root's box through random points of it
+    lo, hi = (np.array([c.numpy()[0] for c in b]) for b in (scene.root_lo, scene.root_hi))
+    o = rng.uniform(lo - 1, hi + 1, (n, 3))
+    d = rng.uniform(lo, hi, (n, 3)) - o
+    d /= np.linalg.norm(d, axis=1)[:, None]
+    o, d = (t.Array3f(*(t.Float(x[:, k].astype(np.float32)) for k in range(3))) for x in (o, d))
+    active = t.Bool(rng.random(n) < 0.9)
+    tmax = t.Float(rng.uniform(0.5, 6.0, n).astype(np.float32))
+    a = closest_hit(scene, scene.features, o, d, tmax, active)
+    b = closest_hit(scene, scene.features, o, d, tmax, active, schedule="packet")   # the BVH
+    assert np.isfinite(b.t.numpy()).sum() > 200                 # the rays do hit things
+    for x, y in ((a.t, b.t), (a.prim_ref, b.prim_ref), (a.b1, b.b1), (a.b2, b.b2)):
+        assert np.array_equal(x.numpy(), y.numpy())
+    occluded = any_hit(scene, scene.features, o, d, tmax, active).numpy()
+    monkeypatch.setattr(traverse_mod, "UNROLL_MAX", 0)
+    assert not traverse_mod.unrolls(scene)
+    assert np.array_equal(occluded, any_hit(scene, scene.features, o, d, tmax, active).numpy())
+    assert occluded.any()
+    monkeypatch.undo()
+    scene = random_scene(rng, 0, 5, 0, 0)             # 5 cylinders: 10 > UNROLL_MAX
+    assert not traverse_mod.unrolls(scene)
+
+
 def test01e_wide_and_binary_layouts_give_the_same_hits(rng):
     """The 4-wide quantised layout (tracer.accel.wide) finds the binary
     layout's hits bit for bit: both schedules, mask and tmax, any-hit."""

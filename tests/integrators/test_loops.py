@@ -22,6 +22,7 @@ import numpy as np
 import pytest
 
 import tracer
+from tracer.accel import traverse
 from tracer.accel.traverse import closest_hit
 
 from conftest import SCENES, mat, scene_dict
@@ -40,13 +41,23 @@ def traced_log(capfd, fn):
     return capfd.readouterr().out
 
 
+@pytest.mark.parametrize("bvh", [True, False])
 @pytest.mark.parametrize("integrator", ["whitted", "singlepath"])
 @pytest.mark.parametrize("name", ["showcase.json", "05_blinn_phong.json", "06_reflection.json",
                                   "07_refraction.json"])
-def test01_renders_trace_each_loop_once(capfd, name, integrator):
+def test01_renders_trace_each_loop_once(capfd, monkeypatch, name, integrator, bvh):
+    """Through the BVH and, for the scenes of at most traverse.UNROLL_MAX
+    primitives, without it (bvh=False: the default there; with it forced,
+    their traversal loops are checked too)."""
     s = tracer.load_scene(os.path.join(SCENES, name), width=24, height=18)
+    if bvh:
+        monkeypatch.setattr(traverse, "UNROLL_MAX", 0)
+    elif not traverse.unrolls(s):
+        pytest.skip("traced through its BVH either way")
     log = traced_log(capfd, lambda: tracer.render(s, spp=2, integrator=integrator).numpy())
-    assert "jit_var_loop" in log          # the log was read: the loops were traced
+    assert "jit_eval" in log              # the log was read
+    if bvh:
+        assert "jit_var_loop" in log      # the loops were traced
     assert RETRACE not in log, [l for l in log.splitlines() if RETRACE in l]
 
 

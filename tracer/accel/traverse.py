@@ -51,6 +51,34 @@ class PrelimHit:
                    dr.zeros(t.Float, n), dr.zeros(t.Float, n))
 
 
+def _tests(scene, features, ray):
+    """{primitive type: test(idx, tmax, active) -> (hit, t, b1, b2)} for the
+    types in `features`."""
+    t = T()
+    o, d, shear = ray
+    tests = {}
+    if features.triangles:
+        def tri(idx, tmax, active):
+            v0, v1, v2 = triangle.gather(scene, idx, active)
+            return triangle.intersect(shear, v0, v1, v2, tmax, features.edge_fallback,
+                                     features.triangle_t_bound)
+        tests[TRIANGLE] = tri
+    if features.spheres:
+        def sph(idx, tmax, active):
+            c, r, flagged = sphere.gather(scene, idx, active)
+            hit, th = sphere.intersect(o, d, c, r, tmax, flagged, features.precise_quadrics)
+            return hit, th, dr.zeros(t.Float, dr.width(th)), dr.zeros(t.Float, dr.width(th))
+        tests[SPHERE] = sph
+    if features.cylinders:
+        def cyl(idx, tmax, active):
+            c, a, r, h, flagged = cylinder.gather(scene, idx, active)
+            hit, th, part = cylinder.intersect(o, d, c, a, r, h, tmax, flagged,
+                                               features.precise_quadrics)
+            return hit, th, part, dr.zeros(t.Float, dr.width(th))
+        tests[CYLINDER] = cyl
+    return tests
+
+
 def intersect_primitive(scene, features, ray, ref, tmax, active):
     """Test the primitive `ref` per lane. Returns (hit, t, b1, b2).
 
@@ -59,29 +87,9 @@ def intersect_primitive(scene, features, ray, ref, tmax, active):
     triangles skips the sphere code.
     """
     t = T()
-    o, d, shear = ray
     kind = ref >> TYPE_SHIFT
     idx = ref & INDEX_MASK
-    tests = []
-    if features.triangles:
-        def tri(idx, tmax, active):
-            v0, v1, v2 = triangle.gather(scene, idx, active)
-            return triangle.intersect(shear, v0, v1, v2, tmax, features.edge_fallback,
-                                     features.triangle_t_bound)
-        tests.append((TRIANGLE, tri))
-    if features.spheres:
-        def sph(idx, tmax, active):
-            c, r, flagged = sphere.gather(scene, idx, active)
-            hit, th = sphere.intersect(o, d, c, r, tmax, flagged, features.precise_quadrics)
-            return hit, th, dr.zeros(t.Float, dr.width(th)), dr.zeros(t.Float, dr.width(th))
-        tests.append((SPHERE, sph))
-    if features.cylinders:
-        def cyl(idx, tmax, active):
-            c, a, r, h, flagged = cylinder.gather(scene, idx, active)
-            hit, th, part = cylinder.intersect(o, d, c, a, r, h, tmax, flagged,
-                                               features.precise_quadrics)
-            return hit, th, part, dr.zeros(t.Float, dr.width(th))
-        tests.append((CYLINDER, cyl))
+    tests = list(_tests(scene, features, ray).items())
     if len(tests) == 1:
         return tests[0][1](idx, tmax, active)
 
@@ -505,15 +513,66 @@ def _schedule_checked(schedule):
     return schedule
 
 
+# Scenes of at most this many primitives (a cylinder counting as two) are
+# traced without the BVH: each primitive's test in turn, straight-line
+# code, behind one test of the root's box (Scene.root_lo/hi). The traversal
+# loop takes an iteration per node and per primitive, each with the loop's
+# own work, and inside the Whitted loop it is a loop in a loop: 640x480, 16
+# spp, the refraction scene's kernels 0.21 -> 0.09 s, the coursework scenes'
+# 1.4-1.9x faster, the same images bit for bit. On scattered small spheres,
+# triangles and cylinders (320x240) 4 primitives were 1.4-2.2x faster
+# without the BVH, 8 spheres or triangles 1.0-1.8x, 12 0.8-1.0x, 8
+# cylinders 0.8x (docs/performance.md).
+UNROLL_MAX = 8
+
+
+def unrolls(scene):
+    """Whether `scene` is traced without its BVH (:data:`UNROLL_MAX`)."""
+    if not 0 < scene.n_prims <= UNROLL_MAX:
+        return False
+    kinds = scene.host.prim_refs >> TYPE_SHIFT
+    return scene.n_prims + int((kinds == CYLINDER).sum()) <= UNROLL_MAX
+
+
+@dr.syntax
+def _unrolled(scene, features, o, d, tmax, any_hit: bool, active):
+    """The closest (or any) hit against every primitive of a small scene,
+    tested in the BVH's leaf order with the traversal's tests (the same
+    hits: the closest wins, ties the first tested, as in a leaf), where the
+    ray meets the BVH's root box. Returns (t, ref, b1, b2)."""
+    t = T()
+    n = dr.width(o, d)
+    ray = (o, d, RayShear(o, d) if features.triangles else None)
+    tests = _tests(scene, features, ray)
+    st = TraversalState.start(n, tmax, active)
+    t_best, ref_best, b1, b2 = st.t_best, st.ref_best, st.b1, st.b2
+    live = st.has_node
+    inside, _ = _box_test(scene.root_lo, scene.root_hi, o, _inv_dir(d), t_best)
+    if live & inside:
+        for ref in scene.host.prim_refs.tolist():
+            hit, th, hb1, hb2 = tests[ref >> TYPE_SHIFT](t.UInt32(ref & INDEX_MASK), t_best,
+                                                       live)
+            hit &= live
+            t_best = dr.select(hit, th, t_best)
+            ref_best = dr.select(hit, t.UInt32(ref), ref_best)
+            b1 = dr.select(hit, hb1, b1)
+            b2 = dr.select(hit, hb2, b2)
+            if dr.hint(any_hit, mode="scalar"):
+                live &= ~hit
+    return t_best, ref_best, b1, b2
+
+
 def closest_hit(scene, features, o, d, tmax=None, active=True, schedule="auto"):
     """Nearest hit of rays (o, d) in (0, tmax). Returns a PrelimHit.
 
     schedule: "packet" (lane i traces ray i: best for coherent rays, whose
     16-lane packets visit the same nodes), "persistent" (lanes take rays
     from a queue: best for incoherent rays; a kernel of its own, so only at
-    top level) or "auto": the packet schedule inside symbolic code and for
-    batches below PERSISTENT_MIN rays, else persistent unless neighbouring
-    directions agree (:func:`_coherent`). Both give the same hits.
+    top level) or "auto": every primitive in turn without the BVH in scenes
+    of at most UNROLL_MAX primitives (:func:`unrolls`), else the packet
+    schedule inside symbolic code and for batches below PERSISTENT_MIN
+    rays, else persistent unless neighbouring directions agree
+    (:func:`_coherent`). All give the same hits.
     """
     t = T()
     n = dr.width(o, d)
@@ -523,8 +582,11 @@ def closest_hit(scene, features, o, d, tmax=None, active=True, schedule="auto"):
         tmax = dr.full(t.Float, dr.inf, n)
     with dr.suspend_grad():
         o, d, tmax = dr.detach(o), dr.detach(d), dr.detach(tmax)
-        sched, step = _plan(schedule, d, n)
-        if sched == "persistent":
+        sched, step = ("unrolled", None) if schedule == "auto" and unrolls(scene) else \
+            _plan(schedule, d, n)
+        if sched == "unrolled":
+            th, ref, b1, b2 = _unrolled(scene, features, o, d, tmax, False, active)
+        elif sched == "persistent":
             # inactive rays get tmax = -1: the root's boxes reject them
             O = t.Array3f(o) + dr.zeros(t.Array3f, n)
             D = t.Array3f(d) + dr.zeros(t.Array3f, n)
@@ -543,6 +605,7 @@ def any_hit(scene, features, o, d, tmax, active=True):
     if scene.n_prims == 0:
         return dr.zeros(t.Bool, dr.width(o))
     with dr.suspend_grad():
-        _, ref, _, _ = _traverse(scene, features, dr.detach(o), dr.detach(d),
-                                 dr.detach(tmax), True, active)
+        trace = _unrolled if unrolls(scene) else _traverse
+        _, ref, _, _ = trace(scene, features, dr.detach(o), dr.detach(d), dr.detach(tmax), True,
+                             active)
     return ref != INVALID_REF

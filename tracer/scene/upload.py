@@ -297,6 +297,13 @@ class Scene:
             self.node_width = 2
             rec = device_nodes(host.bvh) if host.bvh is not None else np.zeros(NODE_WORDS, np.uint32)
         self.node_w = _words64(rec)
+        # the root's box (its children's union, as the binary tree stores
+        # them) for the traversal of small scenes (traverse.unrolls)
+        lo = hi = np.zeros(3, np.float32)
+        if host.bvh is not None:
+            nf = np.asarray(host.bvh.node_f, np.float32).reshape(-1, 12)[0]
+            lo, hi = np.minimum(nf[0:3], nf[6:9]), np.maximum(nf[3:6], nf[9:12])
+        self.root_lo, self.root_hi = vec3_array([lo]), vec3_array([hi])
         return self.node_width
 
     def _texture(self, img, eight_bit):
