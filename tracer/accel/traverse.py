@@ -537,9 +537,11 @@ def unrolls(scene):
 @dr.syntax
 def _unrolled(scene, features, o, d, tmax, any_hit: bool, active):
     """The closest (or any) hit against every primitive of a small scene,
-    tested in the BVH's leaf order with the traversal's tests (the same
-    hits: the closest wins, ties the first tested, as in a leaf), where the
-    ray meets the BVH's root box. Returns (t, ref, b1, b2)."""
+    tested in the BVH's leaf order with the traversal's tests, where the
+    ray meets the BVH's root box. Returns (t, ref, b1, b2): the BVH's hits,
+    except where two primitives are hit at exactly the same distance (the
+    first in leaf order wins, the BVH's nearest-child order may visit the
+    other first; no such ray in the 23 scenes compared)."""
     t = T()
     n = dr.width(o, d)
     ray = (o, d, RayShear(o, d) if features.triangles else None)
