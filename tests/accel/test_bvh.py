@@ -376,3 +376,48 @@ def test04c_a_small_scene_renders_without_importing_numba():
     out = subprocess.run([sys.executable, "-c", code], cwd=root, capture_output=True, text=True,
                          check=True).stdout.split()
     assert out[-1] == "False"
+
+
+@pytest.mark.parametrize("double", [False, True], ids=["f32", "f64"])
+@pytest.mark.parametrize("case", range(6), ids=["x1e-4", "x1", "x1e4", "t1e3", "t1e5", "far1e5"])
+def test01g_small_scenes_without_the_bvh_at_any_scale(case, double, monkeypatch):
+    """The unrolled path and the BVH give the same hits at scales 1e-4..1e4
+    and 1e3..1e5 from the origin (camera moved along, or left behind), in
+    float32 and float64: a sphere, a cylinder, a triangle and a quad (5
+    primitives, a cylinder counting twice: 6) hit by rays from the camera,
+    closest hits and occlusion bit for bit."""
+    import geomkit as gk
+    scale, trans, along = gk.CASES[case]
+    w = lambda p: gk.world(p, scale, trans).tolist()
+    m = mat()
+    shapes = [{"type": "sphere", "center": w([-0.6, 0.2, 0.5]), "radius": 0.4 * scale,
+               "material": m},
+              {"type": "cylinder", "center": w([0.5, -0.1, 0.8]), "axis": [0.3, 1.0, 0.2],
+               "radius": 0.25 * scale, "height": 0.8 * scale, "material": m},
+              {"type": "triangle", "v0": w([-0.3, -0.6, 0.2]), "v1": w([0.4, -0.5, 0.4]),
+               "v2": w([0.0, 0.3, 0.3]), "material": m},
+              {"type": "plane", "v0": w([-2, -0.8, -1]), "v1": w([-2, -0.8, 3]),
+               "v2": w([2, -0.8, 3]), "v3": w([2, -0.8, -1]), "material": m}]
+    rng = np.random.default_rng(case)
+    with tracer.variant(double=double):
+        scene = gk.load(shapes, gk.camera_of(scale, trans, along))
+        assert traverse_mod.unrolls(scene)
+        n = 20_000
+        cam = gk.camera_of(scale, trans, along)
+        # towards points of the unit frame's [-1, 1] x [-0.9, 0.6] x {0.4}
+        aim = gk.world(np.stack([rng.uniform(-1, 1, n), rng.uniform(-0.9, 0.6, n),
+                                 np.full(n, 0.4)], axis=1), scale, trans)
+        d = aim - cam
+        o, D = scene.device_rays(np.tile(cam, (n, 1)), d / np.linalg.norm(d, axis=1)[:, None])
+        t = tracer.T()
+        tmax = t.Float(np.linalg.norm(d, axis=1) * rng.uniform(0.5, 1.5, n))
+        a = closest_hit(scene, scene.features, o, D)
+        b = closest_hit(scene, scene.features, o, D, schedule="packet")            # the BVH
+        kinds = set((b.prim_ref.numpy()[np.isfinite(b.t.numpy())].astype(np.int64) >> TYPE_SHIFT))
+        assert kinds == {0, 1, 2}, kinds                   # every type is hit
+        for x, y in ((a.t, b.t), (a.prim_ref, b.prim_ref), (a.b1, b.b1), (a.b2, b.b2)):
+            assert np.array_equal(x.numpy(), y.numpy())
+        occluded = any_hit(scene, scene.features, o, D, tmax).numpy()
+        monkeypatch.setattr(traverse_mod, "UNROLL_MAX", 0)
+        assert np.array_equal(occluded, any_hit(scene, scene.features, o, D, tmax).numpy())
+        assert 0 < occluded.sum() < n
