@@ -255,10 +255,14 @@ def _constants(tree, src=None):
     With `src`, hexadecimal literals (hash constants and bit masks such as
     0xFFFFFFFF) are left out: they are bit patterns, not limits."""
     out = []
+    # (a literal's first characters from its line: ast.get_source_segment
+    # splits the whole source at every call, 3.5 s for this test)
+    lines = src.splitlines() if src is not None else None
 
     def const(node):
         if isinstance(node, ast.Constant):
-            if src is not None and ast.get_source_segment(src, node).lower().startswith("0x"):
+            if lines is not None and \
+                    lines[node.lineno - 1][node.col_offset:node.col_offset + 2].lower() == "0x":
                 return False
             return isinstance(node.value, (int, float)) and not isinstance(node.value, bool)
         if isinstance(node, ast.BinOp):
