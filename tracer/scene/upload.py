@@ -43,12 +43,13 @@ def device_array(cls, a):
     gather silently became separate gathers. An aligned copy makes every
     upload load the same way, with no copy kernel.
     """
-    dtype = _DTYPES[dr.type_v(cls)]
-    a = np.asarray(a, dtype=dtype).reshape(-1)
-    buf = np.empty(a.nbytes + ALIGN, np.uint8)
+    dtype = np.dtype(_DTYPES[dr.type_v(cls)])
+    a = np.asarray(a).reshape(-1)
+    nbytes = a.size * dtype.itemsize
+    buf = np.empty(nbytes + ALIGN, np.uint8)
     off = (-buf.ctypes.data) % ALIGN
-    out = buf[off:off + a.nbytes].view(dtype)
-    out[:] = a
+    out = buf[off:off + nbytes].view(dtype)
+    out[:] = a              # (cast while copied: one pass over a column of an (n, 3) array)
     return cls(out)
 
 
@@ -98,7 +99,10 @@ class TexelLookup:
 
 def float_array(a):
     t = T()
-    a = np.asarray(a, dtype=np.float64).reshape(-1)
+    a = np.asarray(a)
+    if a.dtype.kind != "f":
+        a = a.astype(np.float64)         # (integers through float64, as always)
+    a = a.reshape(-1)
     if len(a) == 1:
         # Width-1 arrays made from numpy buffers were loaded with a varying
         # alignment annotation (align 1 vs 4), which changed the kernel hash
