@@ -585,7 +585,12 @@ def ray_dirs(view, x):
     pixel positions x (n, 2) (the inverse of View.project)."""
     a = (x[:, 0] - view.W / 2) / view.sx
     b = (view.H / 2 - x[:, 1]) / view.sy
-    return view.f + a[:, None] * view.r + b[:, None] * view.u
+    # per column (f + a r + b u, in that order): the (n, 3) temporaries of
+    # the broadcast form took 4x the time for a bunny's 977k rays
+    out = np.empty((len(a), 3))
+    for k in range(3):
+        out[:, k] = view.f[k] + a * view.r[k] + b * view.u[k]
+    return out
 
 
 def face_sides(scene, view, rec):
