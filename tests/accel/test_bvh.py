@@ -421,3 +421,23 @@ def test01g_small_scenes_without_the_bvh_at_any_scale(case, double, monkeypatch)
         monkeypatch.setattr(traverse_mod, "UNROLL_MAX", 0)
         assert np.array_equal(occluded, any_hit(scene, scene.features, o, D, tmax).numpy())
         assert 0 < occluded.sum() < n
+
+
+@pytest.mark.parametrize("name", ["06_reflection.json", "07_refraction.json", "13_thinlens.json",
+                                  "09_textured_plane.json"])
+def test01h_small_scenes_render_the_bvh_images(name, monkeypatch):
+    """A render of a small scene without its BVH is the one through it bit
+    for bit: mirrors, glass, a thin lens and textures, shadows (any-hit)
+    and the Whitted tree, stratified and single-path."""
+    from conftest import SCENES
+    s = tracer.load_scene(os.path.join(SCENES, name), width=32, height=24)
+    assert traverse_mod.unrolls(s)
+    unrolled = [tracer.render(s, spp=4, pattern="stratified").numpy(),
+                tracer.render(s, spp=2, integrator="singlepath", seed=3).numpy()]
+    monkeypatch.setattr(traverse_mod, "UNROLL_MAX", 0)
+    s = tracer.load_scene(os.path.join(SCENES, name), width=32, height=24)
+    bvh = [tracer.render(s, spp=4, pattern="stratified").numpy(),
+           tracer.render(s, spp=2, integrator="singlepath", seed=3).numpy()]
+    for a, b in zip(unrolled, bvh):
+        assert np.array_equal(a, b)
+        assert a.std() > 0.01                       # a picture, not a flat field
