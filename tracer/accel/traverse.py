@@ -551,7 +551,8 @@ def _unrolled(scene, features, o, d, tmax, any_hit: bool, active):
     live = st.has_node
     inside, _ = _box_test(scene.root_lo, scene.root_hi, o, _inv_dir(d), t_best)
     if live & inside:
-        for ref in scene.host.prim_refs.tolist():
+        # (a primitive of a type the features leave out is not tested)
+        for ref in [r for r in scene.host.prim_refs.tolist() if r >> TYPE_SHIFT in tests]:
             hit, th, hb1, hb2 = tests[ref >> TYPE_SHIFT](t.UInt32(ref & INDEX_MASK), t_best,
                                                        live)
             hit &= live
