@@ -173,9 +173,13 @@ def test09_adaptive_time_budget_adapts_only_where_it_pays(thin):
     tracer.render(s, time_budget=0.5, pattern="adaptive", seed=2)            # compile
     big = tracer.render(s, time_budget=0.5, pattern="adaptive", seed=2).stats
     assert big["adapted"] and big["adaptive_fallback"] is None
-    # uneven counts: uniform samples give max = mean; ROUNDS (4) rounds over
-    # at most half the pixels each give at most 5k against a mean of 3k
-    assert big["affordable_spp"] >= ADAPTIVE_MIN_SPP and big["max_spp"] > 1.5 * big["spp"]
+    # uneven counts: every pixel got the first pass's k samples, some pixels
+    # a round's k more, not all of them (how many rounds fit depends on the
+    # machine's speed: 1.5x the mean, asserted before, failed on a busy
+    # machine where one round fitted, 4096 against a mean of 2942)
+    k = big["samples_per_round"]
+    assert big["affordable_spp"] >= ADAPTIVE_MIN_SPP
+    assert big["max_spp"] >= 2 * k and k < big["spp"] < big["max_spp"]
     assert big["wall_seconds"] <= 1.25 * 0.5 + big["compile_seconds"] and big["spp"] > 16
     tiny = tracer.render(s, time_budget=1e-4, pattern="adaptive", seed=2)
     assert tiny.stats["adapted"] is False and "affords about" in tiny.stats["adaptive_fallback"]

@@ -26,7 +26,7 @@ from .. import tolerances as tol
 from ..llvm import check_llvm
 from ..sampling import camera_samples, pcg
 from . import launch
-from .adaptive import ADAPTIVE_MIN_SPP, FIRST_SPP, adaptive_sum, budget_sum
+from .adaptive import ADAPTIVE_MIN_SPP, FIRST_SPP, adaptive_sum, budget_sum, samples_per_round
 from .launch import NoStats, frozen_call, tile_inverse_np, tile_order
 from ..schema import INTEGRATORS  # noqa: F401  (re-exported)
 from ..scene.upload import device_array
@@ -407,6 +407,9 @@ def _render_adaptive(scene, feats, spp, seed, integrator, min_weight, pass_lanes
         dr.eval(tensor)
     stats = {"features": feats.names(), "mode": mode, "integrator": integrator,
              "spp": float(count.mean()), "max_spp": int(count.max()), "pattern": "adaptive",
+             # the first pass's samples in every pixel, and a round's in those it refines
+             "samples_per_round": samples_per_round(
+                 spp if time_budget is None else max(planned_spp, FIRST_SPP)),
              "seed": seed, "width": cam.width, "height": cam.height,
              "estimated_error": float(np.sqrt(np.mean(err ** 2))), "rays": None,
              "frozen": frozen, "frozen_fallback": None if frozen else
