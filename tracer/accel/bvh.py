@@ -86,13 +86,20 @@ def box_area(lo, hi):
     return 2.0 * (e[..., 0] * e[..., 1] + e[..., 1] * e[..., 2] + e[..., 2] * e[..., 0])
 
 
+def root_box(bvh):
+    """(lo, hi) of the root: the union of its children's boxes (float32, as
+    the tree stores them)."""
+    nf = np.asarray(bvh.node_f, np.float32).reshape(-1, 12)[0]
+    return np.minimum(nf[0:3], nf[6:9]), np.maximum(nf[3:6], nf[9:12])
+
+
 def sah_cost(bvh):
     """The tree's SAH cost: expected node visits plus primitive tests of a
     ray through the root box, each child weighted by its area over the
     root's (interior: 1 node, leaf: its primitives), plus 1 for the root."""
     nf = bvh.node_f.reshape(-1, 12).astype(np.float64)
     nu = bvh.node_u.reshape(-1, 4)
-    root = box_area(np.minimum(nf[0, 0:3], nf[0, 6:9]), np.maximum(nf[0, 3:6], nf[0, 9:12]))
+    root = box_area(*(x.astype(np.float64) for x in root_box(bvh)))
     cost = 1.0
     for k in range(2):
         a = box_area(nf[:, 6 * k:6 * k + 3], nf[:, 6 * k + 3:6 * k + 6]) / root

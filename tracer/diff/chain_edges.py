@@ -574,7 +574,6 @@ def _search(scene, cfg, L):
 def _setup(scene, feats, seed, lines, min_weight):
     """The term's _Setup; None when nothing applies (binary mode, no
     primitives, neither a specular chain nor a thin lens)."""
-    t = T()
     nb = feats.nbounces
     # With a thin lens this term also takes what the camera sees directly
     # (vertex 0: silhouettes and shadow boundaries), which tracer.diff.edges and

@@ -547,7 +547,6 @@ def jump_across(scene, feats, x, nrm, min_weight):
     L(x - EPS_PX n) - L(x + EPS_PX n), for pixel positions x (m, 2) with
     normals nrm (m, 2): two detached camera rays per sample. Non-finite
     jumps are 0."""
-    t = T()
     m = len(x)
     w = replay.bucket(m)
     # the -n sides then the +n sides, each group padded to w (replay.bucket)
@@ -586,7 +585,7 @@ def ray_dirs(view, x):
     a = (x[:, 0] - view.W / 2) / view.sx
     b = (view.H / 2 - x[:, 1]) / view.sy
     # per column (f + a r + b u, in that order): the (n, 3) temporaries of
-    # the broadcast form took 4x the time for a bunny's 977k rays
+    # the broadcast form took 2-3x the time for a bunny's 977k rays
     out = np.empty((len(a), 3))
     for k in range(3):
         out[:, k] = view.f[k] + a * view.r[k] + b * view.u[k]
@@ -710,7 +709,6 @@ def face_jump(scene, feats, s, nrm, min_weight):
     A, B = tri_vertices(h, s["rows"], s["sa"], s["sb"])
     P = A + s["s"][:, None] * (B - A)
     pos, neg = s["pos"], s["neg"]
-    past = PAST_EDGE[t.double]
     step = FAR_SIDE[t.double] * view.sy          # FAR_SIDE radians, in pixels
     far = ray_dirs(view, np.concatenate([s["x"] + step * nrm, s["x"] - step * nrm]))
     far /= rowwise.norm(far)[:, None]

@@ -61,7 +61,6 @@ import drjit as dr
 import numpy as np
 
 from ..accel.traverse import PrelimHit, any_hit, closest_hit
-from . import rowwise
 from .edges import (FAR_SIDE, PAST_EDGE, View, circle_points, ray_dirs, sphere_circle, concat,
                     edge_points, light_positions, splat, tri_vertices,
                     triangle_edges)
@@ -71,7 +70,7 @@ from ..integrators.shading import shade_hit, trace
 from ..geometry import CYLINDER, INDEX_MASK, SPHERE, TRIANGLE, TYPE_SHIFT, cylinder, sphere, \
     triangle
 from ..types import T
-from . import replay
+from . import replay, rowwise
 
 PILOT_SAMPLES = 2048        # uniform samples that find where the shadow edges land on the screen
 MAX_SAMPLES = 1 << 20
@@ -174,7 +173,6 @@ def _receivers(scene, feats, view, Ls, recs):
     """Trace from the light through each edge point; returns per-record
     (ok, r0, nr, x, nimg, jac, ref) host arrays (ok: hit, in front of the
     camera, inside the image; ref: the receiver's primitive)."""
-    t = T()
     E = np.concatenate([r["e"] for r in recs])
     TAU = np.concatenate([r["tau"] for r in recs])
     L = Ls[np.concatenate([r["light"] for r in recs])]

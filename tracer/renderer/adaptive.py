@@ -137,7 +137,7 @@ class _State:
         sums = (self.S, self.D, self.Q, self.N, self.E)
         self.S, self.D, self.Q, self.N, self.E = _trace(
             self.scene, feats, pixels, self.count[pixels], k, seed, min_weight, pass_lanes, sums,
-            display, ks, width=width or len(pixels), state=self.state, frozen=self.frozen)
+            display, ks, self.state, self.frozen, width=width or len(pixels))
         self.count[pixels] += k
         if bar is not None:
             bar.update(len(pixels) * k)
@@ -250,7 +250,7 @@ def _pixel_error(D, Q, n):
 
 
 def _trace(scene, feats, pixels, first, k, seed, min_weight, pass_lanes, sums, display, ks,
-           width=None, state=None, frozen=None):
+           state, frozen, width=None):
     """Samples first .. first + k - 1 (numpy, per pixel) of the pixels
     `pixels` (numpy uint32, unique): the pixel's own Sobol sequence
     (sampling.sobol_2d), so its samples stay stratified however many rounds
@@ -267,14 +267,13 @@ def _trace(scene, feats, pixels, first, k, seed, min_weight, pass_lanes, sums, d
     either way. width : the pixel list is padded to this many entries (the
     last pixel repeated; its padded lanes are traced but not added), so
     that lists of nearly the same length replay one recording. state :
-    launch.device_state(scene), where the caller has it; frozen : whether
-    the passes replay a recording (no gradients on the scene), likewise."""
+    launch.device_state(scene); frozen : whether the passes replay a
+    recording (no gradients on the scene: not launch.grad_enabled(state)),
+    both kept by the caller for the whole render."""
     t = T()
     cam = scene.camera
     seed_o = dr.opaque(t.UInt32, seed)
     exposure_o = dr.opaque(t.Float, cam.exposure_h)
-    state = launch.device_state(scene) if state is None else state
-    frozen = not launch.grad_enabled(state) if frozen is None else frozen
     step = max(1, pass_lanes // k)
     n = len(pixels)
     if width is not None and width > n and width <= step:

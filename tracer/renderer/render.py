@@ -4,10 +4,6 @@ Samples are traced in passes of at most PASS_LANES rays and accumulated on
 the device, so memory does not grow with spp. The seed and sample index are
 opaque, so a new seed or the next pass re-uses the compiled kernel.
 """
-import collections
-import copy
-import functools
-import gc
 import math
 import time
 

@@ -10,7 +10,7 @@ import drjit as dr
 
 from ..errors import VariantError
 from ..types import T
-from ..accel.bvh import NODE_WORDS, device_nodes
+from ..accel.bvh import NODE_WORDS, device_nodes, root_box
 from ..accel.wide import device_nodes4
 from ..geometry import cylinder, sphere, triangle
 from .build import MATERIAL_COLORS, MATERIAL_FLAGS, MATERIAL_SCALARS, HostScene, camera_frame
@@ -305,8 +305,7 @@ class Scene:
         # them) for the traversal of small scenes (traverse.unrolls)
         lo = hi = np.zeros(3, np.float32)
         if host.bvh is not None:
-            nf = np.asarray(host.bvh.node_f, np.float32).reshape(-1, 12)[0]
-            lo, hi = np.minimum(nf[0:3], nf[6:9]), np.maximum(nf[3:6], nf[9:12])
+            lo, hi = root_box(host.bvh)
         self.root_lo, self.root_hi = vec3_array([lo]), vec3_array([hi])
         return self.node_width
 
