@@ -96,10 +96,12 @@ MAX_BATCH_SPP = 4096          # samples of one progressive batch: the time budge
 MAX_EDGE_DENSITY = 4096.0
 DEFAULT_PROGRESSIVE_SPP = 1 << 16   # not a limit: the default cap on the samples of a
                                     # progressive render (render(time_budget=...) without spp)
-ADAPTIVE_MIN_SPP = 128         # a time budget adapts from this many affordable spp (tracer.renderer.adaptive)
+ADAPTIVE_MIN_SPP = 16          # a time budget adapts from this many affordable spp (tracer.renderer.adaptive)
 PROGRESSIVE_GROW_SPP = 32      # a time budget affording this many spp takes batches of 16
 ADAPTIVE_FIRST_SPP = 4        # pattern "adaptive": the first pass gives every pixel this many
                               # samples (its error estimate needs a spread), so spp >= this
+ADAPTIVE_FLOOR_CONTRAST = 0.1  # pattern "adaptive": the contrast of the feature a pixel whose
+                               # samples all agree is assumed to have missed (its error floor)
 OPEN_BOUND_MARGIN = 1e-6      # tracer.opt clamps a value that must stay above (below) an open
                               # bound to this far inside it, x max(1, |bound|): a refractive
                               # index stepped to 0 or below becomes 1e-6, which update() accepts

@@ -5,7 +5,7 @@ import pytest
 import tracer
 from tracer.renderer.adaptive import samples_per_round
 
-from conftest import mat, scene_dict
+from conftest import SCENES, mat, scene_dict
 
 
 @pytest.fixture(scope="module")
@@ -164,3 +164,20 @@ def test12_each_pixels_error_travels_with_its_sums(thin_scene, monkeypatch):
     fresh = A._pixel_error(st.D, st.Q, dr.detach(type(st.N)(st.count.astype(np.float32))))
     assert np.array_equal(st.error(), fresh.numpy())
     assert im.stats["estimated_error"] == float(np.sqrt(np.mean(st.error().astype(np.float64) ** 2)))
+
+
+def test13_smooth_shading_ranks_pixels_by_their_spread():
+    """Phong shading with glass (scenes/07_refraction.json): the pixels'
+    spreads differ by orders of magnitude, and the rounds follow them.
+    With a floor of full contrast (tolerances.ADAPTIVE_FLOOR_CONTRAST = 1)
+    every pixel's estimate sat at the floor, the rounds refined the pixels
+    in turn and adaptive 16 spp tied stratified 16 (320x240: 0.0017 both);
+    at c = 0.1 it beats stratified at twice its samples (320x240: 0.0008
+    against 32 spp's 0.0011; here at 80x60: 0.0017 against 0.0024, and
+    c = 1 0.0039, stratified 16 0.0040)."""
+    s = tracer.load_scene(f"{SCENES}/07_refraction.json", width=80, height=60)
+    ref = tracer.render(s, spp=1024, pattern="stratified", seed=7).display()
+    a = tracer.render(s, spp=16, pattern="adaptive", seed=1)
+    b = tracer.render(s, spp=32, pattern="stratified", seed=1)
+    assert rmse(a, ref) < 0.85 * rmse(b, ref), (rmse(a, ref), rmse(b, ref))
+    assert abs(a.stats["spp"] - 16) <= 0.05 * 16 and a.stats["max_spp"] > 32

@@ -242,11 +242,20 @@ def _pixel_error(D, Q, n):
     v = dr.maximum(q - d * d, 0.0)
     var = (v.x + v.y + v.z) * (1.0 / 3.0) * n / dr.maximum(n - 1, 1)
     # n samples that all agree do not prove the pixel flat: something of
-    # full contrast covering 1/(n+2) of it (Laplace's rule of succession)
+    # contrast c covering 1/(n+2) of it (Laplace's rule of succession)
     # would most likely have been missed. That floor keeps every pixel in
-    # the running, with less weight the more samples it has.
+    # the running, with less weight the more samples it has. At full
+    # contrast (c = 1) the floor, 0.37 at 4 samples, was above the spread
+    # of nearly every pixel with an edge in it, so every pixel's estimate
+    # sat at its floor and the rounds refined the pixels in turn (a
+    # uniform allocation plus the rounds' cost); c = 0.1 ranks the pixels
+    # by their spread and keeps flat ones last (bench_adaptive.py, 320x240,
+    # RMSE at 16 spp, c = 1 -> 0.1: refraction 0.0017 -> 0.0008, the chair
+    # 0.0023 -> 0.0012, the showcase 0.0039 -> 0.0022, thin cylinders
+    # 0.0095 -> 0.0066; c = 0.17 did as well or slightly worse).
     p = 1.0 / (n + 2)
-    return dr.sqrt(dr.maximum(var, p * (1 - p)) / n)
+    c2 = tol.ADAPTIVE_FLOOR_CONTRAST ** 2
+    return dr.sqrt(dr.maximum(var, c2 * p * (1 - p)) / n)
 
 
 def _trace(scene, feats, pixels, first, k, seed, min_weight, pass_lanes, sums, display, ks,
