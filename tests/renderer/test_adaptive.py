@@ -181,3 +181,23 @@ def test13_smooth_shading_ranks_pixels_by_their_spread():
     b = tracer.render(s, spp=32, pattern="stratified", seed=1)
     assert rmse(a, ref) < 0.85 * rmse(b, ref), (rmse(a, ref), rmse(b, ref))
     assert abs(a.stats["spp"] - 16) <= 0.05 * 16 and a.stats["max_spp"] > 32
+
+
+@pytest.mark.parametrize("size", [(1, 1), (2, 1), (3, 2)])
+def test14_small_images_spend_their_budget_and_keep_their_cap(size):
+    """A round that would refine no pixel passes its share on, the last
+    takes the nearest whole number of pixels: a 1x1 image at 16 spp got its
+    first pass's 8 samples and stopped. A time budget's first pass and
+    rounds keep to the spp given as the most a pixel may get (a 1x1 image
+    with spp=16 got 1024), and its rounds past the plan refine at least one
+    pixel (they refined none on images of fewer pixels than rounds: a 0.5 s
+    budget ended at once at the first pass's samples)."""
+    w, h = size
+    s = tracer.load_scene(f"{SCENES}/07_refraction.json", width=w, height=h)
+    im = tracer.render(s, spp=16, pattern="adaptive", seed=3)
+    assert im.stats["spp"] == 16 and np.isfinite(im.numpy()).all()
+    for cap in (16, 17):
+        capped = tracer.render(s, spp=cap, time_budget=0.5, pattern="adaptive", seed=3).stats
+        assert capped["adapted"] and capped["max_spp"] <= cap and capped["spp"] == 16
+    free = tracer.render(s, time_budget=0.05, pattern="adaptive", seed=3).stats
+    assert free["adapted"] and free["spp"] > 2 * free["samples_per_round"], free

@@ -162,21 +162,32 @@ class _State:
         # lists are padded to one width (`pad`), so every round replays one
         # recording (tracer.renderer.launch.frozen_call; a list of another width
         # made Dr.Jit record the pass again).
+        # A round that would refine no pixel passes its share on to the next
+        # and the last round takes the nearest whole number of pixels to what
+        # is left: a small image spends its budget (a 1x1 image at 16 spp
+        # stopped at its first pass's 8 samples; a time budget's rounds past
+        # the plan refined pad - 1 = 0 pixels of it and ended at once).
         n_pix = self.n_pix
         pad = min(n_pix, budget // (rounds * k) + 1)
         r = 0
         while True:
             r += 1
-            if r <= rounds:
-                m = min(n_pix, budget // (max(rounds - r + 1, 1) * k))
+            if r < rounds:
+                m = min(n_pix, budget // ((rounds - r + 1) * k))
+                if m <= 0:
+                    continue
+            elif r == rounds:
+                m = min(n_pix, (budget + k // 2) // k)
             elif deadline is None:
                 break
             else:                          # past the plan, while time is left
-                m = pad - 1
+                m = max(pad - 1, 1)
             if m <= 0 or (deadline is not None and not _fits(deadline, slowest, ks)):
                 break
-            if max_spp is not None and np.count_nonzero(self.count + k <= max_spp) < m:
-                break                      # fewer than m pixels may take k more samples
+            if max_spp is not None:        # only pixels that may take k more samples
+                m = min(m, np.count_nonzero(self.count + k <= max_spp))
+                if m == 0:
+                    break
             # Whitted's criterion: neighbouring samples disagree. A pixel's own
             # spread misses a thin object that none of its samples hit, so each
             # pixel takes the largest estimate of its 3x3 neighbourhood.
@@ -188,7 +199,8 @@ class _State:
             # in tile order (coherent lanes)
             pixels = self.order_np[np.flatnonzero(chosen[self.order_np])]
             budget -= len(pixels) * k
-            self.trace(feats, pixels, k, seed, min_weight, pass_lanes, display, ks, bar, pad)
+            self.trace(feats, pixels, k, seed, min_weight, pass_lanes, display, ks, bar,
+                       max(pad, len(pixels)))
             if deadline is not None:
                 dr.sync_thread()
                 slowest = max(slowest, time.perf_counter() - tb - (ks.compile_s - cb))

@@ -385,15 +385,17 @@ def _render_adaptive(scene, feats, spp, seed, integrator, min_weight, pass_lanes
     mode, exposure = feats.mode, cam.exposure_h
     frozen = not launch.grad_enabled(launch.device_state(scene))          # as adaptive._trace decides
     info = {}
+    # the plan of a time budget's rounds, within the most samples a pixel may
+    # get (its first pass gave every pixel k > spp samples where it did not)
+    planned = spp if time_budget is None else min(max(planned_spp, FIRST_SPP), spp)
     with KernelStats() as ks:
         bar = _progress(progress, spp * cam.width * cam.height)
         if time_budget is None:
             S, count, err = adaptive_sum(scene, feats, spp, seed, min_weight, pass_lanes, ks,
                                          bar, _DISPLAY[mode])
         else:
-            S, count, err = budget_sum(scene, feats, time_budget, max(planned_spp, FIRST_SPP),
-                                       spp, seed, min_weight, pass_lanes, ks, bar,
-                                       _DISPLAY[mode])
+            S, count, err = budget_sum(scene, feats, time_budget, planned, spp, seed,
+                                       min_weight, pass_lanes, ks, bar, _DISPLAY[mode])
             info = {"time_budget": time_budget, "adapted": True, "adaptive_fallback": None}
         if bar is not None:
             bar.close()
@@ -404,8 +406,7 @@ def _render_adaptive(scene, feats, spp, seed, integrator, min_weight, pass_lanes
     stats = {"features": feats.names(), "mode": mode, "integrator": integrator,
              "spp": float(count.mean()), "max_spp": int(count.max()), "pattern": "adaptive",
              # the first pass's samples in every pixel, and a round's in those it refines
-             "samples_per_round": samples_per_round(
-                 spp if time_budget is None else max(planned_spp, FIRST_SPP)),
+             "samples_per_round": samples_per_round(planned),
              "seed": seed, "width": cam.width, "height": cam.height,
              "estimated_error": float(np.sqrt(np.mean(err ** 2))), "rays": None,
              "frozen": frozen, "frozen_fallback": None if frozen else
