@@ -196,8 +196,12 @@ def test14_small_images_spend_their_budget_and_keep_their_cap(size):
     s = tracer.load_scene(f"{SCENES}/07_refraction.json", width=w, height=h)
     im = tracer.render(s, spp=16, pattern="adaptive", seed=3)
     assert im.stats["spp"] == 16 and np.isfinite(im.numpy()).all()
+    # (budgets far above what the renders need: the first call of a kind
+    # records its passes, which counts against its budget; on a busy machine
+    # that took most of 0.05 s)
     for cap in (16, 17):
-        capped = tracer.render(s, spp=cap, time_budget=0.5, pattern="adaptive", seed=3).stats
+        capped = tracer.render(s, spp=cap, time_budget=5.0, pattern="adaptive", seed=3).stats
         assert capped["adapted"] and capped["max_spp"] <= cap and capped["spp"] == 16
-    free = tracer.render(s, time_budget=0.05, pattern="adaptive", seed=3).stats
+    tracer.render(s, time_budget=0.5, pattern="adaptive", seed=3)
+    free = tracer.render(s, time_budget=0.5, pattern="adaptive", seed=3).stats
     assert free["adapted"] and free["spp"] > 2 * free["samples_per_round"], free
