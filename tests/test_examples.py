@@ -171,9 +171,10 @@ def test10f_fit_texture(tmp_path):
 def test10c_fit_glass(tmp_path):
     """A glass sphere's refractive index from the refracted edges of flat
     stripes behind it (tracer.diff.chain_edges), within 2%; without the edge
-    terms the same fit ends more than 2% off."""
+    terms the same fit ends more than 2% off (at 32x32: 0.6% and 4.0%; the
+    example's default 48x48 0.01% and 5%, in 1.6x the time)."""
     def error(*args):
-        out = run("fit_glass.py", "--out", str(tmp_path), *args)
+        out = run("fit_glass.py", "--width", "32", "--out", str(tmp_path), *args)
         line = next(l for l in out.strip().splitlines() if l.startswith("recovered"))
         return float(line.split("relative error ")[1].split()[0]), out
     err, out = error()
