@@ -73,15 +73,14 @@ def adaptive_sum(scene, feats, spp, seed, min_weight, pass_lanes, ks, bar, displ
 # A time-budget render with pattern "adaptive" adapts only where the budget
 # affords at least this many samples per pixel (at the rate of its first
 # uniform batch): below it, uniform samples (each pixel's Sobol sequence
-# continued: render_progressive) gave the smaller error in the same wall
-# time (examples/bench/bench_adaptive.py, 320x240 and 640x480, paired: thin
-# cylinders adaptive 16 spp 0.0089 in 0.067 s vs stratified 32 spp 0.0078
-# in 0.060 s; refraction 0.0016 in 0.103 s vs 0.0011 in 0.105 s; at 64 spp
-# adaptive was ahead on the thin cylinders and the showcase but level on the
-# refraction scene, where a time-budget render that adapted from 64
-# affordable spp got 27.5 spp in the time (RMSE 0.0011 against 0.0007
-# uniform): its rounds cost twice the uniform batches a sample there; from
-# 128 on it was ahead on all three).
+# continued: render_progressive) gave as small an error in the same wall
+# time. Measured (examples/bench/bench_adaptive.py's scenes, single runs,
+# 320x240, docs/scenes.md): in the time of 16, 32, 64 and 128 stratified spp
+# adaptive had 0.55-0.85x the uniform batches' RMSE on the refraction
+# scene, the chair, the thin cylinders and the showcase, at 640x480 in the
+# time of 16 it was level on the thin cylinders; in the time of 4 and 8 the
+# two were level (0.98-1.02x). (It was 128 while the error floor assumed a
+# missed feature of full contrast: the rounds then allocated uniformly.)
 ADAPTIVE_MIN_SPP = tol.ADAPTIVE_MIN_SPP
 
 
