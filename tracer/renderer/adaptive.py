@@ -40,7 +40,11 @@ FIRST_SPP = tol.ADAPTIVE_FIRST_SPP   # the fewest samples a pixel gets (spp must
 # 0.0095 in 0.078 s), 64 spp 0.0023 in 0.239 s (0.0024 in 0.295 s;
 # stratified 96 0.0034 in 0.248 s); refraction 64 spp 0.0005 in 0.41 s
 # (0.51 s; stratified 64 0.0006 in 0.36 s, 96 0.0005 in 0.56 s). 2 rounds
-# lost the thin cylinders' 64 spp (0.0033).
+# lost the thin cylinders' 64 spp (0.0033). With the floor of contrast 0.1
+# (_pixel_error) 4 rounds still did best, RMSE at 16 spp with 2/4/6/8 rounds
+# at 320x240 in about the same time: refraction 0.0012/0.0008/0.0011/0.0009,
+# thin cylinders 0.0095/0.0066/0.0087/0.0072, the chair 0.0017/0.0012/
+# 0.0015/0.0013 (at 64 spp alike; 6 rounds start from k = 4 samples at 16 spp).
 ROUNDS = 4
 
 
