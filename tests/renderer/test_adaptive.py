@@ -1,4 +1,7 @@
 """Adaptive supersampling (tracer.renderer.adaptive, pattern="adaptive")."""
+import time
+
+import drjit as dr
 import numpy as np
 import pytest
 
@@ -205,3 +208,34 @@ def test14_small_images_spend_their_budget_and_keep_their_cap(size):
     tracer.render(s, time_budget=0.5, pattern="adaptive", seed=3)
     free = tracer.render(s, time_budget=0.5, pattern="adaptive", seed=3).stats
     assert free["adapted"] and free["spp"] > 2 * free["samples_per_round"], free
+
+
+def test15_a_recording_does_not_count_against_the_time_budget(monkeypatch):
+    """A pass that records its dr.freeze recording traces the Whitted kernel
+    in Python once (as compiling is done once); render_progressive's
+    uniform batches do not count it against the budget, and now neither do
+    the adaptive rounds. A recording made slow (0.25 s) here ended a 0.3 s
+    budget's adaptive render at its first pass (spp = its samples per
+    round) on a newly loaded scene; now the rounds run after it, and the
+    render still ends near the budget (recordings and compiling aside)."""
+    import tracer.renderer.launch as launch
+    import tracer.renderer.render as R
+    s = tracer.load_scene(f"{SCENES}/07_refraction.json", width=48, height=36)
+    tracer.render(s, time_budget=0.5, pattern="adaptive", seed=1)          # compile
+    real = launch.frozen_call
+
+    def slow(*a, **k):
+        out, rec = real(*a, **k)
+        if rec:
+            dr.sync_thread()
+            time.sleep(0.25)
+        return out, rec
+    monkeypatch.setattr(launch, "frozen_call", slow)
+    monkeypatch.setattr(R, "frozen_call", slow)
+    fresh = tracer.load_scene(f"{SCENES}/07_refraction.json", width=48, height=36)
+    t0 = time.perf_counter()
+    st = tracer.render(fresh, time_budget=0.3, pattern="adaptive", seed=1).stats
+    wall = time.perf_counter() - t0
+    assert st["adapted"], st["adaptive_fallback"]
+    assert st["max_spp"] > st["samples_per_round"] and st["spp"] > st["samples_per_round"], st
+    assert wall < 0.3 + 4 * 0.25 + 0.5 + st["compile_seconds"], wall    # not unbounded

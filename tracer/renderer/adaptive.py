@@ -86,23 +86,49 @@ def adaptive_sum(scene, feats, spp, seed, min_weight, pass_lanes, ks, bar, displ
 # two were level (0.98-1.02x). (It was 128 while the error floor assumed a
 # missed feature of full contrast: the rounds then allocated uniformly.)
 ADAPTIVE_MIN_SPP = tol.ADAPTIVE_MIN_SPP
+# The same, for a scene object's first time-budget render (no batch rate
+# measured before: render_progressive times its uniform batches first). Its
+# rounds do not keep those batches' samples (the recording batch's among
+# them, which the budget does not count), so it adapts from 1.5x the
+# samples. On newly loaded scenes at 320x240 (medians of 3), adapting from
+# 16: in a budget of stratified 16 spp's time the rounds lost (RMSE
+# 1.2x the uniform batches' on the refraction scene, the chair and the
+# thin cylinders), in that of 32 they won (0.70-0.90x), of 64 more so
+# (0.46-0.64x); from 24: at 16 it falls back (0.8-1.0x: the batches'
+# own noise), at 32 it adapts (0.90x, 0.73x, the showcase 0.45x; the thin
+# cylinders 1.36x, where the uniform batches got 76 spp in that budget,
+# two recording batches of them not counted); from 32 it fell back at 32
+# as well (the first batch's rate there afforded 28-31).
+ADAPTIVE_MIN_SPP_FIRST = 3 * tol.ADAPTIVE_MIN_SPP // 2
 
 
 def budget_sum(scene, feats, time_budget, spp, max_spp, seed, min_weight, pass_lanes, ks, bar,
-               display):
+               display, spp_seconds=None):
     """pattern "adaptive" to a time budget: :func:`adaptive_sum` planned for
     `spp` samples per pixel (what the budget affords at the uniform rate,
     render_progressive measures it), whose rounds run while the slowest
     round yet still fits the budget (compile time excluded), and go on
     refining past the plan while time is left (at most max_spp samples in
-    a pixel). Returns (S, count, per-pixel error)."""
+    a pixel). Returns (S, count, per-pixel error).
+
+    A pass that records its dr.freeze recording (the first of a scene
+    object, a round of a new width) traces the Whitted kernel in Python
+    once, as compiling is done once: its time is not counted against the
+    budget, as render_progressive does not count its recording batch (it
+    was: on a newly loaded scene the recording took most of a 0.05 s
+    budget, and the render ended at its first pass's 4 spp where the
+    uniform batches got 20). spp_seconds: the uniform batches' seconds per
+    sample per pixel over the image, the round time's guess where the
+    first pass recorded."""
     st = _State(scene)
     t0, c0 = time.perf_counter(), ks.compile_s
     deadline = (t0, time_budget, c0)
     k = samples_per_round(spp)
     st.trace(feats, st.order_np, k, seed, min_weight, pass_lanes, display, ks, bar)
     dr.sync_thread()
-    first = time.perf_counter() - t0 - (ks.compile_s - c0)
+    first = time.perf_counter() - t0 - (ks.compile_s - c0) - st.setup_s
+    if st.setup_s and spp_seconds is not None:
+        first = spp_seconds * k          # (it recorded: its time says nothing of a pass's)
     budget = max(spp - k, k) * st.n_pix
     # a round's time, until one is measured: the first pass's, for its share of pixels
     guess = first * min(1.0, budget / (ROUNDS * k) / st.n_pix)
@@ -134,13 +160,18 @@ class _State:
         self.N = dr.zeros(t.Float, n_pix)                # samples (as count)
         self.E = dr.zeros(t.Float, n_pix)                # estimated error (_pixel_error)
         self.count = np.zeros(n_pix, dtype=np.int64)
+        self.setup_s = 0.0     # seconds of the passes that recorded (budget_sum)
 
     def trace(self, feats, pixels, k, seed, min_weight, pass_lanes, display, ks, bar, width=None):
         """k more samples of `pixels` (tile order) into the sums."""
         sums = (self.S, self.D, self.Q, self.N, self.E)
-        self.S, self.D, self.Q, self.N, self.E = _trace(
+        tb, cb = time.perf_counter(), ks.compile_s
+        (self.S, self.D, self.Q, self.N, self.E), recorded = _trace(
             self.scene, feats, pixels, self.count[pixels], k, seed, min_weight, pass_lanes, sums,
             display, ks, self.state, self.frozen, width=width or len(pixels))
+        if recorded:           # (the pass and its recording, compile time aside)
+            dr.sync_thread()
+            self.setup_s += time.perf_counter() - tb - (ks.compile_s - cb)
         self.count[pixels] += k
         if bar is not None:
             bar.update(len(pixels) * k)
@@ -185,7 +216,8 @@ class _State:
                 break
             else:                          # past the plan, while time is left
                 m = max(pad - 1, 1)
-            if m <= 0 or (deadline is not None and not _fits(deadline, slowest, ks)):
+            if m <= 0 or (deadline is not None and not _fits(deadline, slowest, ks,
+                                                             self.setup_s)):
                 break
             if max_spp is not None:        # only pixels that may take k more samples
                 m = min(m, np.count_nonzero(self.count + k <= max_spp))
@@ -194,7 +226,7 @@ class _State:
             # Whitted's criterion: neighbouring samples disagree. A pixel's own
             # spread misses a thin object that none of its samples hit, so each
             # pixel takes the largest estimate of its 3x3 neighbourhood.
-            tb, cb = time.perf_counter(), ks.compile_s
+            tb, cb, sb = time.perf_counter(), ks.compile_s, self.setup_s
             err = _dilate(self.error(), self.width, self.height)
             if max_spp is not None:
                 err[self.count + k > max_spp] = -1.0       # full: never chosen
@@ -206,7 +238,8 @@ class _State:
                        max(pad, len(pixels)))
             if deadline is not None:
                 dr.sync_thread()
-                slowest = max(slowest, time.perf_counter() - tb - (ks.compile_s - cb))
+                if self.setup_s == sb:     # (a round that recorded: not a round's time)
+                    slowest = max(slowest, time.perf_counter() - tb - (ks.compile_s - cb))
 
 
 def _largest(err, m):
@@ -226,12 +259,12 @@ def _largest(err, m):
     return chosen
 
 
-def _fits(deadline, slowest, ks):
+def _fits(deadline, slowest, ks, setup_s=0.0):
     """Whether one more round of `slowest` seconds fits the deadline
-    (t0, budget, compile seconds at t0): the compile time since t0 is not
-    counted."""
+    (t0, budget, compile seconds at t0): the compile time since t0 and the
+    setup_s seconds of passes that recorded are not counted."""
     t0, budget, c0 = deadline
-    return time.perf_counter() - t0 - (ks.compile_s - c0) + slowest <= budget
+    return time.perf_counter() - t0 - (ks.compile_s - c0) - setup_s + slowest <= budget
 
 
 def _dilate(err, width, height):
@@ -281,8 +314,8 @@ def _trace(scene, feats, pixels, first, k, seed, min_weight, pass_lanes, sums, d
     it gets; added into the sums (S, D, Q, N, E: _State's), each pixel's
     error E computed anew from its new sums, in the same kernel (a kernel
     over every pixel and an upload of the counts a round before); in passes
-    of at most pass_lanes lanes. Returns the new sums, their kernels
-    launched (not waited for).
+    of at most pass_lanes lanes. Returns (the new sums, their kernels
+    launched, not waited for; whether a pass recorded its recording).
 
     display : (linear Array3f, exposure) -> display values. Each pass
     replays one dr.freeze recording (launch.frozen_call: a round costs its
@@ -304,6 +337,7 @@ def _trace(scene, feats, pixels, first, k, seed, min_weight, pass_lanes, sums, d
         pixels = np.concatenate([pixels, np.full(width - n, pixels[-1], dtype=pixels.dtype)])
         first = np.concatenate([first, np.full(width - n, first[-1], dtype=first.dtype)])
     body = _pass_body(feats, k, min_weight, display)
+    recorded = False
     for p0 in range(0, len(pixels), step):
         # (aligned uploads: a wrapped buffer's alignment is part of a
         # recording's key, and varied with where numpy allocated it, so
@@ -312,8 +346,9 @@ def _trace(scene, feats, pixels, first, k, seed, min_weight, pass_lanes, sums, d
         base = device_array(t.UInt32, first[p0:p0 + step])
         args = (pix, base, seed_o, exposure_o)
         if frozen:
-            out, _ = launch.frozen_call(scene, ("adaptive pass", feats, k, min_weight, display),
-                                        body, *args, state=state)
+            out, rec = launch.frozen_call(scene, ("adaptive pass", feats, k, min_weight, display),
+                                          body, *args, state=state)
+            recorded |= rec
         else:
             out = body(scene, *args)
         # into the sums of the pixels counted (not the padding): the pixels
@@ -334,7 +369,7 @@ def _trace(scene, feats, pixels, first, k, seed, min_weight, pass_lanes, sums, d
         dr.scatter(E, _pixel_error(new[1], new[2], n_new), pix, counted)
         dr.eval(S, D, Q, N, E)
         sums = (S, D, Q, N, E)
-    return sums
+    return sums, recorded
 
 
 def _pass_body(feats, k, min_weight, display):

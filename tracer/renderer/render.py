@@ -22,7 +22,8 @@ from .. import tolerances as tol
 from ..llvm import check_llvm
 from ..sampling import camera_samples, pcg
 from . import launch
-from .adaptive import ADAPTIVE_MIN_SPP, FIRST_SPP, adaptive_sum, budget_sum, samples_per_round
+from .adaptive import (ADAPTIVE_MIN_SPP, ADAPTIVE_MIN_SPP_FIRST, FIRST_SPP, adaptive_sum,
+                       budget_sum, samples_per_round)
 from .launch import NoStats, frozen_call, tile_inverse_np, tile_order
 from ..schema import INTEGRATORS  # noqa: F401  (re-exported)
 from ..scene.upload import device_array
@@ -373,11 +374,12 @@ def _render_frozen(scene, feats, spp, seed, pattern, integrator, min_weight, pas
 
 
 def _render_adaptive(scene, feats, spp, seed, integrator, min_weight, pass_lanes, count_rays,
-                     progress, time_budget=None, planned_spp=None):
+                     progress, time_budget=None, planned_spp=None, spp_seconds=None):
     """pattern="adaptive" (tracer.renderer.adaptive): spp is the average budget per
     pixel; with a time_budget (render_progressive decides), spp is the most
     samples a pixel may get, the rounds are planned for planned_spp and run
-    while the time lasts (adaptive.budget_sum)."""
+    while the time lasts (adaptive.budget_sum; spp_seconds: the uniform
+    batches' seconds per sample per pixel, its guess of a round's time)."""
     t = T()
     if integrator != "whitted" or count_rays:
         raise ValueError('pattern "adaptive" drives the Whitted integrator (without count_rays)')
@@ -395,7 +397,8 @@ def _render_adaptive(scene, feats, spp, seed, integrator, min_weight, pass_lanes
                                          bar, _DISPLAY[mode])
         else:
             S, count, err = budget_sum(scene, feats, time_budget, planned, spp, seed,
-                                       min_weight, pass_lanes, ks, bar, _DISPLAY[mode])
+                                       min_weight, pass_lanes, ks, bar, _DISPLAY[mode],
+                                       spp_seconds=spp_seconds)
             info = {"time_budget": time_budget, "adapted": True, "adaptive_fallback": None}
         if bar is not None:
             bar.close()
@@ -726,13 +729,15 @@ def render_progressive(scene, time_budget=None, target_error=None, batch_spp=Non
         # GROW_BATCH_SPP from the start (a first batch of 4 was less
         # efficient: 8 spp of the refraction scene in the time of 16 stratified
         # spp), and pattern "adaptive" goes to the rounds with no batch spent.
-        def to_rounds(left, planned, **stats):
-            """The rest of the budget to adaptive rounds planned for `planned` spp."""
+        def to_rounds(left, planned, spp_seconds, **stats):
+            """The rest of the budget to adaptive rounds planned for `planned` spp
+            (spp_seconds: the uniform batches' seconds a sample per pixel)."""
             if bar is not None:
                 bar.close()
             img = _render_adaptive(scene, feats, max_spp, seed, integrator, min_weight,
                                    pass_lanes, count_rays, progress,
-                                   time_budget=max(left, 0.0), planned_spp=int(planned))
+                                   time_budget=max(left, 0.0), planned_spp=int(planned),
+                                   spp_seconds=spp_seconds)
             img.stats.update(stats)
             return img
         rates = scene.__dict__.setdefault("_batch_seconds", {})
@@ -742,7 +747,8 @@ def render_progressive(scene, time_budget=None, target_error=None, batch_spp=Non
         if known:
             afford = known[0][0] * time_budget / max(known[0][1], 1e-9)
             if want_adaptive and afford >= ADAPTIVE_MIN_SPP:
-                return to_rounds(time_budget, afford, affordable_spp=afford)
+                return to_rounds(time_budget, afford, known[0][1] / known[0][0],
+                                 affordable_spp=afford)
             if want_adaptive:
                 adaptive_fallback = _no_adapting(afford, ADAPTIVE_MIN_SPP)
             if grow and afford >= GROW_SPP and max_spp >= GROW_BATCH_SPP:
@@ -808,12 +814,15 @@ def render_progressive(scene, time_budget=None, target_error=None, batch_spp=Non
                 (grown_times if k == GROW_BATCH_SPP else first_times).append(times[-1])
             if want_adaptive or grow:           # (at the first batch timed without recording)
                 afford = k * time_budget / max(took, 1e-9)
-                if want_adaptive and afford >= ADAPTIVE_MIN_SPP:
+                if want_adaptive and afford >= ADAPTIVE_MIN_SPP_FIRST:
+                    # the rate, for the scene's next time-budget render (it
+                    # was kept only by renders that ended in uniform batches)
+                    rates[(rate_key, k)] = took
                     left = time_budget - (time.perf_counter() - t0 - ks.compile_s - setup_s)
-                    return to_rounds(left, k * left / took, first_batch_seconds=took,
+                    return to_rounds(left, k * left / took, took / k, first_batch_seconds=took,
                                      affordable_spp=afford)
                 if want_adaptive:
-                    adaptive_fallback = _no_adapting(afford, ADAPTIVE_MIN_SPP)
+                    adaptive_fallback = _no_adapting(afford, ADAPTIVE_MIN_SPP_FIRST, True)
                 if grow and afford >= GROW_SPP:
                     # larger batches: less overhead per sample; the batch
                     # estimate restarts with them (batches of one size)
@@ -857,10 +866,13 @@ def render_progressive(scene, time_budget=None, target_error=None, batch_spp=Non
 CHAINS = 2               # a progressive render to a target error: two independent sequences
 
 
-def _no_adapting(afford, least):
-    return (f"the budget affords about {afford:.0f} samples per pixel; adaptive sampling "
-            f"pays from {least} on (tracer.renderer.adaptive.ADAPTIVE_MIN_SPP): uniform samples (each "
-            f"pixel's Sobol sequence continued)")
+def _no_adapting(afford, least, first_call=False):
+    why = ("tracer.renderer.adaptive.ADAPTIVE_MIN_SPP_FIRST: a scene's first time-budget "
+           "render, whose uniform batches' samples the rounds would not keep"
+           if first_call else "tracer.renderer.adaptive.ADAPTIVE_MIN_SPP")
+    return (f"the budget affords about {afford:.1f} samples per pixel; adaptive sampling "
+            f"pays from {least} on ({why}): uniform samples (each pixel's Sobol sequence "
+            f"continued)")
 
 
 BATCH_SPP = 4            # a progressive render's batches (batch_spp=None)
