@@ -212,12 +212,13 @@ def test14_small_images_spend_their_budget_and_keep_their_cap(size):
 
 def test15_a_recording_does_not_count_against_the_time_budget(monkeypatch):
     """A pass that records its dr.freeze recording traces the Whitted kernel
-    in Python once (as compiling is done once); render_progressive's
-    uniform batches do not count it against the budget, and now neither do
-    the adaptive rounds. A recording made slow (0.25 s) here ended a 0.3 s
-    budget's adaptive render at its first pass (spp = its samples per
-    round) on a newly loaded scene; now the rounds run after it, and the
-    render still ends near the budget (recordings and compiling aside)."""
+    in Python once (as compiling is done once): neither render_progressive's
+    uniform batches nor the adaptive rounds count that against the budget
+    (the samples such a pass takes they do, at the uniform rate). A
+    recording made slow (0.25 s) here ended a 0.3 s budget's adaptive
+    render at its first pass (spp = its samples per round) on a newly
+    loaded scene; now the rounds run after it, and the render still ends
+    near the budget (recordings and compiling aside)."""
     import tracer.renderer.launch as launch
     import tracer.renderer.render as R
     s = tracer.load_scene(f"{SCENES}/07_refraction.json", width=48, height=36)

@@ -88,18 +88,14 @@ def adaptive_sum(scene, feats, spp, seed, min_weight, pass_lanes, ks, bar, displ
 ADAPTIVE_MIN_SPP = tol.ADAPTIVE_MIN_SPP
 # The same, for a scene object's first time-budget render (no batch rate
 # measured before: render_progressive times its uniform batches first). Its
-# rounds do not keep those batches' samples (the recording batch's among
-# them, which the budget does not count), so it adapts from 1.5x the
-# samples. On newly loaded scenes at 320x240 (medians of 3), adapting from
-# 16: in a budget of stratified 16 spp's time the rounds lost (RMSE
-# 1.2x the uniform batches' on the refraction scene, the chair and the
-# thin cylinders), in that of 32 they won (0.70-0.90x), of 64 more so
-# (0.46-0.64x); from 24: at 16 it falls back (0.8-1.0x: the batches'
-# own noise), at 32 it adapts (0.90x, 0.73x, the showcase 0.45x; the thin
-# cylinders 1.36x, where the uniform batches got 76 spp in that budget,
-# two recording batches of them not counted); from 32 it fell back at 32
-# as well (the first batch's rate there afforded 28-31).
-ADAPTIVE_MIN_SPP_FIRST = 3 * tol.ADAPTIVE_MIN_SPP // 2
+# rounds do not keep those batches' samples, which the budget counts (the
+# recording batch's too, less its tracing), so it adapts from 3x the
+# samples. On newly loaded scenes at 320x240 (medians of 3, RMSE adaptive vs
+# the uniform batches in the same budget), adapting from 16: in the time of
+# stratified 32 spp the rounds lost on the refraction scene, the chair, the
+# thin cylinders and the showcase (1.0-2.3x), in that of 64 they won on all
+# four (0.79-0.87x); the first batch's rate afforded 28-31 spp at 32.
+ADAPTIVE_MIN_SPP_FIRST = 3 * tol.ADAPTIVE_MIN_SPP
 
 
 def budget_sum(scene, feats, time_budget, spp, max_spp, seed, min_weight, pass_lanes, ks, bar,
@@ -113,22 +109,22 @@ def budget_sum(scene, feats, time_budget, spp, max_spp, seed, min_weight, pass_l
 
     A pass that records its dr.freeze recording (the first of a scene
     object, a round of a new width) traces the Whitted kernel in Python
-    once, as compiling is done once: its time is not counted against the
-    budget, as render_progressive does not count its recording batch (it
-    was: on a newly loaded scene the recording took most of a 0.05 s
+    once, as compiling is done once: its recording is not counted against
+    the budget, as render_progressive does not count its recording batch
+    (it was: on a newly loaded scene the recording took most of a 0.05 s
     budget, and the render ended at its first pass's 4 spp where the
-    uniform batches got 20). spp_seconds: the uniform batches' seconds per
-    sample per pixel over the image, the round time's guess where the
-    first pass recorded."""
+    uniform batches got 20), but its samples are, at the uniform batches'
+    rate spp_seconds (seconds per sample per pixel over the image): not
+    counting the whole pass, a first pass of 128 spp, let a 0.3 s budget
+    run 0.61 s."""
     st = _State(scene)
+    st.spp_seconds = spp_seconds
     t0, c0 = time.perf_counter(), ks.compile_s
     deadline = (t0, time_budget, c0)
     k = samples_per_round(spp)
     st.trace(feats, st.order_np, k, seed, min_weight, pass_lanes, display, ks, bar)
     dr.sync_thread()
     first = time.perf_counter() - t0 - (ks.compile_s - c0) - st.setup_s
-    if st.setup_s and spp_seconds is not None:
-        first = spp_seconds * k          # (it recorded: its time says nothing of a pass's)
     budget = max(spp - k, k) * st.n_pix
     # a round's time, until one is measured: the first pass's, for its share of pixels
     guess = first * min(1.0, budget / (ROUNDS * k) / st.n_pix)
@@ -160,7 +156,8 @@ class _State:
         self.N = dr.zeros(t.Float, n_pix)                # samples (as count)
         self.E = dr.zeros(t.Float, n_pix)                # estimated error (_pixel_error)
         self.count = np.zeros(n_pix, dtype=np.int64)
-        self.setup_s = 0.0     # seconds of the passes that recorded (budget_sum)
+        self.setup_s = 0.0     # seconds of recording, not of sampling (budget_sum)
+        self.spp_seconds = None  # the uniform rate: seconds a sample per pixel (budget_sum)
 
     def trace(self, feats, pixels, k, seed, min_weight, pass_lanes, display, ks, bar, width=None):
         """k more samples of `pixels` (tile order) into the sums."""
@@ -169,9 +166,11 @@ class _State:
         (self.S, self.D, self.Q, self.N, self.E), recorded = _trace(
             self.scene, feats, pixels, self.count[pixels], k, seed, min_weight, pass_lanes, sums,
             display, ks, self.state, self.frozen, width=width or len(pixels))
-        if recorded:           # (the pass and its recording, compile time aside)
+        if recorded:           # (its recording: the pass less its samples at the uniform rate)
             dr.sync_thread()
-            self.setup_s += time.perf_counter() - tb - (ks.compile_s - cb)
+            took = time.perf_counter() - tb - (ks.compile_s - cb)
+            work = (self.spp_seconds or 0.0) * k * len(pixels) / self.n_pix
+            self.setup_s += max(0.0, took - work)
         self.count[pixels] += k
         if bar is not None:
             bar.update(len(pixels) * k)

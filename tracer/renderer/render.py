@@ -722,6 +722,7 @@ def render_progressive(scene, time_budget=None, target_error=None, batch_spp=Non
         bar = _progress(progress, max_spp * n_pix)
         times, err, t0 = [], float("inf"), time.perf_counter()
         setup_s, first_recorded = 0.0, False       # batches that recorded (see below)
+        uncharged = []
         grown_times, first_times = [], []          # of the batches of each size
         # A batch's time from an earlier time-budget render of this scene
         # (the same kernel and size) decides at once what the first batch
@@ -739,6 +740,16 @@ def render_progressive(scene, time_budget=None, target_error=None, batch_spp=Non
                                    time_budget=max(left, 0.0), planned_spp=int(planned),
                                    spp_seconds=spp_seconds)
             img.stats.update(stats)
+            # the whole call's kernels and time, the uniform batches before
+            # the rounds included (the stats were the rounds' alone: a 0.1 s
+            # budget's render said 0.075 s of wall time)
+            ks.collect()
+            st = img.stats
+            st["kernels_compiled"] += ks.compiled
+            st["kernel_cache_hits"] += ks.cache_hits
+            st["compile_seconds"] += ks.compile_s
+            st["execute_seconds"] += ks.execute_s
+            st["wall_seconds"] = time.perf_counter() - ks.t0
             return img
         rates = scene.__dict__.setdefault("_batch_seconds", {})
         rate_key = (feats, sampler, integrator, min_weight, pass_lanes, n_pix)
@@ -800,15 +811,24 @@ def render_progressive(scene, time_budget=None, target_error=None, batch_spp=Non
             took = time.perf_counter() - tb - (ks.compile_s - c0)
             if recorded:
                 # a batch that recorded its passes traced them in Python once,
-                # as compiling is done once: not counted against the budget,
-                # nor as a batch's time but for want of any other
+                # as compiling is done once: its recording is not counted
+                # against the budget, nor its time as a batch's but for want
+                # of any other; its samples are, once a batch of its size is
+                # timed (uncharged: (seconds, samples per pixel)), as the
+                # adaptive rounds count theirs: counting its whole time free
+                # let a newly loaded scene's 0.1 s budget run 0.18 s at
+                # 160x120 (now 0.13 s, tracing the recordings included)
                 setup_s += took
+                uncharged.append((took, chains * k))
                 if not times:
                     times.append(took)
                     first_recorded = True
                 continue
             if first_recorded:
                 times, first_recorded = [], False
+            for s_rec, k_rec in uncharged:
+                setup_s -= min(s_rec, k_rec * took / (chains * k))
+            uncharged = []
             times.append(took)
             if chains == 1 and time_budget is not None:
                 (grown_times if k == GROW_BATCH_SPP else first_times).append(times[-1])
