@@ -240,3 +240,24 @@ def test13_a_width_alone_keeps_the_aspect(tmp_path):
     assert PILImage.open(tmp_path / "w.png").size == (48, 32)
     r = run("render", show, "-o", str(tmp_path / "h.png"), "--height", "16", "--spp", "1", "-q")
     assert r.returncode == 0 and PILImage.open(tmp_path / "h.png").size == (24, 16), r.stderr
+
+
+def test14_pattern_and_one_batch_budgets(tmp_path, capsys):
+    """--pattern picks where the samples fall (the scene's sampling.pattern
+    otherwise): adaptive says its average and most samples a pixel got. A
+    time budget that fits one batch has no error estimate: the command
+    says so (it ended in a TypeError formatting None)."""
+    from tracer.cli import main
+    out = str(tmp_path / "a.png")
+    scene = os.path.join(SCENES, "07_refraction.json")
+    assert main(["render", scene, "-o", out, "--width", "32", "--height", "24", "--spp", "16",
+                 "--pattern", "adaptive", "-q"]) in (0, None)
+    text = capsys.readouterr().out
+    assert "at 16 spp (adaptive)" in text and "adaptive: 16.0 samples per pixel on average, " \
+        "at most" in text
+    assert main(["render", scene, "-o", out, "--width", "32", "--height", "24",
+                 "--time-budget", "1e-6", "-q"]) in (0, None)
+    assert "none (one batch: no spread to estimate it from)" in capsys.readouterr().out
+    with pytest.raises(SystemExit):
+        main(["render", scene, "-o", out, "--pattern", "jittered"])
+    assert "invalid choice: 'jittered'" in capsys.readouterr().err

@@ -58,19 +58,24 @@ def _render(args):
     scene = load_scene(args.scene, **overrides)
     t_load = time.perf_counter() - t0
     print(f"loaded {scene} in {t_load:.3f} s (BVH build {scene.host.bvh_seconds:.3f} s)")
-    img = tracer.render(scene, spp=args.spp, seed=args.seed, progress=not args.quiet,
-                        integrator=args.integrator, min_weight=args.min_weight,
-                        time_budget=args.time_budget, target_error=args.target_error)
+    img = tracer.render(scene, spp=args.spp, seed=args.seed, pattern=args.pattern,
+                        progress=not args.quiet, integrator=args.integrator,
+                        min_weight=args.min_weight, time_budget=args.time_budget,
+                        target_error=args.target_error)
     out = img.save(args.output)
     s = img.stats
     print(f"rendered {s['width']}x{s['height']} at {s['spp']:g} spp ({s['pattern']}), "
           f"mode {s['mode']}, integrator {s['integrator']}, "
           f"features: {', '.join(s['features']) or 'none'}")
     if s.get("batches"):
-        print(f"estimated RMS error of the displayed image: {s['estimated_error']:.4g} "
+        e = s["estimated_error"]
+        print("estimated RMS error of the displayed image: "
+              f"{'none (one batch: no spread to estimate it from)' if e is None else f'{e:.4g}'} "
               f"({s['batches']} batches of {s['samples_per_pass']} samples)")
-    elif s["pattern"] == "adaptive":
+    if s["pattern"] == "adaptive" and "max_spp" in s:
         print(f"adaptive: {s['spp']:.1f} samples per pixel on average, at most {s['max_spp']}")
+    if s.get("adaptive_fallback"):
+        print(f"not adaptive: {s['adaptive_fallback']}")
     print(f"kernels: {s['kernels_compiled']} compiled, {s['kernel_cache_hits']} cache hits; "
           f"compile {s['compile_seconds']:.3f} s, execute {s['execute_seconds']:.3f} s, "
           f"render wall {s['wall_seconds']:.3f} s")
@@ -208,7 +213,7 @@ def _sweep(args):
 def parser():
     """The argparse parser of the command line; ``parser().commands`` maps
     each subcommand's name to its parser (docs/cli.md is made from them)."""
-    from tracer.schema import INTEGRATORS, RENDER_MODES
+    from tracer.schema import INTEGRATORS, PATTERNS, RENDER_MODES
     from tracer.tolerances import MIN_RAY_WEIGHT
     ap = _Parser(prog="tracer", description="JIT-compiled Whitted ray tracer", formatter_class=_Help)
     ap.add_argument("--version", action="version", version=f"tracer {version()}")
@@ -220,6 +225,9 @@ def parser():
                    "1 if absent)")
     r.add_argument("--seed", type=int, help="random seed of the samples (default: the scene's "
                    "sampling.seed, 0 if absent)")
+    r.add_argument("--pattern", choices=PATTERNS, help="where in the pixel the samples fall; "
+                   "adaptive: more where the estimated error is largest (default: the scene's "
+                   "sampling.pattern, else center at 1 spp and stratified above)")
     r.add_argument("--width", type=int, help="image width (overrides camera.width; alone, the "
                    "height follows the scene's aspect)")
     r.add_argument("--height", type=int, help="image height (overrides camera.height)")
