@@ -89,6 +89,13 @@ def test08_bench_adaptive():
     rows = [l.split() for l in out.splitlines() if l.strip().startswith(("adaptive", "stratified"))]
     assert [r[0] for r in rows] == ["adaptive", "stratified", "stratified", "stratified"]
     assert all(0 <= float(r[2]) < 1 and float(r[3]) > 0 for r in rows)
+    # --budgets: both patterns, first and repeated renders, in the budget of 8 stratified spp
+    out = run("bench/bench_adaptive.py", "--budgets", "--width", "32", "--height", "24",
+              "--spp", "8", "--ref-spp", "64", "--runs", "1")
+    rows = [l.split() for l in out.splitlines() if l.strip().startswith("strat 8")]
+    assert [(r[3], r[4]) for r in rows] == [("first", "stratified"), ("first", "adaptive"),
+                                            ("repeated", "stratified"), ("repeated", "adaptive")]
+    assert all(float(r[2]) > 0 and 0 <= float(r[5]) < 1 and float(r[6]) >= 4 for r in rows), out
 
 
 def test09_bench_sweep():
