@@ -239,4 +239,8 @@ def test15_a_recording_does_not_count_against_the_time_budget(monkeypatch):
     wall = time.perf_counter() - t0
     assert st["adapted"], st["adaptive_fallback"]
     assert st["max_spp"] > st["samples_per_round"] and st["spp"] > st["samples_per_round"], st
-    assert wall < 0.3 + 4 * 0.25 + 0.5 + st["compile_seconds"], wall    # not unbounded
+    # the budget ended it (not the most samples a pixel may get), and in
+    # bounded time: 2.6 s in a fresh clone's cold run (four recordings
+    # slowed by 0.25 s, their tracing, 0.54 s of compiling), 0.6 s warm
+    assert st["max_spp"] < 1 << 16, st
+    assert wall < 0.3 + 8 * 0.25 + 2.0 + st["compile_seconds"], wall
