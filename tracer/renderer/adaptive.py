@@ -117,8 +117,7 @@ def budget_sum(scene, feats, time_budget, spp, max_spp, seed, min_weight, pass_l
     rate spp_seconds (seconds per sample per pixel over the image): not
     counting the whole pass, a first pass of 128 spp, let a 0.3 s budget
     run 0.61 s."""
-    st = _State(scene)
-    st.spp_seconds = spp_seconds
+    st = _State(scene, spp_seconds)
     t0, c0 = time.perf_counter(), ks.compile_s
     deadline = (t0, time_budget, c0)
     k = samples_per_round(spp)
@@ -139,7 +138,7 @@ class _State:
     (numpy, and on the device as N, a Float), each pixel's estimated error
     E (Float, updated with the sums, :func:`_trace`) and the tile order."""
 
-    def __init__(self, scene):
+    def __init__(self, scene, spp_seconds=None):
         t = T()
         self.scene = scene
         cam = scene.camera
@@ -157,10 +156,12 @@ class _State:
         self.E = dr.zeros(t.Float, n_pix)                # estimated error (_pixel_error)
         self.count = np.zeros(n_pix, dtype=np.int64)
         self.setup_s = 0.0     # seconds of recording, not of sampling (budget_sum)
-        self.spp_seconds = None  # the uniform rate: seconds a sample per pixel (budget_sum)
+        self.spp_seconds = spp_seconds  # the uniform rate: seconds a sample per pixel (budget_sum)
 
     def trace(self, feats, pixels, k, seed, min_weight, pass_lanes, display, ks, bar, width=None):
-        """k more samples of `pixels` (tile order) into the sums."""
+        """k more samples of `pixels` (tile order) into the sums. Returns
+        whether a pass recorded its recording (its tracing then went to
+        setup_s)."""
         sums = (self.S, self.D, self.Q, self.N, self.E)
         tb, cb = time.perf_counter(), ks.compile_s
         (self.S, self.D, self.Q, self.N, self.E), recorded = _trace(
@@ -175,6 +176,7 @@ class _State:
         if bar is not None:
             bar.update(len(pixels) * k)
         ks.collect()          # (after the host work above: the kernels run meanwhile)
+        return recorded
 
     def error(self):
         """Each pixel's estimated error, :func:`_pixel_error` (numpy, the
@@ -225,7 +227,7 @@ class _State:
             # Whitted's criterion: neighbouring samples disagree. A pixel's own
             # spread misses a thin object that none of its samples hit, so each
             # pixel takes the largest estimate of its 3x3 neighbourhood.
-            tb, cb, sb = time.perf_counter(), ks.compile_s, self.setup_s
+            tb, cb = time.perf_counter(), ks.compile_s
             err = _dilate(self.error(), self.width, self.height)
             if max_spp is not None:
                 err[self.count + k > max_spp] = -1.0       # full: never chosen
@@ -233,11 +235,11 @@ class _State:
             # in tile order (coherent lanes)
             pixels = self.order_np[np.flatnonzero(chosen[self.order_np])]
             budget -= len(pixels) * k
-            self.trace(feats, pixels, k, seed, min_weight, pass_lanes, display, ks, bar,
-                       max(pad, len(pixels)))
+            recorded = self.trace(feats, pixels, k, seed, min_weight, pass_lanes, display, ks,
+                                  bar, max(pad, len(pixels)))
             if deadline is not None:
                 dr.sync_thread()
-                if self.setup_s == sb:     # (a round that recorded: not a round's time)
+                if not recorded:           # (a round that recorded: not a round's time)
                     slowest = max(slowest, time.perf_counter() - tb - (ks.compile_s - cb))
 
 

@@ -81,6 +81,19 @@ class KernelStats:
         self._flag.__exit__(*exc)
         return False
 
+    def add_into(self, stats):
+        """Adds this block's kernels so far into `stats`, the :meth:`as_dict`
+        of a block inside it, and makes its wall time this block's so far."""
+        self.collect()
+        stats["kernels_compiled"] += self.compiled
+        stats["kernel_cache_hits"] += self.cache_hits
+        stats["compile_seconds"] += self.compile_s
+        stats["execute_seconds"] += self.execute_s
+        stats["max_kernel_ops"] = max(stats["max_kernel_ops"], self.op_count)
+        stats["kernel_hashes"] = self.hashes + [h for h in stats["kernel_hashes"]
+                                                if h not in self.hashes]
+        stats["wall_seconds"] = time.perf_counter() - self.t0
+
     def as_dict(self):
         return {"kernels_compiled": self.compiled, "kernel_cache_hits": self.cache_hits,
                 "compile_seconds": self.compile_s, "execute_seconds": self.execute_s,
@@ -743,16 +756,18 @@ def render_progressive(scene, time_budget=None, target_error=None, batch_spp=Non
             # the whole call's kernels and time, the uniform batches before
             # the rounds included (the stats were the rounds' alone: a 0.1 s
             # budget's render said 0.075 s of wall time)
-            ks.collect()
-            st = img.stats
-            st["kernels_compiled"] += ks.compiled
-            st["kernel_cache_hits"] += ks.cache_hits
-            st["compile_seconds"] += ks.compile_s
-            st["execute_seconds"] += ks.execute_s
-            st["wall_seconds"] = time.perf_counter() - ks.t0
+            ks.add_into(img.stats)
+            keep_rates()
             return img
         rates = scene.__dict__.setdefault("_batch_seconds", {})
         rate_key = (feats, sampler, integrator, min_weight, pass_lanes, n_pix)
+
+        def keep_rates():
+            """The batches' times, for the scene's next time-budget render."""
+            if grown_times:
+                rates[(rate_key, GROW_BATCH_SPP)] = float(np.median(grown_times))
+            if first_times:
+                rates[(rate_key, batch_spp)] = float(np.median(first_times))
         known = [(kk, rates[(rate_key, kk)]) for kk in (GROW_BATCH_SPP, batch_spp)
                  if (rate_key, kk) in rates] if (grow or want_adaptive) else []
         if known:
@@ -835,9 +850,6 @@ def render_progressive(scene, time_budget=None, target_error=None, batch_spp=Non
             if want_adaptive or grow:           # (at the first batch timed without recording)
                 afford = k * time_budget / max(took, 1e-9)
                 if want_adaptive and afford >= ADAPTIVE_MIN_SPP_FIRST:
-                    # the rate, for the scene's next time-budget render (it
-                    # was kept only by renders that ended in uniform batches)
-                    rates[(rate_key, k)] = took
                     left = time_budget - (time.perf_counter() - t0 - ks.compile_s - setup_s)
                     return to_rounds(left, k * left / took, took / k, first_batch_seconds=took,
                                      affordable_spp=afford)
@@ -852,10 +864,7 @@ def render_progressive(scene, time_budget=None, target_error=None, batch_spp=Non
                 want_adaptive = grow = False
         if bar is not None:
             bar.close()
-        if grown_times:
-            rates[(rate_key, GROW_BATCH_SPP)] = float(np.median(grown_times))
-        if first_times:
-            rates[(rate_key, batch_spp)] = float(np.median(first_times))
+        keep_rates()
         if target_error is None:
             err = _progressive_error(total, taken, dsum, sq, b_est, mode, exposure_o)
         img_acc = (total[0] if chains == 1 else total[0] + total[1]) * \
