@@ -150,13 +150,12 @@ def test12_each_pixels_error_travels_with_its_sums(thin_scene, monkeypatch):
     counts the host's; catches a pixel whose sums changed and whose error
     did not (a padded entry, a stale one) or a count counted twice."""
     import importlib
-    import drjit as dr
     A = importlib.import_module("tracer.renderer.adaptive")
     states = []
 
     class Kept(A._State):
-        def __init__(self, scene):
-            super().__init__(scene)
+        def __init__(self, *args, **kw):
+            super().__init__(*args, **kw)
             states.append(self)
     monkeypatch.setattr(A, "_State", Kept)
     s, _ = thin_scene
@@ -199,9 +198,8 @@ def test14_small_images_spend_their_budget_and_keep_their_cap(size):
     s = tracer.load_scene(f"{SCENES}/07_refraction.json", width=w, height=h)
     im = tracer.render(s, spp=16, pattern="adaptive", seed=3)
     assert im.stats["spp"] == 16 and np.isfinite(im.numpy()).all()
-    # (budgets far above what the renders need: the first call of a kind
-    # records its passes, which counts against its budget; on a busy machine
-    # that took most of 0.05 s)
+    # (budgets far above what the renders need: on a busy machine a first
+    # call's recording and first pass took most of 0.05 s)
     for cap in (16, 17):
         capped = tracer.render(s, spp=cap, time_budget=5.0, pattern="adaptive", seed=3).stats
         assert capped["adapted"] and capped["max_spp"] <= cap and capped["spp"] == 16
