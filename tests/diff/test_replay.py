@@ -12,12 +12,18 @@ from tracer.diff import chain_edges, edges, replay, shadow_edges
 from conftest import mat, scene_dict
 
 
-def test01_bucket_is_the_next_power_of_two():
+def test01_bucket_rounds_up_to_four_widths_an_octave():
     assert replay.bucket(1) == replay.BUCKET_MIN
-    assert replay.bucket(replay.BUCKET_MIN + 1) == 2 * replay.BUCKET_MIN
-    for m in (300, 1000, 1024, 1025, 13191, 70000):
+    assert replay.bucket(replay.BUCKET_MIN + 1) == replay.BUCKET_MIN + replay.BUCKET_MIN // 4
+    widths = set()
+    for m in list(range(1, 5000, 7)) + [13191, 70000, 290662, 1 << 21]:
         w = replay.bucket(m)
-        assert w >= m and w & (w - 1) == 0 and w < 2 * max(m, replay.BUCKET_MIN)
+        assert m <= w and (w <= replay.BUCKET_MIN or w <= 1.25 * m), (m, w)
+        widths.add(w)
+        top = 1 << (w - 1).bit_length()          # w is k/8 of the next power of two, k = 5..8
+        assert w % (top // 8) == 0 and w > top // 2, (m, w)
+    # four widths an octave: 256, then 4 each in (256, 512] .. (2048, 4096]
+    assert len([w for w in widths if w <= 5000]) == 1 + 4 * 4, sorted(widths)
     p = replay.padded(np.arange(6).reshape(3, 2), 5)
     assert p.shape == (5, 2) and np.array_equal(p[3:], [[4, 5], [4, 5]])
 

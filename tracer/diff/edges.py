@@ -78,6 +78,15 @@ CUT_REFINE = 16              # times as many where the camera's plane cuts the c
 CYL_SEGMENTS = 8             # chords of each of a cylinder body's two tangent lines
 CYL_ARCS = 64                # chords of each of its cap rims
 Z_NEAR = 1e-6                # edges are clipped to this depth in front of the camera
+# A faceted crease is drawn in proportion to its length times its dihedral
+# angle over CREASE_ANGLE (radians), at least CREASE_MIN, at most 1, and its
+# samples weighted by the inverse (triangle_edges' `importance`): the image
+# jumps there by the shading difference of two faces, which grows with the
+# angle between them, where a silhouette or a boundary jumps to whatever lies
+# behind. Unbiased for any such factor; a dense faceted mesh had 95% of its
+# samples on creases (docs/performance.md, "Creases by their angle").
+CREASE_ANGLE = 0.25
+CREASE_MIN = 1.0 / 16
 MAX_MATES = 4                # triangles of one edge whose sides are told apart (non-manifold
                              # edges shared by more keep the first 4)
 # The camera ray to a triangle edge point P is tested for occluders up to
@@ -195,7 +204,8 @@ def _hidden_closed(h, rows, V, inv, counts, order, start, swap, shape3, view):
     return hidden
 
 
-def triangle_edges(scene, view, shapes, creases=True, mates=False, lights=(), cull=False):
+def triangle_edges(scene, view, shapes, creases=True, mates=False, lights=(), cull=False,
+                   importance=False):
     """Silhouette and boundary edges of the triangles of `shapes` (None: all),
     and with `creases` the edges across which the shading jumps: normal
     jumps, and where triangles with vertex normals meet at a silhouette as
@@ -205,7 +215,11 @@ def triangle_edges(scene, view, shapes, creases=True, mates=False, lights=(), cu
     slot_b of table row `rows`; with `mates` also (mate_rows, mate_opp),
     (k, MAX_MATES) int arrays: the table rows of every triangle that has
     the edge and the slot of its vertex opposite the edge (-1 padded).
-    cull: leave out the edges that `view` cannot see on closed meshes."""
+    cull: leave out the edges that `view` cannot see on closed meshes.
+    importance: also return each edge's sampling weight (float64, the last
+    array): 1, but for creases between flat triangles of one shape that are
+    no silhouette, their dihedral angle / CREASE_ANGLE clipped to
+    [CREASE_MIN, 1]."""
     h = scene.host
     rows = np.arange(len(h.tri_v)) if shapes is None else \
         np.flatnonzero(np.isin(h.tri_shape, list(shapes)))
@@ -234,6 +248,7 @@ def triangle_edges(scene, view, shapes, creases=True, mates=False, lights=(), cu
     np.minimum.at(fmin, inv, f)
     np.maximum.at(fmax, inv, f)
     keep_group = (counts == 1) | ((counts == 2) & (fmin == fmax)) | (counts > 2)
+    outline = keep_group.copy()              # boundaries, silhouettes, non-manifold edges
     # Creases: the shading jumps across an edge whose two triangles have
     # different normals there (split vertex normals, or flat-shaded
     # triangles at an angle) or belong to different shapes; it moves with
@@ -265,19 +280,30 @@ def triangle_edges(scene, view, shapes, creases=True, mates=False, lights=(), cu
         differ |= ~both_flat & (fl[i] == fl[j]) & (fl[i] != 0)
     if creases:
         keep_group[pair[differ]] = True
+    weight = np.ones(len(counts))
+    if creases and importance:
+        # faceted creases by their angle: consistently wound triangles pass
+        # their shared edge in opposite directions (swap differs), and
+        # their normals' angle is the fold's; otherwise one normal is flipped
+        facet = differ & both_flat & (shape3[i] == shape3[j]) & ~outline[pair]
+        cos = np.einsum("ij,ij->i", face3[i], face3[j])
+        cos = np.where(swap[i] != swap[j], cos, -cos)
+        angle = np.arccos(np.clip(cos, -1.0, 1.0))
+        weight[pair[facet]] = np.clip(angle[facet] / CREASE_ANGLE, CREASE_MIN, 1.0)
     if cull:
         keep_group &= ~_hidden_closed(h, rows, V, inv, counts, order, start, swap, shape3, view)
     # one representative per kept group: its first member
     grp = np.flatnonzero(keep_group)
     firsts = order[start[grp]]
     tri, e = np.divmod(firsts, 3)
-    if not mates:
-        return rows[tri], sa[e], sb[e]
-    j = np.arange(MAX_MATES)
-    has = j[None, :] < counts[grp][:, None]
-    member = order[np.minimum(start[grp][:, None] + j[None, :], len(order) - 1)]
-    mt, me = np.divmod(member, 3)
-    return rows[tri], sa[e], sb[e], np.where(has, rows[mt], -1), np.where(has, sc[me], -1)
+    out = (rows[tri], sa[e], sb[e])
+    if mates:
+        j = np.arange(MAX_MATES)
+        has = j[None, :] < counts[grp][:, None]
+        member = order[np.minimum(start[grp][:, None] + j[None, :], len(order) - 1)]
+        mt, me = np.divmod(member, 3)
+        out += (np.where(has, rows[mt], -1), np.where(has, sc[me], -1))
+    return out + (weight[grp],) if importance else out
 
 
 def _segments_of_edges(view, A, B):
@@ -330,8 +356,8 @@ def sample_edges(scene, feats, density=DEFAULT_EDGE_SAMPLES, seed=0, shapes=None
     tri_on = dr.grad_enabled(scene.tri_f) or camera
     if tri_on and len(h.tri_v):
         lights = light_positions(scene) if feats.shading_normals and feats.shadows else ()
-        rows, sa, sb, mrows, mopp = triangle_edges(scene, view, shapes, mates=True, lights=lights,
-                                                   cull=True)
+        rows, sa, sb, mrows, mopp, imp = triangle_edges(scene, view, shapes, mates=True,
+                                                        lights=lights, cull=True, importance=True)
         if len(rows):
             A, B = tri_vertices(h, rows, sa, sb)
             keep, s0, s1, xa, xb, t0, t1, za, zb = _segments_of_edges(view, A, B)
@@ -341,9 +367,9 @@ def sample_edges(scene, feats, density=DEFAULT_EDGE_SAMPLES, seed=0, shapes=None
                 k = np.flatnonzero(keep)
                 rec = dict(rows=rows[k], sa=sa[k], sb=sb[k], s0=s0[k], s1=s1[k], xa=xa[k],
                            xb=xb[k], t0=t0[k], t1=t1[k], za=za[k], zb=zb[k], mrows=mrows[k],
-                           mopp=mopp[k])
+                           mopp=mopp[k], imp=imp[k])
                 rec["pos"], rec["neg"] = face_sides(scene, view, rec)
-                pieces.append(("tri", rec, L[k]))
+                pieces.append(("tri", rec, L[k] * imp[k], L[k]))
     # --- sphere silhouette circles ---
     if (dr.grad_enabled(scene.sph_f) or camera) and len(h.sph_r):
         ks = np.arange(len(h.sph_r)) if shapes is None else \
@@ -375,7 +401,7 @@ def sample_edges(scene, feats, density=DEFAULT_EDGE_SAMPLES, seed=0, shapes=None
                     point=lambda e, q, circ=circ: circle_points(circ, q),
                     fields=lambda e, q, k=k, circ=circ: dict(
                         sphere=np.full(len(e), k), phi=q, a=np.repeat(circ["a"][None], len(e), 0))),
-                    L[j]))
+                    L[j], L[j]))
     # --- cylinder outlines (the body's tangent lines and the cap rims) ---
     if (camera or dr.grad_enabled(scene.cyl_f)) and len(h.cyl_r):
         for k in range(len(h.cyl_r)):
@@ -384,17 +410,20 @@ def sample_edges(scene, feats, density=DEFAULT_EDGE_SAMPLES, seed=0, shapes=None
             for pc in cylinder.silhouette_pieces(h, k, 0, view.o, CYL_SEGMENTS, CYL_ARCS):
                 rec = _cylinder_piece(view, pc)
                 if rec is not None:
-                    pieces.append((pc["kind"], rec, rec.pop("L")))
+                    L = rec.pop("L")
+                    pieces.append((pc["kind"], rec, L, L))
     if not pieces:
         return None
+    # (kind, record, sampling measure: length times importance, length)
     lengths = np.concatenate([p[2] for p in pieces])
     total = float(lengths.sum())
     n = int(min(MAX_EDGE_SAMPLES, max(1, math.ceil(density * total))))
     rng = np.random.default_rng([int(seed) & 0xFFFFFFFF, 0x5EED])
     which, frac = _stratified(lengths, n, rng)
-    out = {"tri": None, "sph": None, "cyl": None, "rim": None, "total_length": total, "n": n}
+    out = {"tri": None, "sph": None, "cyl": None, "rim": None, "n": n,
+           "total_length": float(sum(p[3].sum() for p in pieces))}
     base = 0
-    for kind, rec, L in pieces:
+    for kind, rec, L, _ in pieces:
         sel = (which >= base) & (which < base + len(L))
         e = which[sel] - base
         f = frac[sel]
@@ -414,6 +443,7 @@ def sample_edges(scene, feats, density=DEFAULT_EDGE_SAMPLES, seed=0, shapes=None
             sp = t * za / ((1 - t) * zb + t * za)                   # perspective-correct
             s = rec["s0"][e] + sp * (rec["s1"][e] - rec["s0"][e])
             tan = xb - xa
+            w = w / rec["imp"][e]                 # (its importance: CREASE_ANGLE)
             out["tri"] = dict(rows=rec["rows"][e], sa=rec["sa"][e], sb=rec["sb"][e], s=s,
                               x=x, tangent=tan, w=w, pos=[a[e] for a in rec["pos"]],
                               neg=[a[e] for a in rec["neg"]])

@@ -22,9 +22,16 @@ BUCKET_MIN = 256         # the smallest padded width
 
 
 def bucket(m):
-    """The padded width of a stage of m lanes: the next power of two (at
-    least BUCKET_MIN), so that a fit's sample counts fall in a few widths."""
-    return max(BUCKET_MIN, 1 << max(int(m) - 1, 0).bit_length())
+    """The padded width of a stage of m lanes (at least BUCKET_MIN): m
+    rounded up to a multiple of an eighth of the next power of two, four
+    widths an octave, so that a fit's sample counts, which move by a few
+    percent a step, fall in a few widths, and the padding costs at most a
+    quarter of m. (The next power of two cost up to twice m: the 16k-
+    triangle bunny's face jumps, 290k lanes, traced 524k, 64 of the step's
+    128 ms of kernels.)"""
+    m = max(int(m), BUCKET_MIN)
+    e = max((m - 1).bit_length() - 3, 0)
+    return -(-m >> e) << e
 
 
 def padded(a, w):
