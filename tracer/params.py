@@ -428,6 +428,8 @@ class SceneParameters:
                 dr.scatter(arr, v, t.UInt32(int(m.group(1))))
         if field in ("light_p", "light_i"):
             setattr(sc, field, arr)
+            if field == "light_p":     # (where none came from a Dr.Jit value: edges.light_positions)
+                sc.light_p_on_host = not any(pat.match(k) for k in self._dr)
         else:
             sc.mat[field] = arr
 

@@ -54,6 +54,7 @@ material edges).
 """
 import math
 import warnings
+from types import SimpleNamespace
 
 import drjit as dr
 import numpy as np
@@ -87,6 +88,8 @@ Z_NEAR = 1e-6                # edges are clipped to this depth in front of the c
 # samples on creases (docs/performance.md, "Creases by their angle").
 CREASE_ANGLE = 0.25
 CREASE_MIN = 1.0 / 16
+# a triangle's three edges: end points SLOT_A -> SLOT_B, opposite vertex SLOT_C
+SLOT_A, SLOT_B, SLOT_C = np.array([0, 1, 2]), np.array([1, 2, 0]), np.array([2, 0, 1])
 MAX_MATES = 4                # triangles of one edge whose sides are told apart (non-manifold
                              # edges shared by more keep the first 4)
 # The camera ray to a triangle edge point P is tested for occluders up to
@@ -164,7 +167,14 @@ def _clip_box(a, b, W, H):
 
 
 def light_positions(scene):
-    """(n_lights, 3) float64 device-frame positions of the point lights (host)."""
+    """(n_lights, 3) float64 device-frame positions of the point lights (host):
+    the host's copy rounded as the device holds it where no Dr.Jit value set
+    them (a read of the device array waits for every kernel launched before
+    it, which kept the host from sampling the shadow edges while the primary
+    edges' kernels ran: 0.2 s of a 69k-triangle mesh's 0.6 s step)."""
+    if getattr(scene, "light_p_on_host", False):
+        dtype = np.float64 if T().double else np.float32
+        return np.asarray(scene.host.light_p, dtype).astype(np.float64).reshape(-1, 3)
     lp = dr.detach(scene.light_p)
     return np.stack([np.asarray(lp[k].numpy(), np.float64) for k in range(3)], axis=1)
 
@@ -204,6 +214,100 @@ def _hidden_closed(h, rows, V, inv, counts, order, start, swap, shape3, view):
     return hidden
 
 
+def _edge_groups(h, rows):
+    """What triangle_edges finds of the edges of table rows `rows` that does
+    not depend on the view: the half-edges (three a row, end points a, b in
+    a canonical order, opposite vertex c) grouped by their end points'
+    positions (inv, counts; order and start: each group's members), the
+    pairs of two triangles (pair, their members i, j), which of them are
+    creases by their normals or shapes (differ), and the faceted ones'
+    sampling weight (facet, facet_weight: CREASE_ANGLE). Kept on `h` for
+    the positions it was found for: the primary and the shadow edge terms
+    of one render ask for the same rows, and a fit w.r.t. the camera or a
+    light keeps the mesh where it is (the grouping's sort was 40% of the
+    time of a 69k-triangle mesh's edge sampling)."""
+    V = np.asarray(h.tri_v[rows], np.float64)                    # (m, 3, 3)
+    N = np.asarray(h.tri_n[rows], np.float64)
+    kept = getattr(h, "_edge_groups_kept", None)
+    if kept is None:
+        kept = h._edge_groups_kept = {}
+    k = (len(rows), hash(rows.tobytes()))
+    if k in kept and all(np.array_equal(x, y) for x, y in zip(kept[k][:3], (rows, V, N))):
+        return kept[k][3]
+    sa, sb, sc = SLOT_A, SLOT_B, SLOT_C
+    # Half-edges meet where their end points are the same positions (a
+    # mesh's seams repeat vertices): welded by position into vertex ids,
+    # each edge is a pair of ids in a canonical order (swap: the half-edge
+    # runs against it), and a stable sort of the pairs groups them.
+    vid = _vertex_ids(V.reshape(-1, 3)).reshape(-1, 3)
+    va, vb = vid[:, sa].reshape(-1), vid[:, sb].reshape(-1)
+    swap = va > vb
+    a = V[:, sa].reshape(-1, 3)
+    b = V[:, sb].reshape(-1, 3)
+    c = V[:, sc].reshape(-1, 3)                                  # the vertex opposite
+    a, b = np.where(swap[:, None], b, a), np.where(swap[:, None], a, b)   # canonical order
+    key = np.minimum(va, vb) * (int(vid.max()) + 1) + np.maximum(va, vb)
+    order = np.argsort(key, kind="stable")
+    sk = key[order]
+    new = np.ones(len(sk), bool)
+    new[1:] = sk[1:] != sk[:-1]
+    start = np.flatnonzero(new)
+    counts = np.diff(np.append(start, len(sk)))
+    inv = np.empty(len(sk), np.int64)
+    inv[order] = np.cumsum(new) - 1
+    # Creases: the shading jumps across an edge whose two triangles have
+    # different normals there (split vertex normals, or flat-shaded
+    # triangles at an angle) or belong to different shapes; it moves with
+    # the surface like a silhouette, and the same sampling covers it.
+    flat = ~np.any(N != 0, axis=(1, 2))
+    fn = rowwise.cross(V[:, 1] - V[:, 0], V[:, 2] - V[:, 0])
+    nrm_unit = fn / np.maximum(rowwise.norm(fn), 1e-300)[:, None]
+    na = np.where(swap[:, None], N[:, sb].reshape(-1, 3), N[:, sa].reshape(-1, 3))
+    nb = np.where(swap[:, None], N[:, sa].reshape(-1, 3), N[:, sb].reshape(-1, 3))
+    flat3 = np.repeat(flat, 3)
+    face3 = np.repeat(nrm_unit, 3, axis=0)
+    shape3 = np.repeat(np.asarray(h.tri_shape)[rows], 3)
+    pair = np.flatnonzero(counts == 2)
+    i, j = order[start[pair]], order[start[pair] + 1]
+    differ = (flat3[i] != flat3[j]) | (shape3[i] != shape3[j])
+    both_flat = flat3[i] & flat3[j]
+    cos = np.einsum("ij,ij->i", face3[i], face3[j])
+    differ |= both_flat & (np.abs(cos) < 1 - 1e-9)
+    differ |= ~both_flat & (np.any(na[i] != na[j], axis=1) | np.any(nb[i] != nb[j], axis=1))
+    # faceted creases by their angle: consistently wound triangles pass
+    # their shared edge in opposite directions (swap differs), and their
+    # normals' angle is the fold's; otherwise one normal is flipped
+    facet = both_flat & (shape3[i] == shape3[j])
+    angle = np.arccos(np.clip(np.where(swap[i] != swap[j], cos, -cos), -1.0, 1.0))
+    g = SimpleNamespace(V=V, a=a, b=b, c=c, swap=swap, inv=inv, counts=counts, order=order,
+                        start=start, pair=pair, i=i, j=j, differ=differ, both_flat=both_flat,
+                        shape3=shape3, facet=facet,
+                        facet_weight=np.clip(angle / CREASE_ANGLE, CREASE_MIN, 1.0))
+    if len(kept) >= 2:              # (the primary and the shadow edges' row sets)
+        kept.clear()
+    kept[k] = (rows, V, N, g)
+    return g
+
+
+_HASH = np.array([0x9E3779B97F4A7C15, 0xC2B2AE3D27D4EB4F, 0x165667B19E3779F9], np.uint64)
+
+
+def _vertex_ids(P):
+    """An id per row of P ((k, 3) float64), the same for rows equal bit for
+    bit and different otherwise: the unique values of a hash of the rows'
+    bits (a sort of k 64-bit integers: sorting the rows' bytes took 4x as
+    long), checked against the rows themselves, whose byte sort decides
+    where two hashes collide."""
+    u = np.ascontiguousarray(P).view(np.uint64)
+    hsh = (u[:, 0] * _HASH[0]) ^ (u[:, 1] * _HASH[1]) ^ (u[:, 2] * _HASH[2])
+    _, first, ids = np.unique(hsh, return_index=True, return_inverse=True)
+    ids = ids.reshape(-1)
+    if not np.array_equal(u, u[first[ids]]):
+        key = np.ascontiguousarray(P).view(np.dtype((np.void, 24))).ravel()
+        ids = np.unique(key, return_inverse=True)[1].reshape(-1)
+    return ids
+
+
 def triangle_edges(scene, view, shapes, creases=True, mates=False, lights=(), cull=False,
                    importance=False):
     """Silhouette and boundary edges of the triangles of `shapes` (None: all),
@@ -224,52 +328,22 @@ def triangle_edges(scene, view, shapes, creases=True, mates=False, lights=(), cu
     rows = np.arange(len(h.tri_v)) if shapes is None else \
         np.flatnonzero(np.isin(h.tri_shape, list(shapes)))
     if len(rows) == 0:
-        return (np.zeros(0, np.int64),) * 3
-    V = np.asarray(h.tri_v[rows], np.float64)                    # (m, 3, 3)
-    sa, sb, sc = np.array([0, 1, 2]), np.array([1, 2, 0]), np.array([2, 0, 1])
-    a = V[:, sa].reshape(-1, 3)
-    b = V[:, sb].reshape(-1, 3)
-    c = V[:, sc].reshape(-1, 3)                                  # the vertex opposite
-    diff = a - b
-    first = np.argmax(diff != 0, axis=1)
-    swap = diff[np.arange(len(a)), first] > 0
-    a, b = np.where(swap[:, None], b, a), np.where(swap[:, None], a, b)   # canonical order
-    key = np.ascontiguousarray(np.concatenate([a, b], 1))
-    key = key.view(np.dtype((np.void, key.dtype.itemsize * 6))).ravel()
-    _, inv, counts = np.unique(key, return_inverse=True, return_counts=True)
-    inv = inv.reshape(-1)
+        return (np.zeros(0, np.int64),) * (3 + 2 * mates) + ((np.zeros(0),) if importance else ())
+    g = _edge_groups(h, rows)
+    a, b, c, i, j, pair = g.a, g.b, g.c, g.i, g.j, g.pair
     # Which side of the plane through the camera and the edge each triangle
     # lies on (independent of the winding): an edge is a silhouette where
     # both triangles lie on the same side, i.e. one faces the camera and
     # the other away.
     f = np.sign(np.einsum("ij,ij->i", rowwise.cross(a - view.o, b - view.o), c - view.o))
-    fmin = np.full(len(counts), np.inf)
-    fmax = np.full(len(counts), -np.inf)
-    np.minimum.at(fmin, inv, f)
-    np.maximum.at(fmax, inv, f)
+    fmin = np.full(len(g.counts), np.inf)
+    fmax = np.full(len(g.counts), -np.inf)
+    np.minimum.at(fmin, g.inv, f)
+    np.maximum.at(fmax, g.inv, f)
+    counts = g.counts
     keep_group = (counts == 1) | ((counts == 2) & (fmin == fmax)) | (counts > 2)
     outline = keep_group.copy()              # boundaries, silhouettes, non-manifold edges
-    # Creases: the shading jumps across an edge whose two triangles have
-    # different normals there (split vertex normals, or flat-shaded
-    # triangles at an angle) or belong to different shapes; it moves with
-    # the surface like a silhouette, and the same sampling covers it.
-    N = np.asarray(h.tri_n[rows], np.float64)
-    flat = ~np.any(N != 0, axis=(1, 2))
-    fn = rowwise.cross(V[:, 1] - V[:, 0], V[:, 2] - V[:, 0])
-    nrm_unit = fn / np.maximum(rowwise.norm(fn), 1e-300)[:, None]
-    na = np.where(swap[:, None], N[:, sb].reshape(-1, 3), N[:, sa].reshape(-1, 3))
-    nb = np.where(swap[:, None], N[:, sa].reshape(-1, 3), N[:, sb].reshape(-1, 3))
-    flat3 = np.repeat(flat, 3)
-    face3 = np.repeat(nrm_unit, 3, axis=0)
-    shape3 = np.repeat(np.asarray(h.tri_shape)[rows], 3)
-    order = np.argsort(inv, kind="stable")
-    start = np.searchsorted(inv[order], np.arange(len(counts)))
-    pair = np.flatnonzero(counts == 2)
-    i, j = order[start[pair]], order[start[pair] + 1]
-    differ = (flat3[i] != flat3[j]) | (shape3[i] != shape3[j])
-    both_flat = flat3[i] & flat3[j]
-    differ |= both_flat & (np.abs(np.einsum("ij,ij->i", face3[i], face3[j])) < 1 - 1e-9)
-    differ |= ~both_flat & (np.any(na[i] != na[j], axis=1) | np.any(nb[i] != nb[j], axis=1))
+    differ = g.differ.copy()
     for Lp in (lights if creases else ()):
         # both triangles on one side of the plane through the light and the
         # edge: a silhouette from the light. With vertex normals (flat pairs
@@ -277,21 +351,18 @@ def triangle_edges(scene, view, shapes, creases=True, mates=False, lights=(), cu
         # cannot reach is still shaded by its normal, so the image jumps
         # there (issue 21: 44% of a smooth mesh's shadow derivative was this)
         fl = np.sign(np.einsum("ij,ij->i", rowwise.cross(a - Lp, b - Lp), c - Lp))
-        differ |= ~both_flat & (fl[i] == fl[j]) & (fl[i] != 0)
+        differ |= ~g.both_flat & (fl[i] == fl[j]) & (fl[i] != 0)
     if creases:
         keep_group[pair[differ]] = True
     weight = np.ones(len(counts))
     if creases and importance:
-        # faceted creases by their angle: consistently wound triangles pass
-        # their shared edge in opposite directions (swap differs), and
-        # their normals' angle is the fold's; otherwise one normal is flipped
-        facet = differ & both_flat & (shape3[i] == shape3[j]) & ~outline[pair]
-        cos = np.einsum("ij,ij->i", face3[i], face3[j])
-        cos = np.where(swap[i] != swap[j], cos, -cos)
-        angle = np.arccos(np.clip(cos, -1.0, 1.0))
-        weight[pair[facet]] = np.clip(angle[facet] / CREASE_ANGLE, CREASE_MIN, 1.0)
+        facet = differ & g.facet & ~outline[pair]
+        weight[pair[facet]] = g.facet_weight[facet]
     if cull:
-        keep_group &= ~_hidden_closed(h, rows, V, inv, counts, order, start, swap, shape3, view)
+        keep_group &= ~_hidden_closed(h, rows, g.V, g.inv, counts, g.order, g.start, g.swap,
+                                      g.shape3, view)
+    order, start = g.order, g.start
+    sa, sb, sc = SLOT_A, SLOT_B, SLOT_C
     # one representative per kept group: its first member
     grp = np.flatnonzero(keep_group)
     firsts = order[start[grp]]

@@ -307,16 +307,24 @@ def _add_edge_term(scene, feats, integrator, seed, edge_samples, min_weight):
     t0 = time.perf_counter()
     tile_order(cam)
     term, st = None, None
+    # Shadow boundaries of point lights on the surfaces seen directly
+    # (tracer.diff.shadow_edges): they move with the lights and the
+    # occluders. Sampled before the silhouettes, whose sampling reads
+    # nothing back: the shadow term reads its receivers back, which waits
+    # for every kernel launched before, and after the silhouettes' jumps
+    # that was their whole run with the host idle (0.18 s of a 69k-triangle
+    # mesh's step); now the silhouettes' host sampling runs while the
+    # shadows' kernels do. (The terms add in the same order as before.)
+    s_term = None
+    if not feats.lens:
+        s_term, s_st = shadow_edges.shadow_edge_term(scene, feats, seed, density, min_weight,
+                                                     tile_inverse=tile_inverse_np(cam))
     # (with a thin lens the line sampling of tracer.diff.chain_edges takes the
     # edges seen directly too: these two project through a pinhole)
     if geometry and not feats.lens:
         term, st = edges.primary_edge_term(scene, feats, seed, density, min_weight,
                                            tile_inverse=tile_inverse_np(cam))
-    # shadow boundaries of point lights on the surfaces seen directly
-    # (tracer.diff.shadow_edges): they move with the lights and the occluders
     if not feats.lens:
-        s_term, s_st = shadow_edges.shadow_edge_term(scene, feats, seed, density, min_weight,
-                                                     tile_inverse=tile_inverse_np(cam))
         if s_term is not None:
             term = s_term if term is None else term + s_term
             st = dict(st or {}, **s_st)

@@ -259,6 +259,7 @@ class Scene:
             self.mat[k] = vec3_array(host.materials[k])
         self.n_lights = len(d.lights)
         self.light_p = vec3_array(host.light_p)
+        self.light_p_on_host = True          # host.light_p is what light_p holds (params._upload)
         self.light_i = vec3_array(host.light_i)
         self.background = vec3_array([d.background])
         self.origin = host.origin            # world position of the device coordinates' 0
