@@ -341,3 +341,84 @@ def test12_one_sided_barycentrics_are_the_accumulated_ones(n_tri, m):
     side = [row, perm[:, 0], perm[:, 1], perm[:, 2]]
     for mine, theirs in zip(_barycentrics(h, side, s), _barycentrics_by_slot(h, side, s)):
         assert np.array_equal(mine.view(np.uint64), theirs.view(np.uint64))
+
+
+def test13_vertex_ids_weld_equal_positions_only(monkeypatch):
+    """triangle_edges welds half-edges by vertex ids from a hash of their
+    positions' bits: equal rows get one id, different rows different ids
+    (-0.0 and 0.0 too, as the byte sort it replaced had them), also where
+    every hash collides (the check falls back to sorting the bytes)."""
+    from tracer.diff import edges
+    rng = np.random.default_rng(5)
+    P = rng.normal(size=(500, 3)) * 10.0 ** rng.integers(-4, 5, size=(500, 1))
+    P = P[rng.integers(0, 500, 3000)]                 # each row ~6 times
+    P[:5] = [0.0, 1.0, 2.0]
+    P[5:8] = [-0.0, 1.0, 2.0]
+    key = np.ascontiguousarray(P).view(np.dtype((np.void, 24))).ravel()
+    truth = np.unique(key, return_inverse=True)[1].reshape(-1)
+
+    def same_classes(ids):
+        # one id per class and one class per id
+        return len(np.unique(ids)) == len(np.unique(truth)) and \
+            len(np.unique(np.stack([ids, truth], 1), axis=0)) == len(np.unique(truth))
+    assert same_classes(edges._vertex_ids(P))
+    assert edges._vertex_ids(P)[0] != edges._vertex_ids(P)[5]
+    monkeypatch.setattr(edges, "_HASH", np.zeros(3, np.uint64))    # every hash the same
+    assert same_classes(edges._vertex_ids(P))
+
+
+def faceted_ball(subdivisions=2):
+    """A flat-shaded icosphere (a PLY without normals), rotated and scaled
+    unevenly, lit: every interior edge a crease between two faces."""
+    import tempfile
+    import trimesh
+    path = os.path.join(tempfile.mkdtemp(), "faceted_ball.ply")
+    m = trimesh.creation.icosphere(subdivisions=subdivisions)
+    trimesh.Trimesh(m.vertices, m.faces, process=False).export(path)
+    return tracer.scene_from_dict(scene_dict(
+        [{"type": "trianglemesh", "file": path,
+          "transform": {"scale": [0.8, 0.6, 0.7], "rotate": [15, 25, -10]},
+          "material": mat((0.8, 0.5, 0.3), ks=0.3)}], lights=LIGHT, width=48, height=48))
+
+
+def test14_light_positions_from_the_host_are_the_devices():
+    """The shadow and crease terms read the lights' positions from the
+    host's copy where no Dr.Jit value set them (a device read waits for
+    every kernel launched before it): the same numbers as the device array,
+    and a Dr.Jit value set through traverse() is read from the device."""
+    from tracer.diff import edges
+    scene = faceted_ball(1)
+    key = "scene.lightsources[0].position"
+    device = lambda: np.stack([np.asarray(dr.detach(scene.light_p)[k].numpy(), np.float64)
+                               for k in range(3)], 1)
+    p = tracer.traverse(scene)
+    p[key] = [0.123456789, 1.5, -2.0]
+    p.update()
+    assert scene.light_p_on_host
+    assert np.array_equal(edges.light_positions(scene), device())
+    t = tracer.T()
+    p[key] = t.Array3f(0.3, 1.1, -1.7)
+    p.update()
+    assert not scene.light_p_on_host
+    assert np.array_equal(edges.light_positions(scene), device())
+    np.testing.assert_allclose(edges.light_positions(scene)[0] + scene.host.origin,
+                               [0.3, 1.1, -1.7], rtol=1e-6)
+
+
+def test15_kept_edge_groups_follow_the_mesh():
+    """triangle_edges keeps its view-independent grouping on the host scene
+    for the positions it was found for: after the mesh turns, its edges are
+    those found afresh, not those of the kept grouping."""
+    from tracer.diff import edges
+    scene = faceted_ball(1)
+    view = edges.View(scene.camera)
+    first = edges.triangle_edges(scene, view, None, mates=True)
+    p = tracer.traverse(scene)
+    p["scene.shapes[0].transform.rotate"] = [40, -30, 25]
+    p.update()
+    kept = edges.triangle_edges(scene, view, None, mates=True)
+    scene.host._edge_groups_kept.clear()
+    fresh = edges.triangle_edges(scene, view, None, mates=True)
+    assert all(np.array_equal(x, y) for x, y in zip(kept, fresh))
+    assert not all(np.array_equal(x, y) for x, y in zip(first, kept) if x.shape == y.shape) or \
+        len(first[0]) != len(kept[0])

@@ -79,15 +79,6 @@ CUT_REFINE = 16              # times as many where the camera's plane cuts the c
 CYL_SEGMENTS = 8             # chords of each of a cylinder body's two tangent lines
 CYL_ARCS = 64                # chords of each of its cap rims
 Z_NEAR = 1e-6                # edges are clipped to this depth in front of the camera
-# A faceted crease is drawn in proportion to its length times its dihedral
-# angle over CREASE_ANGLE (radians), at least CREASE_MIN, at most 1, and its
-# samples weighted by the inverse (triangle_edges' `importance`): the image
-# jumps there by the shading difference of two faces, which grows with the
-# angle between them, where a silhouette or a boundary jumps to whatever lies
-# behind. Unbiased for any such factor; a dense faceted mesh had 95% of its
-# samples on creases (docs/performance.md, "Creases by their angle").
-CREASE_ANGLE = 0.25
-CREASE_MIN = 1.0 / 16
 # a triangle's three edges: end points SLOT_A -> SLOT_B, opposite vertex SLOT_C
 SLOT_A, SLOT_B, SLOT_C = np.array([0, 1, 2]), np.array([1, 2, 0]), np.array([2, 0, 1])
 MAX_MATES = 4                # triangles of one edge whose sides are told apart (non-manifold
@@ -220,12 +211,10 @@ def _edge_groups(h, rows):
     a canonical order, opposite vertex c) grouped by their end points'
     positions (inv, counts; order and start: each group's members), the
     pairs of two triangles (pair, their members i, j), which of them are
-    creases by their normals or shapes (differ), and the faceted ones'
-    sampling weight (facet, facet_weight: CREASE_ANGLE). Kept on `h` for
-    the positions it was found for: the primary and the shadow edge terms
-    of one render ask for the same rows, and a fit w.r.t. the camera or a
-    light keeps the mesh where it is (the grouping's sort was 40% of the
-    time of a 69k-triangle mesh's edge sampling)."""
+    creases by their normals or shapes (differ). Kept on `h` for the
+    positions it was found for (the last two row sets: the silhouettes'
+    and the shadows'): a fit w.r.t. the camera or a light keeps the mesh
+    where it is."""
     V = np.asarray(h.tri_v[rows], np.float64)                    # (m, 3, 3)
     N = np.asarray(h.tri_n[rows], np.float64)
     kept = getattr(h, "_edge_groups_kept", None)
@@ -271,18 +260,11 @@ def _edge_groups(h, rows):
     i, j = order[start[pair]], order[start[pair] + 1]
     differ = (flat3[i] != flat3[j]) | (shape3[i] != shape3[j])
     both_flat = flat3[i] & flat3[j]
-    cos = np.einsum("ij,ij->i", face3[i], face3[j])
-    differ |= both_flat & (np.abs(cos) < 1 - 1e-9)
+    differ |= both_flat & (np.abs(np.einsum("ij,ij->i", face3[i], face3[j])) < 1 - 1e-9)
     differ |= ~both_flat & (np.any(na[i] != na[j], axis=1) | np.any(nb[i] != nb[j], axis=1))
-    # faceted creases by their angle: consistently wound triangles pass
-    # their shared edge in opposite directions (swap differs), and their
-    # normals' angle is the fold's; otherwise one normal is flipped
-    facet = both_flat & (shape3[i] == shape3[j])
-    angle = np.arccos(np.clip(np.where(swap[i] != swap[j], cos, -cos), -1.0, 1.0))
     g = SimpleNamespace(V=V, a=a, b=b, c=c, swap=swap, inv=inv, counts=counts, order=order,
                         start=start, pair=pair, i=i, j=j, differ=differ, both_flat=both_flat,
-                        shape3=shape3, facet=facet,
-                        facet_weight=np.clip(angle / CREASE_ANGLE, CREASE_MIN, 1.0))
+                        shape3=shape3)
     if len(kept) >= 2:              # (the primary and the shadow edges' row sets)
         kept.clear()
     kept[k] = (rows, V, N, g)
@@ -308,8 +290,7 @@ def _vertex_ids(P):
     return ids
 
 
-def triangle_edges(scene, view, shapes, creases=True, mates=False, lights=(), cull=False,
-                   importance=False):
+def triangle_edges(scene, view, shapes, creases=True, mates=False, lights=(), cull=False):
     """Silhouette and boundary edges of the triangles of `shapes` (None: all),
     and with `creases` the edges across which the shading jumps: normal
     jumps, and where triangles with vertex normals meet at a silhouette as
@@ -319,16 +300,12 @@ def triangle_edges(scene, view, shapes, creases=True, mates=False, lights=(), cu
     slot_b of table row `rows`; with `mates` also (mate_rows, mate_opp),
     (k, MAX_MATES) int arrays: the table rows of every triangle that has
     the edge and the slot of its vertex opposite the edge (-1 padded).
-    cull: leave out the edges that `view` cannot see on closed meshes.
-    importance: also return each edge's sampling weight (float64, the last
-    array): 1, but for creases between flat triangles of one shape that are
-    no silhouette, their dihedral angle / CREASE_ANGLE clipped to
-    [CREASE_MIN, 1]."""
+    cull: leave out the edges that `view` cannot see on closed meshes."""
     h = scene.host
     rows = np.arange(len(h.tri_v)) if shapes is None else \
         np.flatnonzero(np.isin(h.tri_shape, list(shapes)))
     if len(rows) == 0:
-        return (np.zeros(0, np.int64),) * (3 + 2 * mates) + ((np.zeros(0),) if importance else ())
+        return (np.zeros(0, np.int64),) * (3 + 2 * mates)
     g = _edge_groups(h, rows)
     a, b, c, i, j, pair = g.a, g.b, g.c, g.i, g.j, g.pair
     # Which side of the plane through the camera and the edge each triangle
@@ -342,7 +319,6 @@ def triangle_edges(scene, view, shapes, creases=True, mates=False, lights=(), cu
     np.maximum.at(fmax, g.inv, f)
     counts = g.counts
     keep_group = (counts == 1) | ((counts == 2) & (fmin == fmax)) | (counts > 2)
-    outline = keep_group.copy()              # boundaries, silhouettes, non-manifold edges
     differ = g.differ.copy()
     for Lp in (lights if creases else ()):
         # both triangles on one side of the plane through the light and the
@@ -354,10 +330,6 @@ def triangle_edges(scene, view, shapes, creases=True, mates=False, lights=(), cu
         differ |= ~g.both_flat & (fl[i] == fl[j]) & (fl[i] != 0)
     if creases:
         keep_group[pair[differ]] = True
-    weight = np.ones(len(counts))
-    if creases and importance:
-        facet = differ & g.facet & ~outline[pair]
-        weight[pair[facet]] = g.facet_weight[facet]
     if cull:
         keep_group &= ~_hidden_closed(h, rows, g.V, g.inv, counts, g.order, g.start, g.swap,
                                       g.shape3, view)
@@ -374,7 +346,7 @@ def triangle_edges(scene, view, shapes, creases=True, mates=False, lights=(), cu
         member = order[np.minimum(start[grp][:, None] + j[None, :], len(order) - 1)]
         mt, me = np.divmod(member, 3)
         out += (np.where(has, rows[mt], -1), np.where(has, sc[me], -1))
-    return out + (weight[grp],) if importance else out
+    return out
 
 
 def _segments_of_edges(view, A, B):
@@ -427,8 +399,8 @@ def sample_edges(scene, feats, density=DEFAULT_EDGE_SAMPLES, seed=0, shapes=None
     tri_on = dr.grad_enabled(scene.tri_f) or camera
     if tri_on and len(h.tri_v):
         lights = light_positions(scene) if feats.shading_normals and feats.shadows else ()
-        rows, sa, sb, mrows, mopp, imp = triangle_edges(scene, view, shapes, mates=True,
-                                                        lights=lights, cull=True, importance=True)
+        rows, sa, sb, mrows, mopp = triangle_edges(scene, view, shapes, mates=True, lights=lights,
+                                                   cull=True)
         if len(rows):
             A, B = tri_vertices(h, rows, sa, sb)
             keep, s0, s1, xa, xb, t0, t1, za, zb = _segments_of_edges(view, A, B)
@@ -438,9 +410,9 @@ def sample_edges(scene, feats, density=DEFAULT_EDGE_SAMPLES, seed=0, shapes=None
                 k = np.flatnonzero(keep)
                 rec = dict(rows=rows[k], sa=sa[k], sb=sb[k], s0=s0[k], s1=s1[k], xa=xa[k],
                            xb=xb[k], t0=t0[k], t1=t1[k], za=za[k], zb=zb[k], mrows=mrows[k],
-                           mopp=mopp[k], imp=imp[k])
+                           mopp=mopp[k])
                 rec["pos"], rec["neg"] = face_sides(scene, view, rec)
-                pieces.append(("tri", rec, L[k] * imp[k], L[k]))
+                pieces.append(("tri", rec, L[k]))
     # --- sphere silhouette circles ---
     if (dr.grad_enabled(scene.sph_f) or camera) and len(h.sph_r):
         ks = np.arange(len(h.sph_r)) if shapes is None else \
@@ -472,7 +444,7 @@ def sample_edges(scene, feats, density=DEFAULT_EDGE_SAMPLES, seed=0, shapes=None
                     point=lambda e, q, circ=circ: circle_points(circ, q),
                     fields=lambda e, q, k=k, circ=circ: dict(
                         sphere=np.full(len(e), k), phi=q, a=np.repeat(circ["a"][None], len(e), 0))),
-                    L[j], L[j]))
+                    L[j]))
     # --- cylinder outlines (the body's tangent lines and the cap rims) ---
     if (camera or dr.grad_enabled(scene.cyl_f)) and len(h.cyl_r):
         for k in range(len(h.cyl_r)):
@@ -481,20 +453,17 @@ def sample_edges(scene, feats, density=DEFAULT_EDGE_SAMPLES, seed=0, shapes=None
             for pc in cylinder.silhouette_pieces(h, k, 0, view.o, CYL_SEGMENTS, CYL_ARCS):
                 rec = _cylinder_piece(view, pc)
                 if rec is not None:
-                    L = rec.pop("L")
-                    pieces.append((pc["kind"], rec, L, L))
+                    pieces.append((pc["kind"], rec, rec.pop("L")))
     if not pieces:
         return None
-    # (kind, record, sampling measure: length times importance, length)
     lengths = np.concatenate([p[2] for p in pieces])
     total = float(lengths.sum())
     n = int(min(MAX_EDGE_SAMPLES, max(1, math.ceil(density * total))))
     rng = np.random.default_rng([int(seed) & 0xFFFFFFFF, 0x5EED])
     which, frac = _stratified(lengths, n, rng)
-    out = {"tri": None, "sph": None, "cyl": None, "rim": None, "n": n,
-           "total_length": float(sum(p[3].sum() for p in pieces))}
+    out = {"tri": None, "sph": None, "cyl": None, "rim": None, "total_length": total, "n": n}
     base = 0
-    for kind, rec, L, _ in pieces:
+    for kind, rec, L in pieces:
         sel = (which >= base) & (which < base + len(L))
         e = which[sel] - base
         f = frac[sel]
@@ -514,7 +483,6 @@ def sample_edges(scene, feats, density=DEFAULT_EDGE_SAMPLES, seed=0, shapes=None
             sp = t * za / ((1 - t) * zb + t * za)                   # perspective-correct
             s = rec["s0"][e] + sp * (rec["s1"][e] - rec["s0"][e])
             tan = xb - xa
-            w = w / rec["imp"][e]                 # (its importance: CREASE_ANGLE)
             out["tri"] = dict(rows=rec["rows"][e], sa=rec["sa"][e], sb=rec["sb"][e], s=s,
                               x=x, tangent=tan, w=w, pos=[a[e] for a in rec["pos"]],
                               neg=[a[e] for a in rec["neg"]])
