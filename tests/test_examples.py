@@ -252,6 +252,16 @@ def test14_bench_gradients():
     assert "cosine similarity" in out
 
 
+def test14b_bench_mesh_steps():
+    """A row per real mesh present (or its skip), each with a positive step
+    time and a finite gradient."""
+    out = run("bench/bench_mesh_steps.py", "--meshes", "spot", "--width", "24", "--steps", "1")
+    row = next(l.split() for l in out.splitlines() if l.startswith("spot "))
+    if "skipped:" not in row:
+        assert int(row[1]) == 5856 and int(row[2]) > 0 and float(row[3]) > 0, out
+        assert math.isfinite(float(row[5])) and math.isfinite(float(row[6])), out
+
+
 def test15_bench_launch_prints_every_workflow():
     """The launch benchmark runs (tiny: one call each) and prints a row per
     workflow: its launch groups (the adaptive passes from ROUNDS), kernels
