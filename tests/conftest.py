@@ -1,14 +1,8 @@
 import os
 import sys
 
-# The suite compiles more than it runs: LLVM's fast register allocator and no
-# machine scheduling (tracer.llvm.enable_fast_compile: the same results bit
-# for bit, less compile time, slower kernels, a kernel cache of their own).
-# TRACER_LLVM_FAST_COMPILE=0 runs it with the kernels users get.
-os.environ.setdefault("TRACER_LLVM_FAST_COMPILE", "1")
-
-import numpy as np  # noqa: E402
-import pytest  # noqa: E402
+import numpy as np
+import pytest
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 SCENES = os.path.join(ROOT, "scenes")

@@ -14,7 +14,6 @@ except _NotFound:             # run from a checkout that was never installed
     __version__ = "unknown (not installed)"
 
 from .llvm import find_libllvm as _find_libllvm
-from . import llvm as _llvm
 
 # Dr.Jit picks the newest libLLVM it finds; pin it explicitly to one >= 16
 # before drjit is imported so an old default LLVM can never be chosen.
@@ -22,10 +21,6 @@ if "DRJIT_LIBLLVM_PATH" not in _os.environ:
     _lib = _find_libllvm()
     if _lib:
         _os.environ["DRJIT_LIBLLVM_PATH"] = _lib
-# kernels compiled for speed of compiling keep to a cache of their own (tracer.llvm)
-if _llvm.fast_compile_requested() and "DRJIT_CACHE_DIR" not in _os.environ and \
-        _os.environ.get("HOME"):
-    _os.environ["DRJIT_CACHE_DIR"] = _os.path.join(_os.environ["HOME"], _llvm.FAST_COMPILE_CACHE)
 
 from .errors import SceneError, TracerSetupError, VariantError
 from .types import T, set_variant, variant

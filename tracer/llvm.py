@@ -1,9 +1,8 @@
 """LLVM guard and target: Dr.Jit 1.5 aborts the process inside LLVM 15, so
 tracer checks the libLLVM that Dr.Jit loaded before any kernel runs and
-raises a clear error naming the fix instead; on AVX2 CPUs without AVX-512
-it lets LLVM use the hardware gather instructions
-(:func:`enable_fast_gather`); and on request it has LLVM compile faster,
-slower code (:func:`enable_fast_compile`)."""
+raises a clear error naming the fix instead; and on AVX2 CPUs without
+AVX-512 it lets LLVM use the hardware gather instructions
+(:func:`enable_fast_gather`)."""
 import ctypes
 import glob
 import os
@@ -46,7 +45,6 @@ def check_llvm():
             f"Dr.Jit loaded LLVM {'.'.join(map(str, ver))}, which crashes Dr.Jit 1.5 "
             f"(LLVM >= {MIN_LLVM} is needed); {FIX}")
     enable_fast_gather()
-    enable_fast_compile()
     _checked = True
 
 
@@ -137,58 +135,3 @@ def enable_fast_gather():
             "+fast-gather" in target[1].split(","):
         return False
     return set_fast_gather(True)
-
-
-# TRACER_LLVM_FAST_COMPILE=1: LLVM's fast register allocator and no machine
-# instruction scheduling (FAST_COMPILE_OPTIONS) for every kernel the process
-# compiles. The same instructions, so the same results bit for bit, in less
-# compile time and slower kernels: for work that compiles more than it runs
-# (the test suite, tests/conftest.py; trying out scenes). Measured on the 12
-# largest kernels of tests/diff/test_chain_edges.py (LLVM 19, the 2-core Zen 5
-# EPYC, three alternating rounds): 4.9-7.1 s -> 4.0-4.4 s of LLVM time, the
-# machine code 1.4x larger. Its kernels go to a kernel cache of their own
-# (tracer/__init__.py sets DRJIT_CACHE_DIR where it is not set): Dr.Jit's
-# cache key does not tell them from the usual ones.
-FAST_COMPILE_ENV = "TRACER_LLVM_FAST_COMPILE"
-FAST_COMPILE_OPTIONS = ("-regalloc=fast", "-enable-misched=0")
-FAST_COMPILE_CACHE = os.path.join(".drjit", "tracer-fast-compile")   # under HOME
-_fast_compile = None
-
-
-def fast_compile_requested():
-    return os.environ.get(FAST_COMPILE_ENV, "0") not in ("", "0")
-
-
-def _loaded_libllvm():
-    """Path of the libLLVM mapped into this process (Dr.Jit's), or None."""
-    try:
-        with open("/proc/self/maps") as f:
-            for line in f:
-                path = line.split()[-1]
-                if re.search(r"/libLLVM[-.][^/]*$", path):
-                    return path
-    except OSError:
-        pass
-    return None
-
-
-def enable_fast_compile():
-    """Where TRACER_LLVM_FAST_COMPILE is set (not "0"), pass
-    FAST_COMPILE_OPTIONS to the libLLVM Dr.Jit loaded
-    (LLVMParseCommandLineOptions, once a process). Returns whether they are
-    in effect."""
-    global _fast_compile
-    if _fast_compile is None and fast_compile_requested():
-        _fast_compile = False
-        path = _loaded_libllvm() or os.environ.get("DRJIT_LIBLLVM_PATH")
-        try:
-            fn = ctypes.CDLL(path).LLVMParseCommandLineOptions if path else None
-        except (OSError, AttributeError):
-            fn = None
-        if fn is not None:
-            fn.restype = None
-            fn.argtypes = [ctypes.c_int, ctypes.POINTER(ctypes.c_char_p), ctypes.c_char_p]
-            argv = [b"tracer"] + [o.encode() for o in FAST_COMPILE_OPTIONS]
-            fn(len(argv), (ctypes.c_char_p * len(argv))(*argv), None)
-            _fast_compile = True
-    return bool(_fast_compile)
