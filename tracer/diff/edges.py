@@ -223,7 +223,7 @@ def _edge_groups(h, rows):
     k = (len(rows), hash(rows.tobytes()))
     if k in kept and all(np.array_equal(x, y) for x, y in zip(kept[k][:3], (rows, V, N))):
         return kept[k][3]
-    sa, sb, sc = SLOT_A, SLOT_B, SLOT_C
+    sa, sb = SLOT_A, SLOT_B
     # Half-edges meet where their end points are the same positions (a
     # mesh's seams repeat vertices): welded by position into vertex ids,
     # each edge is a pair of ids in a canonical order (swap: the half-edge
@@ -231,10 +231,6 @@ def _edge_groups(h, rows):
     vid = _vertex_ids(V.reshape(-1, 3)).reshape(-1, 3)
     va, vb = vid[:, sa].reshape(-1), vid[:, sb].reshape(-1)
     swap = va > vb
-    a = V[:, sa].reshape(-1, 3)
-    b = V[:, sb].reshape(-1, 3)
-    c = V[:, sc].reshape(-1, 3)                                  # the vertex opposite
-    a, b = np.where(swap[:, None], b, a), np.where(swap[:, None], a, b)   # canonical order
     key = np.minimum(va, vb) * (int(vid.max()) + 1) + np.maximum(va, vb)
     order = np.argsort(key, kind="stable")
     sk = key[order]
@@ -262,13 +258,23 @@ def _edge_groups(h, rows):
     both_flat = flat3[i] & flat3[j]
     differ |= both_flat & (np.abs(np.einsum("ij,ij->i", face3[i], face3[j])) < 1 - 1e-9)
     differ |= ~both_flat & (np.any(na[i] != na[j], axis=1) | np.any(nb[i] != nb[j], axis=1))
-    g = SimpleNamespace(V=V, a=a, b=b, c=c, swap=swap, inv=inv, counts=counts, order=order,
+    g = SimpleNamespace(V=V, swap=swap, inv=inv, counts=counts, order=order,
                         start=start, pair=pair, i=i, j=j, differ=differ, both_flat=both_flat,
                         shape3=shape3)
     if len(kept) >= 2:              # (the primary and the shadow edges' row sets)
         kept.clear()
     kept[k] = (rows, V, N, g)
     return g
+
+
+def _half_edges(V, swap):
+    """The end points a, b (in the canonical order: swapped where `swap`)
+    and the opposite vertex c of the three half-edges of each triangle of V
+    ((m, 3, 3)), (3m, 3) each."""
+    a = V[:, SLOT_A].reshape(-1, 3)
+    b = V[:, SLOT_B].reshape(-1, 3)
+    c = V[:, SLOT_C].reshape(-1, 3)
+    return np.where(swap[:, None], b, a), np.where(swap[:, None], a, b), c
 
 
 _HASH = np.array([0x9E3779B97F4A7C15, 0xC2B2AE3D27D4EB4F, 0x165667B19E3779F9], np.uint64)
@@ -307,7 +313,8 @@ def triangle_edges(scene, view, shapes, creases=True, mates=False, lights=(), cu
     if len(rows) == 0:
         return (np.zeros(0, np.int64),) * (3 + 2 * mates)
     g = _edge_groups(h, rows)
-    a, b, c, i, j, pair = g.a, g.b, g.c, g.i, g.j, g.pair
+    a, b, c = _half_edges(g.V, g.swap)
+    i, j, pair = g.i, g.j, g.pair
     # Which side of the plane through the camera and the edge each triangle
     # lies on (independent of the winding): an edge is a silhouette where
     # both triangles lie on the same side, i.e. one faces the camera and
