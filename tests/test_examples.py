@@ -275,8 +275,9 @@ def test15_bench_launch_prints_every_workflow():
     for line in out.strip().splitlines()[2:]:
         tok = line.split()
         rows[" ".join(tok[:-7])] = [float(x) for x in tok[-7:]]
-    assert len(rows) == 12, out
-    assert {"one-render step (colour) 64x64", "one-render step (colour), Fit 64x64"} <= set(rows)
+    assert len(rows) == 14, out
+    assert {"one-render step (colour) 64x64", "one-render step (colour), Fit 64x64",
+            "one-render step (light position), Fit 64x64"} <= set(rows)
     assert all(x >= 0 for r in rows.values() for x in r), out
     assert rows[f"adaptive 16 spp, {rounds + 1} passes"][0] == rounds + 1
     assert rows["progressive, 16 batches"][0] == 16

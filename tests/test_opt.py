@@ -295,6 +295,34 @@ def test10_a_recorded_fit_steps_as_the_plain_loop(keys):
     assert not dr.grad_enabled(scene.mat["kd"]) and not dr.grad_enabled(scene.background)
 
 
+def test10a_a_light_position_fit_replays_the_shading_and_adds_the_shadow_edges():
+    """A light's position: Fit replays the render, the loss and the
+    shading's backpropagation, returning dL/dimage, and traces the shadow
+    boundaries' edge term, backpropagated with it: the plain loop's losses
+    and values after 8 steps (the sums in another order), nothing compiled
+    after the first step; with decorrelate it says why it takes the plain
+    loop."""
+    from fit_light import scene_data           # examples/: a sphere's shadow on a floor
+    key = "scene.lightsources[0].position"
+    make = lambda: tracer.scene_from_dict(scene_data(24, 24), file="fit_light")
+    scene = make()
+    p = tracer.traverse(scene)
+    target = tracer.render(scene, integrator="singlepath", spp=16, seed=99).tensor
+    start = {key: tuple(np.asarray(p[key], np.float64) + [0.3, -0.2, 0.25])}
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")      # (the light's derivative: what each part covers)
+        rec = _fit_run(scene, [key], start, target, 8, True)
+        plain = _fit_run(make(), [key], start, target, 8, False)
+        dec = _fit_run(make(), [key], start, target, 1, True, decorrelate=True)
+    assert rec[2].recorded and rec[2].reason is None
+    assert not plain[2].recorded
+    assert rec[0] == pytest.approx(plain[0], rel=1e-5)
+    assert rec[1][key] == pytest.approx(plain[1][key], abs=1e-5)
+    assert rec[0][-1] < 0.7 * rec[0][0]                   # it fits
+    assert all(n == 0 for n in rec[3][1:]), rec[3]
+    assert not dec[2].recorded and "decorrelate" in dec[2].reason
+
+
 def test10b_a_texture_fit_is_recorded_too():
     """A texture's texels: Fit replays the recording (looked up by gathers,
     tracer.scene.upload.TexelLookup, which gives Texture2f's values bit for
@@ -369,20 +397,22 @@ def test10d_decorrelated_steps():
 
 
 def test11_values_with_edge_terms_take_the_plain_loop():
-    """A light's position (shadow boundaries: edges sampled on the host), a
-    refractive index or a radius cannot be recorded: Fit says why and takes the plain loop,
-    whose step still moves the value; bad arguments are refused."""
+    """A radius or a refractive index (silhouettes, edges seen through glass:
+    sampled on the host, between the device stages) cannot be recorded: Fit
+    says why and takes the plain loop, whose step still moves the value
+    (a light's position is recorded, its shadow edges added: test10a); bad
+    arguments are refused."""
     scene = sphere_scene()
     target = tracer.render(scene, integrator="singlepath", spp=8, seed=5).tensor
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
-        losses, vals, fit, _ = _fit_run(scene, [POS], {POS: (1.3, 2.2, -2.0)}, target, 2, True)
-    assert not fit.recorded and "edge terms" in fit.reason and POS in fit.reason
-    assert not np.allclose(vals[POS], [1.3, 2.2, -2.0])
+        losses, vals, fit, _ = _fit_run(scene, [RADIUS], {RADIUS: 0.7}, target, 2, True)
+    assert not fit.recorded and "edge terms" in fit.reason and RADIUS in fit.reason
+    assert not np.allclose(vals[RADIUS], [0.7])
     # a scene still holding an earlier fit's gradients: the plain loop, and
     # the reason names params.detach()
     held = sphere_scene()
-    tracer.traverse(held).update({POS: fit.opt[POS]})
+    tracer.traverse(held).update({RADIUS: fit.opt[RADIUS]})
     # (two steps: the reason stays, though the plain loop's own update
     # leaves gradients in the scene too)
     _, _, fit2, _ = _fit_run(held, [COLOR], {COLOR: (0.3, 0.5, 0.9)}, target, 2, True)

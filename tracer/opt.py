@@ -321,9 +321,12 @@ class Fit:
     render, the loss and its backpropagation replay a recording: a step
     then costs its kernels and about a millisecond, not the tens of
     milliseconds of tracing them in Python
-    (``examples/bench/bench_launch.py``). Values with edge terms (geometry,
-    camera, light positions, refractive indices) take the plain loop;
-    ``fit.recorded`` and ``fit.reason`` say which ran and why. The
+    (``examples/bench/bench_launch.py``). A light's position replays the
+    same recording for the shading's derivative and its image's gradient
+    dL/dimage; the shadow boundaries' edge term (sampled on the host) is
+    traced each step and backpropagated with that gradient. Values with
+    other edge terms (geometry, the camera, refractive indices) take the
+    plain loop; ``fit.recorded`` and ``fit.reason`` say which ran and why. The
     gradients are the plain loop's (the same kernels, up to the order of a
     reduction's sums). (A loss over a TensorXf reduces along its first axis
     unless told ``axis=None``, as above.)
@@ -371,13 +374,17 @@ class Fit:
 
     def step(self, seed=0, *args):
         """One step (see the class); returns the loss (a width-1 Dr.Jit Float)."""
-        from .params import recorded_attach
-        from .renderer.render import recorded_gradients, step_image
+        from .params import recorded_attach, recorded_edge_keys, relative_value
+        from .renderer.render import edge_term_image, recorded_gradients, step_image
         from .renderer.render import render as render_
         opt, params = self.opt, self.params
         seed = schema.check_arg("seed", seed)
         canon = {params.canonical(k): k for k in opt.keys()}
         attach, why = recorded_attach(list(canon))
+        edges = recorded_edge_keys(list(canon)) if attach is not None else []
+        if edges and self.decorrelate:
+            attach, why = None, ("decorrelate with a light's position: its shadow boundaries' "
+                                 "term is added outside the recording, to one render's image")
         out = None
         if self._failed is not None:
             attach, why = None, self._failed
@@ -389,10 +396,11 @@ class Fit:
                      if c.endswith("." + geoparams.TEXTURE) else geoparams.plain_value(k, opt[k])
                      for c, k in canon.items()}
             params.update(plain)
-            values = {c: dr.detach(opt[k]) for c, k in canon.items()}
+            values = {c: relative_value(self.scene, c, dr.detach(opt[k]))
+                      for c, k in canon.items()}
             out, why = recorded_gradients(self.scene, attach, values, self.loss, args,
                                           spp=self.spp, seed=seed, min_weight=self.min_weight,
-                                          decorrelate=self.decorrelate)
+                                          decorrelate=self.decorrelate, adjoint=bool(edges))
         if why is not None and why.startswith("gradients are enabled"):
             why = ("the scene holds Dr.Jit values with gradients (an earlier fit's: "
                    "params.detach() drops them)")
@@ -401,9 +409,18 @@ class Fit:
             self._failed = why
         self.recorded, self.reason = out is not None, why
         if out is not None:
-            loss, grads, _ = out
+            loss, grads = out[0], out[1]
             for c, k in canon.items():
                 dr.set_grad(opt[k], grads[c])
+            if edges:
+                # the shadow boundaries' term, traced as the plain loop
+                # does, backpropagated with the recording's dL/dimage into
+                # the optimizer's values (their gradients add up)
+                params.update(opt)
+                term = edge_term_image(self.scene, self.spp, seed % 2**32, self.edge_samples,
+                                       self.min_weight)
+                if term is not None:
+                    dr.backward(dr.sum(term.array * out[3]))
         else:
             params.update(opt)
             img = lambda s: render_(self.scene, self.spp, s % 2**32, integrator="singlepath",

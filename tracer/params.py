@@ -478,16 +478,20 @@ def recorded_attach(keys):
     """(attach, reason): attach(sc, values) puts each key's Dr.Jit value
     (``values[key]``, gradients enabled) into scene `sc`'s device tables
     with device operations only (a select per table entry), as
-    ``update()`` would with that value; or (None, why not) for the first
-    key a recording cannot take. keys : canonical keys."""
+    ``update()`` would with that value (a light's position relative to the
+    scene's origin, as the device holds it: :func:`relative_value`); or
+    (None, why not) for the first key a recording cannot take. keys :
+    canonical keys."""
     where = {}
     for k in keys:
         if k == "scene.backgroundcolor":
             where[k] = ("background", None)
             continue
-        m = re.fullmatch(r"scene\.lightsources\[(\d+)\]\.intensity", k)
+        m = re.fullmatch(r"scene\.lightsources\[(\d+)\]\.(intensity|position)", k)
         if m:
-            where[k] = ("light_i", int(m.group(1)))
+            # (a position's shadow boundaries: tracer.opt.Fit adds their
+            # edge term outside the recording, recorded_edge_keys)
+            where[k] = ("light_i" if m.group(2) == "intensity" else "light_p", int(m.group(1)))
             continue
         m = re.fullmatch(r"scene\.shapes\[(\d+)\]\.material\.(\w+)", k)
         if m and m.group(2) in _RECORDED_MATERIAL:
@@ -510,14 +514,30 @@ def recorded_attach(keys):
                 sc.textures = list(sc.textures)
                 sc.textures[slot] = TexelLookup(values[k])
                 continue
-            table = sc.light_i if field == "light_i" else sc.mat[field]
+            table = getattr(sc, field) if field in ("light_i", "light_p") else sc.mat[field]
             new = dr.select(dr.arange(t.UInt32, dr.width(table)) == i, type(table)(values[k]),
                             table)
-            if field == "light_i":
-                sc.light_i = new
+            if field in ("light_i", "light_p"):
+                setattr(sc, field, new)
             else:
                 sc.mat[field] = new
     return attach, None
+
+
+def relative_value(scene, key, v):
+    """A Dr.Jit value of canonical `key` as the device tables hold it: a
+    light's position less the scene's origin (the same float operation as
+    update()'s), any other as it is."""
+    if key in recorded_edge_keys([key]):
+        return v - vec3_array([scene.host.origin])
+    return v
+
+
+def recorded_edge_keys(keys):
+    """The canonical keys among `keys` that recorded_attach takes but whose
+    derivative has an edge term besides the shading's (a light's position:
+    its shadow boundaries), which tracer.opt.Fit adds outside the recording."""
+    return [k for k in keys if re.fullmatch(r"scene\.lightsources\[\d+\]\.position", k)]
 
 
 def _reader():

@@ -138,11 +138,14 @@ def main():
 
     # one render a step (the loss against the target): the plain loop and
     # tracer.opt.Fit, which replays a recording of render + loss + backward;
-    # the sphere's colour at 64x64, 8 spp, and a 64x64 texture on it at
+    # the sphere's colour and the light's position at 64x64, 8 spp, and a 64x64 texture on it at
     # 128x128, 16 spp: (row name, key, size, spp, true value or None, start)
     loss = lambda img, ref: dr.mean(dr.square(img.array - ref.array), axis=None)
     texels = np.random.default_rng(0).random((64, 64, 3)).astype(np.float32)
     cases = [("one-render step (colour)", "scene.shapes[1].material.diffusecolor", 64, 8, None,
+              None),
+             # (Fit replays the shading part and traces the shadow edges)
+             ("one-render step (light position)", "scene.lightsources[0].position", 64, 8, None,
               None),
              ("texture step", "scene.shapes[1].material.texture", 128, 16, texels,
               np.full((64, 64, 3), 0.5, np.float32))]
@@ -174,10 +177,10 @@ def main():
 
     print(f"medians of {a.runs} calls after the first; {a.width}x{a.height} unless said; "
           f"seconds and milliseconds")
-    print(f"{'workflow':>38} {'groups':>6} {'kernels':>7} {'first s':>8} {'wall ms':>8} "
+    print(f"{'workflow':>44} {'groups':>6} {'kernels':>7} {'first s':>8} {'wall ms':>8} "
           f"{'kernel ms':>9} {'wall/kernel':>11} {'overhead/group ms':>17}")
     for name, groups, (first, wall, kern, n) in rows:
-        print(f"{name:>38} {groups:6d} {n:7.0f} {first:8.3f} {wall * 1e3:8.1f} {kern * 1e3:9.1f} "
+        print(f"{name:>44} {groups:6d} {n:7.0f} {first:8.3f} {wall * 1e3:8.1f} {kern * 1e3:9.1f} "
               f"{wall / max(kern, 1e-9):11.2f} {(wall - kern) / groups * 1e3:17.2f}")
 
 

@@ -463,7 +463,8 @@ def step_image(img, seed, decorrelate):
 
 
 def recorded_gradients(scene, attach, values, loss, args=(), spp=None, seed=None,
-                       min_weight=None, pass_lanes=PASS_LANES, decorrelate=False):
+                       min_weight=None, pass_lanes=PASS_LANES, decorrelate=False,
+                       adjoint=False):
     """loss(image, *args) of a single-path render and its gradients w.r.t.
     `values`, from a dr.freeze recording: the first call with a
     configuration records the render, the loss and its backpropagation
@@ -476,11 +477,14 @@ def recorded_gradients(scene, attach, values, loss, args=(), spp=None, seed=None
     (nothing read back), on the image tensor (H, W, 3) as
     ``render(...).tensor`` and `args` (Dr.Jit values). The image is
     render(scene, spp, seed, integrator="singlepath")'s; no edge term is
-    added, so `values` must be ones that have none. decorrelate : the loss
-    gets :func:`decorrelated` of two renders (seeds 2 seed and 2 seed + 1).
+    added: with `adjoint` the recording also returns dL/dimage (a Float
+    over the tensor's entries, detached), through which the caller
+    backpropagates the edge terms it adds outside (:func:`edge_term_image`;
+    the image's value is the same with them). decorrelate : the loss gets
+    :func:`decorrelated` of two renders (seeds 2 seed and 2 seed + 1).
 
-    Returns ((loss, {key: gradient}, recorded), None), or (None, why a
-    recording cannot apply)."""
+    Returns ((loss, {key: gradient}, recorded[, adjoint]), None), or (None,
+    why a recording cannot apply)."""
     t = T()
     check_llvm()
     spp, seed, pattern, feats = _resolve(scene, spp, seed, None, None)
@@ -496,14 +500,24 @@ def recorded_gradients(scene, attach, values, loss, args=(), spp=None, seed=None
         attach(sc, vals)
         im = step_image(lambda s: _frame(sc, feats, spp, s, pattern, "singlepath", min_weight,
                                          pass_lanes), seed_o, decorrelate)
-        lv = loss(im, *a)
+        if not adjoint:
+            lv = loss(im, *a)
+            dr.backward(lv)
+            return dr.detach(lv), {k: dr.grad(v) for k, v in vals.items()}
+        # the loss of the image as a leaf: its gradient is dL/dimage, which
+        # then carries the loss's derivative into the render
+        leaf = type(im)(dr.detach(im))
+        dr.enable_grad(leaf)
+        lv = loss(leaf, *a)
         dr.backward(lv)
-        return dr.detach(lv), {k: dr.grad(v) for k, v in vals.items()}
+        adj = dr.detach(dr.grad(leaf).array)
+        dr.backward(dr.sum(im.array * adj))
+        return dr.detach(lv), {k: dr.grad(v) for k, v in vals.items()}, adj
     key = ("gradients", feats, spp, pattern, min_weight, pass_lanes, tuple(sorted(values)), loss,
-           bool(decorrelate))
+           bool(decorrelate), bool(adjoint))
     try:
-        (lv, grads), recorded = frozen_call(scene, key, body, dict(values),
-                                            dr.opaque(t.UInt32, seed), tuple(args))
+        out, recorded = frozen_call(scene, key, body, dict(values),
+                                    dr.opaque(t.UInt32, seed), tuple(args))
     except RuntimeError as e:
         chain, c = [], e
         while c is not None:
@@ -516,7 +530,17 @@ def recorded_gradients(scene, attach, values, loss, args=(), spp=None, seed=None
                              "the seed and take it as the loss's argument, "
                              "loss(image, target)") from None
         return None, f"the recording failed: {chain[-1][:300]}"
-    return (lv, grads, recorded), None
+    return (out[0], out[1], recorded) + tuple(out[2:]), None
+
+
+def edge_term_image(scene, spp, seed, edge_samples=None, min_weight=None):
+    """The edge terms of render(scene, spp, seed, integrator="singlepath",
+    edge_samples=...) alone, as an (H, W, 3) tensor (0 in value, their
+    derivatives w.r.t. the values the scene holds with gradients), or None
+    where none applies (tracer.opt.Fit adds them to a recorded step)."""
+    spp, seed, _, feats = _resolve(scene, spp, seed, None, None)
+    st = _add_edge_term(scene, feats, "singlepath", seed, edge_samples, min_weight)
+    return None if st is None else _to_image(scene.camera, st["term"])
 
 
 def _check_options(integrator, pass_lanes, min_weight, count_rays=False, edge_samples=None):
