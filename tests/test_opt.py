@@ -300,8 +300,8 @@ def test10a_a_light_position_fit_replays_the_shading_and_adds_the_shadow_edges()
     shading's backpropagation, returning dL/dimage, and traces the shadow
     boundaries' edge term, backpropagated with it: the plain loop's losses
     and values after 8 steps (the sums in another order), nothing compiled
-    after the first step; with decorrelate it says why it takes the plain
-    loop."""
+    after the first step; with decorrelate too (the edge term that of the
+    second render, which carries the derivatives)."""
     from fit_light import scene_data           # examples/: a sphere's shadow on a floor
     key = "scene.lightsources[0].position"
     make = lambda: tracer.scene_from_dict(scene_data(24, 24), file="fit_light")
@@ -313,14 +313,17 @@ def test10a_a_light_position_fit_replays_the_shading_and_adds_the_shadow_edges()
         warnings.simplefilter("ignore")      # (the light's derivative: what each part covers)
         rec = _fit_run(scene, [key], start, target, 8, True)
         plain = _fit_run(make(), [key], start, target, 8, False)
-        dec = _fit_run(make(), [key], start, target, 1, True, decorrelate=True)
+        dec = _fit_run(make(), [key], start, target, 4, True, decorrelate=True)
+        dec_plain = _fit_run(make(), [key], start, target, 4, False, decorrelate=True)
     assert rec[2].recorded and rec[2].reason is None
     assert not plain[2].recorded
     assert rec[0] == pytest.approx(plain[0], rel=1e-5)
     assert rec[1][key] == pytest.approx(plain[1][key], abs=1e-5)
     assert rec[0][-1] < 0.7 * rec[0][0]                   # it fits
     assert all(n == 0 for n in rec[3][1:]), rec[3]
-    assert not dec[2].recorded and "decorrelate" in dec[2].reason
+    assert dec[2].recorded and not dec_plain[2].recorded
+    assert dec[0] == pytest.approx(dec_plain[0], rel=1e-5)
+    assert dec[1][key] == pytest.approx(dec_plain[1][key], abs=1e-5)
 
 
 def test10b_a_texture_fit_is_recorded_too():

@@ -382,9 +382,6 @@ class Fit:
         canon = {params.canonical(k): k for k in opt.keys()}
         attach, why = recorded_attach(list(canon))
         edges = recorded_edge_keys(list(canon)) if attach is not None else []
-        if edges and self.decorrelate:
-            attach, why = None, ("decorrelate with a light's position: its shadow boundaries' "
-                                 "term is added outside the recording, to one render's image")
         out = None
         if self._failed is not None:
             attach, why = None, self._failed
@@ -416,8 +413,11 @@ class Fit:
                 # the shadow boundaries' term, traced as the plain loop
                 # does, backpropagated with the recording's dL/dimage into
                 # the optimizer's values (their gradients add up)
+                # (of the render that carries the derivatives: with
+                # decorrelate the second, seed 2 seed + 1, as step_image's)
                 params.update(opt)
-                term = edge_term_image(self.scene, self.spp, seed % 2**32, self.edge_samples,
+                s = 2 * seed + 1 if self.decorrelate else seed
+                term = edge_term_image(self.scene, self.spp, s % 2**32, self.edge_samples,
                                        self.min_weight)
                 if term is not None:
                     dr.backward(dr.sum(term.array * out[3]))
