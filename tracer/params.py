@@ -421,10 +421,7 @@ class SceneParameters:
         for k, v in self._dr.items():
             m = pat.match(k)
             if m:
-                typ = type(arr)
-                v = typ(v)
-                if field == "light_p":     # world -> camera-relative (in float64 for the origin)
-                    v = v - vec3_array([h.origin])
+                v = relative_value(sc, k, type(arr)(v))     # (a light's position: camera-relative)
                 dr.scatter(arr, v, t.UInt32(int(m.group(1))))
         if field in ("light_p", "light_i"):
             setattr(sc, field, arr)
@@ -524,20 +521,21 @@ def recorded_attach(keys):
     return attach, None
 
 
+_LIGHT_POSITION = re.compile(r"scene\.lightsources\[\d+\]\.position")
+
+
 def relative_value(scene, key, v):
     """A Dr.Jit value of canonical `key` as the device tables hold it: a
-    light's position less the scene's origin (the same float operation as
-    update()'s), any other as it is."""
-    if key in recorded_edge_keys([key]):
-        return v - vec3_array([scene.host.origin])
-    return v
+    light's position less the scene's origin (update() and a recording's
+    attach both take it so), any other as it is."""
+    return v - vec3_array([scene.host.origin]) if _LIGHT_POSITION.fullmatch(key) else v
 
 
 def recorded_edge_keys(keys):
     """The canonical keys among `keys` that recorded_attach takes but whose
     derivative has an edge term besides the shading's (a light's position:
     its shadow boundaries), which tracer.opt.Fit adds outside the recording."""
-    return [k for k in keys if re.fullmatch(r"scene\.lightsources\[\d+\]\.position", k)]
+    return [k for k in keys if _LIGHT_POSITION.fullmatch(k)]
 
 
 def _reader():

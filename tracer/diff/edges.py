@@ -320,11 +320,11 @@ def triangle_edges(scene, view, shapes, creases=True, mates=False, lights=(), cu
     # both triangles lie on the same side, i.e. one faces the camera and
     # the other away.
     f = np.sign(np.einsum("ij,ij->i", rowwise.cross(a - view.o, b - view.o), c - view.o))
-    fmin = np.full(len(g.counts), np.inf)
-    fmax = np.full(len(g.counts), -np.inf)
+    counts = g.counts
+    fmin = np.full(len(counts), np.inf)
+    fmax = np.full(len(counts), -np.inf)
     np.minimum.at(fmin, g.inv, f)
     np.maximum.at(fmax, g.inv, f)
-    counts = g.counts
     keep_group = (counts == 1) | ((counts == 2) & (fmin == fmax)) | (counts > 2)
     differ = g.differ.copy()
     for Lp in (lights if creases else ()):

@@ -324,10 +324,9 @@ def _add_edge_term(scene, feats, integrator, seed, edge_samples, min_weight):
     if geometry and not feats.lens:
         term, st = edges.primary_edge_term(scene, feats, seed, density, min_weight,
                                            tile_inverse=tile_inverse_np(cam))
-    if not feats.lens:
-        if s_term is not None:
-            term = s_term if term is None else term + s_term
-            st = dict(st or {}, **s_st)
+    if s_term is not None:
+        term = s_term if term is None else term + s_term
+        st = dict(st or {}, **s_st)
     # edges and shadow boundaries seen in mirrors and through glass, and with
     # a thin lens those seen directly too (tracer.diff.chain_edges): they move with
     # the geometry, the refractive index and the lights
