@@ -57,6 +57,20 @@ def test02_time_budget_is_kept_and_no_batch_recompiles(showcase):
     assert fixed["samples_per_pass"] == 4 and fixed["spp"] == 4 * fixed["batches"]
 
 
+def test02b_each_batch_size_records_once(showcase):
+    """A scene's first time-budget render records each batch size's passes
+    once: its first batch's sums are opaque zeros, one array a channel, as
+    every later batch's are (dr.zeros is one literal shared by them all, and
+    the second batch of each size recorded again: its tracing and its
+    samples went uncounted, a 0.5 s budget at 1200x800 took 0.62-0.78 s)."""
+    showcase.__dict__.pop("_batch_seconds", None)
+    showcase.__dict__.pop("_frozen_renders", None)
+    s = tracer.render(showcase, time_budget=0.3).stats
+    assert s["frozen"] and s["batches"] >= 3 and s["samples_per_pass"] == 16
+    recordings = [f.n_recordings for f in showcase._frozen_renders.values()]
+    assert recordings == [1, 1], recordings         # the batches of 4, then of 16
+
+
 def test03_more_time_gives_less_error(showcase, reference):
     a = tracer.render(showcase, spp=8, target_error=1e-9, seed=1)      # stops at spp = 8
     b = tracer.render(showcase, spp=128, target_error=1e-9, seed=1)

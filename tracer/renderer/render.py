@@ -755,13 +755,15 @@ def render_progressive(scene, time_budget=None, target_error=None, batch_spp=Non
             return _add_batch(acc, k, mode, exposure_o, total, dsum, sq)
         return body
     with KernelStats() as ks:
-        zeros = lambda: dr.zeros(t.Array3f, n_pix)
+        # opaque zeros, each channel its own array, as every later batch's
+        # inputs are: dr.zeros is one literal, shared by the channels and the
+        # sums (dr.eval leaves a literal as it is), so the second batch of each
+        # size recorded its passes again (1200x800: 0.17 s and 0.21 s more
+        # tracing and uncounted samples on a scene's first time-budget render)
+        zeros = lambda: dr.opaque(t.Array3f, 0, n_pix)
         total = [zeros() for _ in range(chains)]   # per chain: sum of the samples (linear)
         taken = [0] * chains                       # per chain: samples per pixel
         sq, dsum = zeros(), zeros()                # sums of (squared) display batch means
-        # evaluated, as every later batch's inputs are: a literal zero input
-        # made the second batch record the passes again
-        dr.eval(total, sq, dsum)
         b, b_est, k = 0, 0, batch_spp              # batches; of them in dsum, sq; batch size
         bar = _progress(progress, max_spp * n_pix)
         times, err, t0 = [], float("inf"), time.perf_counter()
@@ -816,6 +818,11 @@ def render_progressive(scene, time_budget=None, target_error=None, batch_spp=Non
             if sum(taken) + chains * k > max_spp:
                 k = batch_spp              # the last samples to max_spp in the first size
             spent = time.perf_counter() - t0 - ks.compile_s - setup_s
+            if uncharged and not first_recorded:
+                # the recorded batches' samples at the timed rate (charged
+                # when a batch of their size is timed; uncounted, a first
+                # render's 0.5 s budget ran 1.4 s at 1200x800)
+                spent += sum(k_rec for _, k_rec in uncharged) * float(np.median(times)) / (chains * k)
             if time_budget is not None and b > 0 and spent + float(np.median(times)) > time_budget:
                 break
             if target_error is not None and b >= MIN_BATCHES and err <= target_error:
@@ -860,7 +867,8 @@ def render_progressive(scene, time_budget=None, target_error=None, batch_spp=Non
                 # as compiling is done once: its recording is not counted
                 # against the budget, nor its time as a batch's but for want
                 # of any other; its samples are, once a batch of its size is
-                # timed (uncharged: (seconds, samples per pixel)), as the
+                # timed (uncharged: (seconds, samples per pixel); until then
+                # at the rate timed so far, when a batch is to start), as the
                 # adaptive rounds count theirs: counting its whole time free
                 # let a newly loaded scene's 0.1 s budget run 0.18 s at
                 # 160x120 (now 0.13 s, tracing the recordings included)
@@ -891,7 +899,6 @@ def render_progressive(scene, time_budget=None, target_error=None, batch_spp=Non
                     # estimate restarts with them (batches of one size)
                     k, times, b_est = GROW_BATCH_SPP, [took * GROW_BATCH_SPP / k], 0
                     dsum, sq = zeros(), zeros()
-                    dr.eval(dsum, sq)
                 want_adaptive = grow = False
         if bar is not None:
             bar.close()
