@@ -71,6 +71,18 @@ def test02b_each_batch_size_records_once(showcase):
     assert recordings == [1, 1], recordings         # the batches of 4, then of 16
 
 
+def test02c_a_time_budgets_progress_bar_has_no_total(showcase, capsys):
+    """Its bar counts samples without a total (the default cap of 65536
+    spp made a 0.5 s budget's bar say 0% and an hour to go); with spp
+    given, that is its total."""
+    tracer.render(showcase, time_budget=0.05, progress=True)
+    err = capsys.readouterr().err
+    assert "sample" in err and "%" not in err, err
+    tracer.render(showcase, time_budget=60, spp=16, progress=True)
+    err = capsys.readouterr().err
+    assert "100%" in err, err
+
+
 def test03_more_time_gives_less_error(showcase, reference):
     a = tracer.render(showcase, spp=8, target_error=1e-9, seed=1)      # stops at spp = 8
     b = tracer.render(showcase, spp=128, target_error=1e-9, seed=1)

@@ -702,6 +702,9 @@ def render_progressive(scene, time_budget=None, target_error=None, batch_spp=Non
     for name, v in (("time_budget", time_budget), ("target_error", target_error)):
         if v is not None:
             schema.check_arg(name, v)
+    # (a progress bar's total: the samples of the spp asked for, or none: the
+    # default cap's 65536 spp made a 0.5 s budget's bar say 0% and 50 minutes)
+    bar_total = None if max_spp is None else max_spp
     max_spp = MAX_PROGRESSIVE_SPP if max_spp is None else schema.check_arg("spp", max_spp)
     pattern = pattern or "stratified"
     pattern_asked = pattern
@@ -765,7 +768,7 @@ def render_progressive(scene, time_budget=None, target_error=None, batch_spp=Non
         taken = [0] * chains                       # per chain: samples per pixel
         sq, dsum = zeros(), zeros()                # sums of (squared) display batch means
         b, b_est, k = 0, 0, batch_spp              # batches; of them in dsum, sq; batch size
-        bar = _progress(progress, max_spp * n_pix)
+        bar = _progress(progress, None if bar_total is None else bar_total * n_pix)
         times, err, t0 = [], float("inf"), time.perf_counter()
         setup_s, first_recorded = 0.0, False       # batches that recorded (see below)
         uncharged = []
