@@ -72,6 +72,10 @@ def test04_passes_do_not_change_the_image(edges):
     many = tracer.render(edges, spp=16, seed=4, pass_lanes=1000)       # pixel chunks, 1 sample each
     assert many.stats["passes"] > 16 and one.stats["passes"] == 1
     np.testing.assert_allclose(one.numpy(), many.numpy(), atol=1e-6)
+    # the pixel chunks' passes share a kernel (the full chunks', the last
+    # chunk's and the image's gather: a literal chunk offset compiled each
+    # chunk's pass anew, 1344 kernels at pass_lanes=1 on a 32x21 image)
+    assert len(set(many.stats["kernel_hashes"])) <= 3, many.stats["kernel_hashes"]
 
 
 def test05_bad_sampling_arguments(edges):

@@ -336,3 +336,22 @@ def test_a_shape_without_a_material_takes_the_defaults():
     a, b = tracer.scene_from_dict(without), tracer.scene_from_dict(empty)
     assert a.desc.shapes[0].material == b.desc.shapes[0].material
     assert np.array_equal(tracer.render(a).numpy(), tracer.render(b).numpy())
+
+
+@pytest.mark.parametrize("kw,size", [({"width": 60}, (60, 40)), ({"height": 20}, (30, 20)),
+                                     ({"width": 60, "height": 7}, (60, 7)), ({}, (300, 200))])
+def test15_a_width_or_height_alone_keeps_the_files_aspect(tmp_path, kw, size):
+    """load_scene(p, width=w) of a 300x200 scene is w x 2w/3, as the CLI's
+    --width is (a width alone kept the file's height: load_scene(p,
+    width=32) of the coursework's 1200x800 scene rendered 32x800, the view
+    cropped); both given, both are taken; a bad one is still reported."""
+    p = tmp_path / "s.json"
+    p.write_text(json.dumps({"camera": {"type": "pinhole", "width": 300, "height": 200,
+                                        "position": [0, 0, -3], "lookAt": [0, 0, 0],
+                                        "upVector": [0, 1, 0], "fov": 45.0},
+                             "scene": {"backgroundcolor": [0, 0, 0], "lightsources": [],
+                                       "shapes": []}}))
+    cam = tracer.load_scene(str(p), **kw).camera
+    assert (cam.width, cam.height) == size
+    with pytest.raises(tracer.SceneError, match="camera.width"):
+        tracer.load_scene(str(p), width=0)

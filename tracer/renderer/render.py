@@ -605,7 +605,9 @@ def _sample_sum(scene, feats, pattern, spp, seed, integrator, min_weight, pass_l
         if m == n_pix:
             acc = acc + L
         else:
-            dr.scatter_reduce(dr.ReduceOp.Add, acc, L, dr.arange(t.UInt32, m) + p0)
+            # (p0 opaque: a literal compiled the pass anew for every pixel
+            # chunk, 1344 kernels at pass_lanes=1 on a 32x21 image)
+            dr.scatter_reduce(dr.ReduceOp.Add, acc, L, dr.arange(t.UInt32, m) + dr.opaque(t.UInt32, p0))
         dr.eval(acc)
         ks.collect()
         if bar is not None:

@@ -1,7 +1,7 @@
 """Scene: JSON -> SceneDesc (parse) -> host tables + BVH (build) -> Dr.Jit arrays (upload)."""
 from .desc import SceneDesc  # noqa: F401  (re-exported)
 from .features import Features  # noqa: F401  (re-exported)
-from .parse import parse_scene_dict, parse_scene_file
+from .parse import keep_aspect, parse_scene_dict, parse_scene_file
 from .build import build_host_scene
 from .upload import Scene
 
@@ -10,7 +10,8 @@ def load_scene(path, camera_relative=True, **overrides):
     """Load, validate and upload a scene file. Raises tracer.SceneError on bad input.
 
     overrides : width, height (camera), rendermode, nbounces, validated like
-    the file's own values (e.g. ``load_scene(p, width=64, height=48)``).
+    the file's own values (e.g. ``load_scene(p, width=64, height=48)``); a
+    width or height alone keeps the file's aspect.
     camera_relative : store positions relative to the camera (the default;
     False keeps world coordinates, to measure what it buys: docs/design.md,
     "Numerical robustness").
@@ -37,10 +38,4 @@ def image_size(path, width=None, height=None):
     given alone the other by the file's aspect (a width alone must not keep
     the file's height: the view would be cropped); neither: the file's."""
     cam = parse_scene_file(path).camera          # its size only: nothing uploaded
-    if width is None and height is None:
-        return cam.width, cam.height
-    if height is None:
-        height = max(1, round(cam.height * width / cam.width))
-    elif width is None:
-        width = max(1, round(cam.width * height / cam.height))
-    return width, height
+    return keep_aspect(cam.width, cam.height, width, height)

@@ -284,13 +284,37 @@ def _unique_names(r, items, path, what):
         seen[x.name] = i
 
 
+def keep_aspect(file_width, file_height, width=None, height=None):
+    """(width, height): the ones given, and for one given alone the other by
+    the file's aspect (a width alone must not keep the file's height: the
+    view would be cropped, load_scene(p, width=32) of a 1200x800 scene was
+    32x800); the file's where neither is given. A value that is not a
+    positive integer is left as it is (validation reports it)."""
+    pos = lambda v: isinstance(v, int) and not isinstance(v, bool) and v > 0
+    if width is None and height is None:
+        return file_width, file_height
+    if pos(file_width) and pos(file_height):
+        if height is None and pos(width):
+            height = max(1, round(file_height * width / file_width))
+        elif width is None and pos(height):
+            width = max(1, round(file_width * height / file_height))
+    return (file_width if width is None else width), (file_height if height is None else height)
+
+
 def apply_overrides(data, overrides, file):
-    """Put width/height/rendermode/nbounces overrides into a decoded scene dict."""
+    """Put width/height/rendermode/nbounces overrides into a decoded scene dict
+    (a width or height alone keeps the file's aspect: :func:`keep_aspect`)."""
     allowed = {"width": ("camera", "width"), "height": ("camera", "height"),
                "rendermode": (None, "rendermode"), "nbounces": (None, "nbounces")}
-    for k, v in overrides.items():
+    for k in overrides:
         if k not in allowed:
             raise TypeError(f"unknown scene override {k!r}; valid: {', '.join(allowed)}")
+    overrides = dict(overrides)
+    cam = data.get("camera")
+    if isinstance(cam, dict) and ("width" in overrides) != ("height" in overrides):
+        overrides["width"], overrides["height"] = keep_aspect(
+            cam.get("width"), cam.get("height"), overrides.get("width"), overrides.get("height"))
+    for k, v in overrides.items():
         sect, key = allowed[k]
         if sect is None:
             data[key] = v
