@@ -203,9 +203,16 @@ def test09_adaptive_time_budget_adapts_only_where_it_pays(thin):
     # a round's k more, not all of them (how many rounds fit depends on the
     # machine's speed: 1.5x the mean, asserted before, failed on a busy
     # machine where one round fitted, 4096 against a mean of 2942)
+    # (and none where the first pass took the budget: in a cold test run
+    # beside another worker the first pass, planned at the rate of an
+    # earlier render of the scene, 4096 spp, ran 0.5 s and no round fitted)
     k = big["samples_per_round"]
     assert big["affordable_spp"] >= ADAPTIVE_MIN_SPP
-    assert big["max_spp"] >= 2 * k and k < big["spp"] < big["max_spp"]
+    if big["max_spp"] > k:                 # a round ran: the counts are uneven
+        assert big["max_spp"] >= 2 * k and k < big["spp"] < big["max_spp"]
+    else:   # none fitted: the first pass took a third of the budget or more (a round
+        # starts if the time spent and its guess, at most half the first pass's, fit)
+        assert big["spp"] == k and big["wall_seconds"] - big["compile_seconds"] >= 0.5 / 3
     assert big["wall_seconds"] <= 1.25 * 0.5 + big["compile_seconds"] and big["spp"] > 16
     tiny = tracer.render(s, time_budget=1e-4, pattern="adaptive", seed=2)
     assert tiny.stats["adapted"] is False and "affords about" in tiny.stats["adaptive_fallback"]
