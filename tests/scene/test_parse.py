@@ -339,6 +339,7 @@ def test_a_shape_without_a_material_takes_the_defaults():
 
 
 @pytest.mark.parametrize("kw,size", [({"width": 60}, (60, 40)), ({"height": 20}, (30, 20)),
+                                     ({"width": np.int64(60)}, (60, 40)),
                                      ({"width": 60, "height": 7}, (60, 7)), ({}, (300, 200))])
 def test15_a_width_or_height_alone_keeps_the_files_aspect(tmp_path, kw, size):
     """load_scene(p, width=w) of a 300x200 scene is w x 2w/3, as the CLI's

@@ -607,7 +607,8 @@ def _sample_sum(scene, feats, pattern, spp, seed, integrator, min_weight, pass_l
         else:
             # (p0 opaque: a literal compiled the pass anew for every pixel
             # chunk, 1344 kernels at pass_lanes=1 on a 32x21 image)
-            dr.scatter_reduce(dr.ReduceOp.Add, acc, L, dr.arange(t.UInt32, m) + dr.opaque(t.UInt32, p0))
+            dr.scatter_reduce(dr.ReduceOp.Add, acc, L,
+                              dr.arange(t.UInt32, m) + dr.opaque(t.UInt32, p0))
         dr.eval(acc)
         ks.collect()
         if bar is not None:
@@ -706,7 +707,7 @@ def render_progressive(scene, time_budget=None, target_error=None, batch_spp=Non
             schema.check_arg(name, v)
     # (a progress bar's total: the samples of the spp asked for, or none: the
     # default cap's 65536 spp made a 0.5 s budget's bar say 0% and 50 minutes)
-    bar_total = None if max_spp is None else max_spp
+    bar_total = max_spp
     max_spp = MAX_PROGRESSIVE_SPP if max_spp is None else schema.check_arg("spp", max_spp)
     pattern = pattern or "stratified"
     pattern_asked = pattern
@@ -774,6 +775,9 @@ def render_progressive(scene, time_budget=None, target_error=None, batch_spp=Non
         times, err, t0 = [], float("inf"), time.perf_counter()
         setup_s, first_recorded = 0.0, False       # batches that recorded (see below)
         uncharged = []
+        # the samples of the batches that recorded at `rate` seconds a sample
+        # per pixel, each at most the time it took
+        charge = lambda rate: sum(min(s_rec, k_rec * rate) for s_rec, k_rec in uncharged)
         grown_times, first_times = [], []          # of the batches of each size
         # A batch's time from an earlier time-budget render of this scene
         # (the same kernel and size) decides at once what the first batch
@@ -824,10 +828,10 @@ def render_progressive(scene, time_budget=None, target_error=None, batch_spp=Non
                 k = batch_spp              # the last samples to max_spp in the first size
             spent = time.perf_counter() - t0 - ks.compile_s - setup_s
             if uncharged and not first_recorded:
-                # the recorded batches' samples at the timed rate (charged
+                # the recorded batches' samples at the rate timed so far (charged
                 # when a batch of their size is timed; uncounted, a first
                 # render's 0.5 s budget ran 1.4 s at 1200x800)
-                spent += sum(k_rec for _, k_rec in uncharged) * float(np.median(times)) / (chains * k)
+                spent += charge(float(np.median(times)) / (chains * k))
             if time_budget is not None and b > 0 and spent + float(np.median(times)) > time_budget:
                 break
             if target_error is not None and b >= MIN_BATCHES and err <= target_error:
@@ -885,8 +889,7 @@ def render_progressive(scene, time_budget=None, target_error=None, batch_spp=Non
                 continue
             if first_recorded:
                 times, first_recorded = [], False
-            for s_rec, k_rec in uncharged:
-                setup_s -= min(s_rec, k_rec * took / (chains * k))
+            setup_s -= charge(took / (chains * k))
             uncharged = []
             times.append(took)
             if chains == 1 and time_budget is not None:

@@ -16,6 +16,8 @@ shape of triangles and planes. Messages quote at most a few
 hundred characters of what they reject (:func:`tracer.scene.files.shorten`).
 """
 import json
+import math
+import numbers
 import os
 
 import numpy as np
@@ -289,10 +291,10 @@ def keep_aspect(file_width, file_height, width=None, height=None):
     the file's aspect (a width alone must not keep the file's height: the
     view would be cropped, load_scene(p, width=32) of a 1200x800 scene was
     32x800); the file's where neither is given. A value that is not a
-    positive integer is left as it is (validation reports it)."""
-    pos = lambda v: isinstance(v, int) and not isinstance(v, bool) and v > 0
-    if width is None and height is None:
-        return file_width, file_height
+    positive number is left as it is (validation reports it; numpy's
+    integers and integral floats pass it, as they pass validation)."""
+    pos = lambda v: isinstance(v, numbers.Real) and not isinstance(v, bool) and \
+        math.isfinite(v) and v > 0
     if pos(file_width) and pos(file_height):
         if height is None and pos(width):
             height = max(1, round(file_height * width / file_width))
